@@ -1,0 +1,1 @@
+"""labsuite.cosim."""
