@@ -39,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
         try:
             mod = importlib.import_module(name)
         except ModuleNotFoundError as exc:  # a layer without commands yet
-            if exc.name == name:
+            if exc.name and name.startswith(exc.name):
                 continue
             raise
         mod.register(sub)
