@@ -1,0 +1,30 @@
+"""Control design and analysis on the symbolic plant models (no FMU, no co-simulation).
+
+Operating points and linearization, controllability/observability analysis, LQR, steady-state Kalman
+filter and its exact discrete equivalent, the performance index J and LQR margins, and the delay LMIs of
+the helicopter paper. Every result is a frozen dataclass.
+"""
+
+from __future__ import annotations
+
+from labsuite.control.design.kalman import DiscreteObserver, KalmanDesign, discretize_observer, kalman
+from labsuite.control.design.linear import (
+    LinearModel,
+    SymbolicLinearization,
+    linearize,
+    symbolic_linearization,
+)
+from labsuite.control.design.lqr import LQRDesign, lqr
+
+__all__ = [
+    "LQRDesign",
+    "lqr",
+    "KalmanDesign",
+    "kalman",
+    "DiscreteObserver",
+    "discretize_observer",
+    "LinearModel",
+    "linearize",
+    "SymbolicLinearization",
+    "symbolic_linearization",
+]
