@@ -95,8 +95,15 @@ def _cmd_model(args) -> int:
     return 0
 
 
+def _cmd_decisions(args) -> int:
+    from labsuite.models.docs import decisions_markdown
+
+    print(decisions_markdown())
+    return 0
+
+
 def register(sub) -> None:
-    """Register ``models`` and ``model``."""
+    """Register ``models``, ``model`` and ``decisions``."""
     p = sub.add_parser("models", help="list the plants")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=_cmd_models)
@@ -104,3 +111,5 @@ def register(sub) -> None:
     add_plant_arguments(p)
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=_cmd_model)
+    p = sub.add_parser("decisions", help="print the decisions table (markdown) of every plant")
+    p.set_defaults(func=_cmd_decisions)

@@ -234,3 +234,16 @@ PAPER_K1 = 1e-3 * np.array([
 PAPER_RESULTS = {"sigma": 0.30, "h_s": 0.01, "mu": 0.49, "T_s": 31.11, "G_j": 0.003, "T_rec_s": 500.0,
                  "omega_min_rad_s": 0.3, "omega_max_rad_s": 12.0, "q1": 4.0, "q2": 0.0187,
                  "gamma_bound": 0.003}
+
+
+#: Further typos of the paper that need no variant (equation, what is printed, what labsuite uses).
+TEXT_NOTES: tuple[tuple[str, str, str], ...] = (
+    ("(28)", "the matrices A, B, C are missing", "Jacobians of (26) at the trim point; C selects [eps, psi]"),
+    ("Lemma 1, mu", "mu > k / (2 sigma sqrt(alpha_1))", "kappa (the same constant as in (3))"),
+    ("Theorem 1", "'las matrices M(P,Q) y M(P)'", "M(P,Q) and N(P) as in (10)-(11)"),
+    ("proof of Prop. 1", "-e^{-2 sigma h} Q in the transformed LMI", "-e^{-2 sigma h} Q1 (Q1 = P^-1 Q P^-1)"),
+    ("(19)", "B K_pih z(t-h)", "Bhat K_pih z(t-h) (augmented input matrix)"),
+    ("section 4.1, theta_j", "theta_j(t) = integral from 0 to T_rec of omega dt", "integral from 0 to t "
+     "(a phase that grows with time)"),
+    ("section 4.4, K1", "row 2 of column 4 lost in the conversion", "0.32e-3, equal to row 1 (assumption)"),
+)

@@ -495,3 +495,18 @@ def lagrange_function(model: PlantModel) -> ca.Function:
     P = {q.name: model.p[i] for i, q in enumerate(model.parameters)}
     a1, a2 = lagrange_accelerations(model.x, model.u, P, model.variant)
     return ca.Function("lagrange", [model.x, model.u, model.p], [ca.vertcat(a1, a2)])
+
+
+#: Further typos of the guide that need no variant (equation, what is printed, what labsuite uses).
+TEXT_NOTES: tuple[tuple[str, str, str], ...] = (
+    ("(49)", "E_c = 1/2 sum(M_i v_i^2 + I'_yy,i dphi + I'_zz,i dtheta): rates not squared",
+     "1/2 sum(M_i v_i^2) + 1/2 w_b' I'_i w_b (rates squared), see lagrange_accelerations"),
+    ("principal inertias after (41)", "the list defines I'_yy twice", "the third row is I'_zz"),
+    ("appendix 6.2", "viscous friction of the axes in N.m/rad", "N.m.s/rad (a viscous coefficient)"),
+    ("appendix 6.1", "L_a = 0.86 mH", "0.86e-3 H (SI in the model and the FMU)"),
+    ("(4), section 2", "V in R^{n x n}", "V in R^{p x p} (one entry per measured output)"),
+    ("(11)", "A dx + B du - A dxhat - du - ...", "the B before the second du is missing; the result (A - LC) e holds"),
+    ("(14)-(15)", "(R + H Q H')^-1 and H Q G' in the filter Riccati equation", "(V + H W H')^-1 and H W G' "
+     "as in (13): the filter's weights are the noise covariances V, W"),
+    ("(21)", "K(t) = -R^-1 B' P(t) with u = -K x", "K = R^-1 B' P (the sign is in u = -K x)"),
+)
