@@ -36,3 +36,13 @@ def test_user_errors_are_messages_not_tracebacks(capsys):
     assert "2 problems" in capsys.readouterr().err
     assert main(["model", "twin-rotor", "--set", "oops"]) == 2
     assert "expected NAME=VALUE" in capsys.readouterr().err
+
+
+def test_decisions_doc_is_in_sync_with_the_models():
+    from pathlib import Path
+
+    from labsuite.models.docs import decisions_markdown
+
+    doc = Path(__file__).resolve().parents[2] / "docs" / "decisions.md"
+    assert doc.read_text(encoding="utf-8").strip() == decisions_markdown().strip(), (
+        "docs/decisions.md is stale: run `labsuite decisions > docs/decisions.md`")
