@@ -203,10 +203,17 @@ class SymbolicLinearization:
         :class:`LinearModel` values.
     latex : dict
         The same entries as LaTeX (symbols of the model's variable definitions).
+    functions : dict
+        ``{matrix: casadi.Function(x, u, p) -> matrix}`` of the expressions (for :meth:`evaluate`).
     """
 
     entries: Mapping[str, Mapping[tuple[str, str], str]]
     latex: Mapping[str, Mapping[tuple[str, str], str]]
+    functions: Mapping[str, ca.Function] = field(default_factory=dict, repr=False)
+
+    def evaluate(self, matrix: str, x0, u0, p) -> np.ndarray:
+        """Evaluate one matrix's expressions at numeric states ``x0``, inputs ``u0`` and parameters ``p``."""
+        return np.asarray(self.functions[matrix](x0, u0, p), dtype=float)
 
     def to_dict(self) -> dict:
         """JSON-serializable form ``{matrix: [{"row", "col", "expr", "latex"}]}``."""
@@ -221,16 +228,20 @@ def _named_symbols(model):
     return xs, us, ps
 
 
-def symbolic_linearization(model, *, matrices: Sequence[str] = _MATRICES) -> SymbolicLinearization:
-    """Symbolic Jacobians ``A = df/dx`` etc. as expressions in states, inputs and parameters.
+def symbolic_linearization(model, op=None, *, matrices: Sequence[str] = _MATRICES) -> SymbolicLinearization:
+    """Symbolic Jacobians ``A = df/dx`` etc. as expressions in the parameters.
 
-    The entries are left as functions of the operating point ``(x0, u0)`` and of the parameters
-    (the guide's "symbolic linearization"); substitute the operating point to get the numbers.
+    Without ``op`` the entries are functions of the operating point ``(x0, u0)`` and of the parameters
+    (the guide's "symbolic linearization"). With ``op`` the state and input values are substituted and
+    constant-folded while the parameters stay symbolic (``cos(0) = 1`` etc.), which gives the short
+    expressions a report prints; substituting the nominal parameters then gives :func:`linearize`'s numbers.
 
     Parameters
     ----------
     model : PlantModel
         The plant.
+    op : OperatingPoint or mapping, optional
+        Operating point (as for :func:`linearize`) whose states and inputs are substituted.
     matrices : sequence of str
         Which of ``A, B, G, C, D, H`` to produce.
 
@@ -247,6 +258,10 @@ def symbolic_linearization(model, *, matrices: Sequence[str] = _MATRICES) -> Sym
     X, U, P = ca.vertcat(*xs), ca.vertcat(*us), ca.vertcat(*ps)
     f = ca.substitute(model.xdot_expr, ca.vertcat(model.x, model.u, model.p), ca.vertcat(X, U, P))
     h = ca.substitute(model.y_expr, ca.vertcat(model.x, model.u, model.p), ca.vertcat(X, U, P))
+    if op is not None:
+        point = _resolve_op(model, op, model.p_nominal)
+        x0 = ca.DM(np.asarray(point.x0, float))
+        u0 = ca.DM(np.asarray(point.u0, float))
     ci, di = list(model.control_indices), list(model.disturbance_indices)
     Uc = ca.vertcat(*[us[i] for i in ci])
     Ud = ca.vertcat(*[us[i] for i in di])
@@ -260,9 +275,14 @@ def symbolic_linearization(model, *, matrices: Sequence[str] = _MATRICES) -> Sym
                  "G": tuple(model.input_names[i] for i in di), "H": tuple(model.input_names[i] for i in di)}
     entries: dict = {}
     latex: dict = {}
+    functions: dict = {}
     for k in matrices:
         expr, wrt = jac[k]
-        J = ca.simplify(ca.jacobian(expr, wrt)) if hasattr(ca, "simplify") else ca.jacobian(expr, wrt)
+        J = ca.jacobian(expr, wrt)
+        if op is not None:
+            # Re-evaluate the Jacobian with numeric (x0, u0): CasADi folds the constants.
+            J = ca.Function("J", [X, U, P], [J])(x0, u0, P)
+        functions[k] = ca.Function(f"jac_{k}", [X, U, P], [J])
         e_k, l_k = {}, {}
         for i, r in enumerate(row_names[k]):
             for j, c in enumerate(col_names[k]):
@@ -272,4 +292,4 @@ def symbolic_linearization(model, *, matrices: Sequence[str] = _MATRICES) -> Sym
                 e_k[(r, c)] = str(el)
                 l_k[(r, c)] = casadi_to_latex(el, symbols)
         entries[k], latex[k] = e_k, l_k
-    return SymbolicLinearization(entries=entries, latex=latex)
+    return SymbolicLinearization(entries=entries, latex=latex, functions=functions)
