@@ -1,0 +1,128 @@
+"""``labsuite experiments`` and ``labsuite run NAME | --all``."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+from labsuite.errors import InputError
+
+
+def _cmd_experiments(args) -> int:
+    from labsuite.experiments.registry import KINDS, load_kinds, shipped_specs
+    from labsuite.experiments.spec import load_spec
+
+    load_kinds()
+    if args.kinds:
+        rows = [{"kind": k.name, "plant": k.plant, "uses_fmu": k.uses_fmu, "doc": k.doc,
+                 "params": dict(k.defaults)} for k in KINDS.values()]
+        if args.json:
+            print(json.dumps(rows, indent=2))
+        else:
+            for r in rows:
+                print(f"{r['kind']:26s} {r['plant']:16s} {r['doc']}")
+        return 0
+    rows = []
+    for name, path in shipped_specs().items():
+        spec = load_spec(path)
+        rows.append({"name": name, "section": spec.section, "kind": spec.kind, "plant": spec.plant,
+                     "spec_file": str(path)})
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        for r in rows:
+            print(f"{r['name']:40s} {r['section']:22s} {r['kind']}")
+        print(f"\n{len(rows)} experiments; `labsuite run NAME` runs one, `labsuite run --all` runs them all; "
+              "copy a spec file (`labsuite experiments --json` gives the paths) and pass it with --spec.")
+    return 0
+
+
+class _Progress:
+    """One line per finished experiment; a live counter on a terminal."""
+
+    def __init__(self, total: int, stream=sys.stderr):
+        self.total = total
+        self.stream = stream
+        self.t0 = time.perf_counter()
+        self.failed = 0
+
+    def __call__(self, done: int, total: int, rep) -> None:
+        r = rep.result
+        if r.status != "ok":
+            self.failed += 1
+        tag = "cached" if rep.cached else f"{rep.wall_time_s:6.2f} s"
+        width = 24
+        filled = int(width * done / max(total, 1))
+        bar = "#" * filled + "." * (width - filled)
+        msg = f"[{bar}] {done:2d}/{total} {r.name:40s} {r.status:6s} {tag}"
+        if r.status != "ok":
+            msg += f"\n      error: {r.error}"
+        print(msg, file=self.stream, flush=True)
+
+
+def _cmd_run(args) -> int:
+    from labsuite.experiments.registry import get_spec, spec_names
+    from labsuite.experiments.runner import run_experiment, run_many
+    from labsuite.experiments.spec import load_spec
+
+    if args.all and (args.name or args.spec):
+        raise InputError("run: give either --all or NAME/--spec, not both")
+    out_dir = args.out
+    cache = args.cache_dir
+    if args.all:
+        specs = [get_spec(n) for n in spec_names()]
+        progress = _Progress(len(specs))
+        t0 = time.perf_counter()
+        reports = run_many(specs, cache_dir=cache, out_dir=out_dir, use_cache=not args.no_cache,
+                           workers=args.jobs, progress=progress)
+        n_ok = sum(r.result.status == "ok" for r in reports)
+        n_cached = sum(r.cached for r in reports)
+        print(f"{n_ok}/{len(reports)} ok ({n_cached} from the cache) in {time.perf_counter() - t0:.1f} s; "
+              f"results in {out_dir}", file=sys.stderr)
+        if args.json:
+            print(json.dumps([{"name": r.result.name, "status": r.result.status, "error": r.result.error,
+                               "cached": r.cached} for r in reports], indent=2))
+        return 0 if n_ok == len(reports) else 1
+    if args.spec:
+        spec = load_spec(args.spec)
+        if args.name and args.name != spec.name:
+            raise InputError(f"run: NAME '{args.name}' differs from the spec file's name '{spec.name}'")
+    elif args.name:
+        spec = get_spec(args.name)
+    else:
+        raise InputError("run: give an experiment NAME (see `labsuite experiments`), --spec FILE or --all")
+    rep = run_experiment(spec, cache_dir=cache, out_dir=out_dir, use_cache=not args.no_cache, workers=args.jobs)
+    r = rep.result
+    if args.json:
+        print(json.dumps(r.to_json_dict(), indent=2, ensure_ascii=False))
+    else:
+        print(f"{r.name} [{r.section}]: {r.status} ({'cached' if rep.cached else f'{rep.wall_time_s:.2f} s'})")
+        if r.error:
+            print(f"  error: {r.error}")
+        for k, v in r.numbers.items():
+            print(f"  {k:48s} = {v}")
+        for f in r.findings:
+            print(f"  finding {f.key} {dict(f.params)}")
+        print(f"  results in {rep.directory}")
+    return 0 if r.status == "ok" else 1
+
+
+def register(sub) -> None:
+    """Register ``experiments`` and ``run``."""
+    p = sub.add_parser("experiments", help="list the experiments (guide 3.1-3.3, paper 4)")
+    p.add_argument("--kinds", action="store_true", help="list the experiment kinds and their params instead")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=_cmd_experiments)
+    p = sub.add_parser("run", help="run one experiment (NAME or --spec FILE) or all (--all), through the cache")
+    p.add_argument("name", nargs="?", metavar="NAME", help="experiment name (see `labsuite experiments`)")
+    p.add_argument("--spec", metavar="FILE", help="a spec TOML file (e.g. a modified copy of a shipped one)")
+    p.add_argument("--all", action="store_true", help="run every shipped experiment in parallel")
+    p.add_argument("--out", default="reports/experiments", metavar="DIR",
+                   help="output directory (one sub-directory per experiment; default reports/experiments)")
+    p.add_argument("--cache-dir", default=None, metavar="DIR",
+                   help="cache directory (default $LABSUITE_CACHE_DIR or .labsuite-cache)")
+    p.add_argument("--no-cache", action="store_true", help="recompute even if a cached result exists")
+    p.add_argument("--jobs", "-j", type=int, default=None, metavar="N", help="processes (default: local cores)")
+    p.add_argument("--json", action="store_true", help="print the result(s) as JSON")
+    p.set_defaults(func=_cmd_run)

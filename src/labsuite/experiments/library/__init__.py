@@ -1,0 +1,1 @@
+"""The experiment kinds (one module per group of the guide's and the paper's items)."""

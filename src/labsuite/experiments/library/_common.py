@@ -1,0 +1,73 @@
+"""Small helpers shared by the experiment kinds (tables of matrices, operating points, percentages)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from labsuite.errors import InputError
+
+__all__ = ["matrix_rows", "pct_change", "twin_op_kwargs", "diag_matrix", "require"]
+
+
+def matrix_rows(M: np.ndarray, row_names: Sequence[str], col_names: Sequence[str], *, digits: int = 6
+                ) -> list[tuple[Any, ...]]:
+    """Rows ``(row_name, v_1, ..., v_n)`` of a named matrix (values rounded to ``digits`` significant)."""
+    out = []
+    for i, r in enumerate(row_names):
+        out.append((r, *[float(f"{float(M[i, j]):.{digits}g}") for j in range(len(col_names))]))
+    return out
+
+
+def pct_change(new: float, ref: float) -> float:
+    """``100 (new - ref) / |ref|`` in percent (NaN when ``ref`` is 0)."""
+    return float(100.0 * (new - ref) / abs(ref)) if ref else float("nan")
+
+
+def twin_op_kwargs(params: Mapping[str, Any], prefix: str = "") -> dict[str, float]:
+    """Operating-point keywords of the twin rotor from ``params`` (``phi0_rad``, ``theta0_rad``, ...)."""
+    return {"phi0_rad": float(params[prefix + "phi0_rad"]), "theta0_rad": float(params[prefix + "theta0_rad"]),
+            "dtheta0_rad_s": float(params[prefix + "dtheta0_rad_s"])}
+
+
+def diag_matrix(name: str, values: Sequence[float], n: int) -> np.ndarray:
+    """``diag(values)`` after checking the length and finiteness (InputError otherwise)."""
+    v = np.asarray(values, dtype=float)
+    problems = []
+    if v.shape != (n,):
+        problems.append(f"params.{name}: {len(v)} diagonal entries, expected {n}")
+    elif not np.all(np.isfinite(v)) or np.any(v < 0):
+        problems.append(f"params.{name}: entries must be finite and >= 0, got {v.tolist()}")
+    if problems:
+        raise InputError(problems)
+    return np.diag(v)
+
+
+def require(module: str, names: Sequence[str], *, purpose: str):
+    """Import ``names`` from ``module`` or raise a clear error saying which layer API is missing.
+
+    Raises
+    ------
+    labsuite.errors.LabsuiteError
+        ``MissingAPIError`` naming the module, the missing attributes and what needs them.
+    """
+    import importlib
+
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as exc:
+        raise MissingAPIError(f"{purpose} needs {module} ({', '.join(names)}), which is not available: {exc}"
+                              ) from None
+    missing = [n for n in names if not hasattr(mod, n)]
+    if missing:
+        raise MissingAPIError(f"{purpose} needs {module}.{', '.join(missing)}, which is not available yet")
+    return [getattr(mod, n) for n in names]
+
+
+from labsuite.errors import LabsuiteError  # noqa: E402
+
+
+class MissingAPIError(LabsuiteError, RuntimeError):
+    """A layer this experiment needs is not installed/implemented (the experiment fails cleanly)."""

@@ -1,0 +1,117 @@
+"""Registry of experiment kinds (functions) and of the shipped experiment specs.
+
+An experiment *kind* is a function ``fn(ctx: Context) -> None`` that fills the context's result
+builder (numbers, tables, figures, findings); it is registered with :func:`kind` together with
+the defaults of its ``[params]`` (which are also the validation schema of the spec files).
+The shipped specs live in ``labsuite/experiments/specs/*.toml``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from labsuite.errors import InputError, suggest
+
+__all__ = ["Kind", "KINDS", "kind", "load_kinds", "SPEC_DIR", "shipped_specs", "get_spec", "spec_names"]
+
+#: Modules that register kinds (imported lazily by :func:`load_kinds`).
+LIBRARY_MODULES = (
+    "labsuite.experiments.library.twin_model",
+    "labsuite.experiments.library.heli",
+)
+
+SPEC_DIR = Path(__file__).parent / "specs"
+
+
+@dataclass(frozen=True)
+class Kind:
+    """A registered experiment function.
+
+    Parameters
+    ----------
+    name : str
+        Kind name (``"twin.lqr_sweep"``).
+    fn : callable
+        ``fn(ctx) -> None``.
+    defaults : mapping
+        Default ``[params]`` (schema: a spec may only set these keys, with the same types).
+    plant : str
+        Required plant registry name (empty: any).
+    uses_fmu : bool
+        Whether it simulates the plant FMU (the FMU's hash then enters the cache key).
+    doc : str
+        First docstring line.
+    cost : float
+        Rough relative run time (schedules long experiments first).
+    """
+
+    name: str
+    fn: Callable[..., None]
+    defaults: Mapping[str, Any] = field(default_factory=dict)
+    plant: str = ""
+    uses_fmu: bool = False
+    doc: str = ""
+    cost: float = 1.0
+
+
+KINDS: dict[str, Kind] = {}
+_LOADED = False
+
+
+def kind(name: str, *, defaults: Mapping[str, Any] | None = None, plant: str = "", uses_fmu: bool = False,
+         cost: float = 1.0):
+    """Decorator registering an experiment function under ``name``."""
+
+    def wrap(fn):
+        doc = (fn.__doc__ or "").strip().splitlines()[0] if fn.__doc__ else ""
+        KINDS[name] = Kind(name=name, fn=fn, defaults=dict(defaults or {}), plant=plant, uses_fmu=uses_fmu,
+                           doc=doc, cost=cost)
+        return fn
+
+    return wrap
+
+
+def load_kinds() -> dict[str, Kind]:
+    """Import every library module (registering its kinds) once; return :data:`KINDS`."""
+    global _LOADED
+    if not _LOADED:
+        _LOADED = True
+        for mod in LIBRARY_MODULES:
+            importlib.import_module(mod)
+    return KINDS
+
+
+def shipped_specs() -> dict[str, Path]:
+    """Experiment name -> spec file of every shipped spec (sorted by file name)."""
+    import tomllib
+
+    out: dict[str, Path] = {}
+    for path in sorted(SPEC_DIR.glob("*.toml")):
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        out[str(data.get("name", path.stem))] = path
+    return out
+
+
+def spec_names() -> list[str]:
+    """Names of the shipped experiments, in order."""
+    return list(shipped_specs())
+
+
+def get_spec(name: str):
+    """Load the shipped spec ``name``.
+
+    Raises
+    ------
+    InputError
+        Unknown name (the nearest one suggested).
+    """
+    from labsuite.experiments.spec import load_spec
+
+    specs = shipped_specs()
+    if name not in specs:
+        raise InputError(f"unknown experiment '{name}'{suggest(name, specs)}; see `labsuite experiments`")
+    return load_spec(specs[name])

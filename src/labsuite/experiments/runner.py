@@ -1,0 +1,303 @@
+"""Running experiments: cache, failure isolation, parallel execution, progress.
+
+The cache key of an experiment is the SHA-256 of
+
+* the validated spec (every default filled in),
+* the plant model (its :meth:`PlantModel.summary`: parameters, variant, decisions),
+* the plant FMU file(s), for kinds that simulate the FMU (``Kind.uses_fmu``),
+* the code version: ``labsuite.__version__`` plus a hash of every ``.py`` file of the package.
+
+Results live in ``CACHE_DIR/<name>-<key[:16]>/`` (see :mod:`labsuite.experiments.store`); a failed
+experiment is never cached (it runs again next time) but is written to the output directory with
+its error, and the other experiments still complete.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import hashlib
+import os
+import shutil
+import sys
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from labsuite.errors import InputError, LabsuiteError
+from labsuite.experiments.context import Context, default_workers
+from labsuite.experiments.results import ExperimentResult
+from labsuite.experiments.spec import ExperimentSpec, canonical_json
+from labsuite.experiments.store import RESULT_FILE, load_result, write_result
+
+__all__ = ["run_experiment", "run_many", "cache_key", "code_version", "default_cache_dir", "RunReport",
+           "CACHE_ENV"]
+
+#: Environment variable overriding the default cache directory.
+CACHE_ENV = "LABSUITE_CACHE_DIR"
+
+_CODE_VERSION: str | None = None
+
+
+def default_cache_dir() -> Path:
+    """``$LABSUITE_CACHE_DIR`` or ``.labsuite-cache/`` in the current directory."""
+    return Path(os.environ.get(CACHE_ENV) or ".labsuite-cache")
+
+
+def code_version() -> str:
+    """``"<version>+<sha256 of the package's .py files>[:16]"`` (computed once per process)."""
+    global _CODE_VERSION
+    if _CODE_VERSION is None:
+        import labsuite
+
+        root = Path(labsuite.__file__).parent
+        h = hashlib.sha256()
+        for path in sorted(root.rglob("*.py")):
+            h.update(str(path.relative_to(root)).encode())
+            h.update(path.read_bytes())
+        _CODE_VERSION = f"{labsuite.__version__}+{h.hexdigest()[:16]}"
+    return _CODE_VERSION
+
+
+def _file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def fmu_fingerprints(spec: ExperimentSpec) -> dict[str, str]:
+    """SHA-256 of the FMU(s) an FMU-simulating experiment uses (built on demand by ``labsuite.fmu``).
+
+    Returns ``{"error": msg}`` when the FMU layer is unavailable (the experiment then fails when run).
+    """
+    from labsuite.experiments.library._sim import fmu_variants_for
+
+    out = {}
+    try:
+        from labsuite.fmu import ensure_fmu
+    except ImportError as exc:
+        return {"error": f"labsuite.fmu.ensure_fmu unavailable: {exc}"}
+    from labsuite.models.registry import get_plant
+
+    for label, variant in fmu_variants_for(spec).items():
+        try:
+            path = ensure_fmu(get_plant(spec.plant, variant=variant), fmi_version=2)
+            out[label] = _file_sha256(Path(path))
+        except Exception as exc:  # noqa: BLE001 - recorded; the run reports it
+            out[label] = f"error: {exc}"
+    return out
+
+
+def cache_key(spec: ExperimentSpec) -> tuple[str, dict[str, Any]]:
+    """The cache key of ``spec`` and the ingredients it hashes (stored in the result's meta)."""
+    from labsuite.experiments.registry import KINDS, load_kinds
+    from labsuite.models.registry import get_plant
+
+    load_kinds()
+    model = get_plant(spec.plant, variant=spec.variant, parameters=dict(spec.parameters) or None)
+    ingredients: dict[str, Any] = {
+        "spec_sha256": spec.digest(),
+        "model_sha256": hashlib.sha256(canonical_json(model.summary()).encode()).hexdigest(),
+        "code_version": code_version(),
+    }
+    if KINDS[spec.kind].uses_fmu:
+        ingredients["fmu_sha256"] = fmu_fingerprints(spec)
+    key = hashlib.sha256(canonical_json(ingredients).encode()).hexdigest()
+    return key, ingredients
+
+
+def _failed(spec: ExperimentSpec, ctx: Context | None, message: str, meta: dict[str, Any]) -> ExperimentResult:
+    if ctx is None:
+        return ExperimentResult(name=spec.name, title_key=spec.title_key, section=spec.section, status="failed",
+                                error=message, meta=meta)
+    return ExperimentResult(name=spec.name, title_key=spec.title_key, section=spec.section, status="failed",
+                            error=message, numbers=dict(ctx.numbers), tables=tuple(ctx.tables),
+                            figures=tuple(ctx.figures), findings=tuple(ctx.findings), meta=meta | ctx.meta)
+
+
+def execute(spec: ExperimentSpec, *, workers: int = 1) -> ExperimentResult:
+    """Run ``spec`` (no cache); a raised exception becomes a ``"failed"`` result with the error."""
+    from labsuite.experiments.registry import KINDS, load_kinds
+
+    load_kinds()
+    meta: dict[str, Any] = {"seed": spec.seed, "spec": spec.to_dict(), "kind": spec.kind,
+                            "code_version": code_version(), "python": sys.version.split()[0]}
+    t0 = time.perf_counter()
+    ctx = None
+    try:
+        ctx = Context(spec, workers=workers)
+        KINDS[spec.kind].fn(ctx)
+    except Exception as exc:  # noqa: BLE001 - a failing experiment is a result, not a crash
+        meta["wall_time_s"] = time.perf_counter() - t0
+        kind_of = "error" if isinstance(exc, LabsuiteError) else "exception"
+        msg = f"{type(exc).__name__}: {exc}"
+        meta["traceback"] = traceback.format_exc(limit=8)
+        meta["error_kind"] = kind_of
+        return _failed(spec, ctx, msg, meta)
+    meta["wall_time_s"] = time.perf_counter() - t0
+    return ExperimentResult(name=spec.name, title_key=spec.title_key, section=spec.section, status="ok",
+                            numbers=dict(ctx.numbers), tables=tuple(ctx.tables), figures=tuple(ctx.figures),
+                            findings=tuple(ctx.findings), meta=meta | ctx.meta)
+
+
+@dataclass(frozen=True)
+class RunReport:
+    """Outcome of running one experiment.
+
+    Parameters
+    ----------
+    result : ExperimentResult
+        The result (``status`` ok or failed).
+    cached : bool
+        Whether it came from the cache.
+    wall_time_s : float
+        Time spent in this call (load or run).
+    directory : Path or None
+        Where it was written (output directory), if any.
+    """
+
+    result: ExperimentResult
+    cached: bool
+    wall_time_s: float
+    directory: Path | None = None
+
+
+def run_experiment(spec: ExperimentSpec, *, cache_dir: str | Path | None = None, out_dir: str | Path | None = None,
+                   use_cache: bool = True, workers: int | None = None) -> RunReport:
+    """Run one experiment through the cache.
+
+    Parameters
+    ----------
+    spec : ExperimentSpec
+        What to run.
+    cache_dir : path, optional
+        Cache directory (default :func:`default_cache_dir`).
+    out_dir : path, optional
+        If given, the result is also written to ``out_dir/<name>/``.
+    use_cache : bool
+        Read the cache (a fresh successful result is always written to it).
+    workers : int, optional
+        Processes for the experiment's sweep points (default: the local cores).
+
+    Returns
+    -------
+    RunReport
+    """
+    t0 = time.perf_counter()
+    cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    workers = default_workers() if workers is None else workers
+    try:
+        key, ingredients = cache_key(spec)
+    except Exception as exc:  # noqa: BLE001
+        result = _failed(spec, None, f"cache key: {type(exc).__name__}: {exc}", {"seed": spec.seed})
+        return _finish(result, False, t0, out_dir)
+    entry = cache_dir / f"{spec.name}-{key[:16]}"
+    if use_cache and (entry / RESULT_FILE).exists():
+        try:
+            result = load_result(entry)
+            if result.status == "ok":
+                return _finish(result, True, t0, out_dir, source=entry)
+        except Exception:  # noqa: BLE001 - a corrupt entry is recomputed
+            shutil.rmtree(entry, ignore_errors=True)
+    result = execute(spec, workers=workers)
+    result = _with_meta(result, {"cache_key": key, "cache_ingredients": ingredients})
+    if result.status == "ok":
+        write_result(result, entry)
+    return _finish(result, False, t0, out_dir)
+
+
+def _with_meta(result: ExperimentResult, extra: dict[str, Any]) -> ExperimentResult:
+    from dataclasses import replace
+
+    return replace(result, meta=dict(result.meta) | extra)
+
+
+def _finish(result: ExperimentResult, cached: bool, t0: float, out_dir, *, source: Path | None = None) -> RunReport:
+    directory = None
+    if out_dir is not None:
+        directory = Path(out_dir) / result.name
+        if source is not None:
+            if directory.exists():
+                shutil.rmtree(directory)
+            shutil.copytree(source, directory)
+        else:
+            write_result(result, directory)
+    return RunReport(result=result, cached=cached, wall_time_s=time.perf_counter() - t0, directory=directory)
+
+
+def _run_one_in_worker(args) -> RunReport:
+    spec, cache_dir, out_dir, use_cache, workers = args
+    try:
+        return run_experiment(spec, cache_dir=cache_dir, out_dir=out_dir, use_cache=use_cache, workers=workers)
+    except Exception as exc:  # noqa: BLE001 - never lose the other experiments
+        res = _failed(spec, None, f"{type(exc).__name__}: {exc}", {"seed": spec.seed})
+        return RunReport(result=res, cached=False, wall_time_s=0.0)
+
+
+def run_many(specs: Sequence[ExperimentSpec], *, cache_dir: str | Path | None = None,
+             out_dir: str | Path | None = None, use_cache: bool = True, workers: int | None = None,
+             progress: Callable[[int, int, RunReport], None] | None = None) -> list[RunReport]:
+    """Run several independent experiments in parallel on the local cores.
+
+    Each experiment runs in its own process (its sweep points then run serially), so a crash or a
+    failure of one never affects the others. Results are returned in the order of ``specs``.
+
+    Parameters
+    ----------
+    specs : sequence of ExperimentSpec
+        Experiments (names must be unique).
+    cache_dir, out_dir, use_cache
+        As in :func:`run_experiment`.
+    workers : int, optional
+        Processes (default: the local cores); 1 runs everything in this process.
+    progress : callable, optional
+        ``progress(done, total, report)`` called as each experiment finishes.
+
+    Raises
+    ------
+    InputError
+        Duplicate experiment names.
+    """
+    names = [s.name for s in specs]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError([f"experiment '{n}' is given more than once" for n in dup])
+    cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    workers = default_workers() if workers is None else max(1, workers)
+    reports: dict[str, RunReport] = {}
+    total = len(specs)
+    if workers == 1 or total <= 1:
+        for spec in specs:
+            rep = _run_one_in_worker((spec, cache_dir, out_dir, use_cache, workers))
+            reports[spec.name] = rep
+            if progress:
+                progress(len(reports), total, rep)
+        return [reports[n] for n in names]
+    # Longest first (by the kinds' declared cost) keeps both cores busy until the end.
+    order = sorted(specs, key=lambda s: -_cost_hint(s))
+    with cf.ProcessPoolExecutor(max_workers=min(workers, total)) as pool:
+        futures = {pool.submit(_run_one_in_worker, (s, cache_dir, out_dir, use_cache, 1)): s for s in order}
+        for fut in cf.as_completed(futures):
+            spec = futures[fut]
+            try:
+                rep = fut.result()
+            except Exception as exc:  # noqa: BLE001 - worker died
+                rep = RunReport(result=_failed(spec, None, f"worker crashed: {type(exc).__name__}: {exc}",
+                                               {"seed": spec.seed}), cached=False, wall_time_s=0.0)
+                if out_dir is not None:
+                    write_result(rep.result, Path(out_dir) / spec.name)
+            reports[spec.name] = rep
+            if progress:
+                progress(len(reports), total, rep)
+    return [reports[n] for n in names]
+
+
+def _cost_hint(spec: ExperimentSpec) -> float:
+    """Relative cost declared by the kind (used to schedule long experiments first)."""
+    from labsuite.experiments.registry import KINDS
+
+    return float(KINDS[spec.kind].cost) if spec.kind in KINDS else 1.0

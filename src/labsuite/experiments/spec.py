@@ -1,0 +1,245 @@
+"""Experiment specifications: TOML files -> frozen, validated :class:`ExperimentSpec`.
+
+A spec file looks like::
+
+    name = "guide-3.2.7-lqr-sweep"      # unique experiment name
+    kind = "twin.lqr_sweep"             # registered experiment function (see ``labsuite experiments``)
+    section = "guide 3.2 item 7"
+    title_key = "exp.guide_3_2_7.title"
+    seed = 7                            # every random draw comes from numpy.random.default_rng(seed)
+    plant = "twin-rotor"
+    variant = "physical"                # preset name, or a table decision -> choice
+
+    [parameters]                        # plant parameter overrides (SI units)
+    [params]                            # the experiment kind's own options (defaults in the registry)
+
+Every problem (unknown key with the nearest valid one, wrong type, bad plant) is collected and
+raised once as :class:`labsuite.errors.InputError`.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from labsuite.errors import InputError, suggest
+
+__all__ = ["ExperimentSpec", "load_spec", "parse_spec", "TOP_LEVEL_KEYS", "canonical_json"]
+
+#: Keys allowed at the top level of a spec file, with their expected Python types.
+TOP_LEVEL_KEYS: dict[str, tuple[type, ...]] = {
+    "name": (str,), "kind": (str,), "section": (str,), "title_key": (str,), "seed": (int,),
+    "plant": (str,), "variant": (str, dict), "parameters": (dict,), "params": (dict,), "description": (str,),
+}
+REQUIRED_KEYS = ("name", "kind", "section", "title_key", "seed", "plant")
+
+
+@dataclass(frozen=True)
+class ExperimentSpec:
+    """A validated experiment specification.
+
+    Parameters
+    ----------
+    name : str
+        Unique experiment name (``"guide-3.2.7-lqr-sweep"``).
+    kind : str
+        Registered experiment function.
+    section : str
+        Document section implemented (``"guide 3.2 item 7"``).
+    title_key : str
+        Message key of the title (report catalogs).
+    seed : int
+        Seed of the experiment's ``numpy.random.Generator``.
+    plant : str
+        Plant registry name.
+    variant : str or mapping or None
+        Plant variant (preset or decision -> choice).
+    parameters : mapping
+        Plant parameter overrides in SI units.
+    params : mapping
+        The kind's options, with every default filled in.
+    description : str
+        Free text.
+    source : str
+        Where the spec came from (file path or ``"<dict>"``).
+    """
+
+    name: str
+    kind: str
+    section: str
+    title_key: str
+    seed: int
+    plant: str
+    variant: Any = None
+    parameters: Mapping[str, float] = field(default_factory=dict)
+    params: Mapping[str, Any] = field(default_factory=dict)
+    description: str = ""
+    source: str = "<dict>"
+
+    def to_dict(self) -> dict[str, Any]:
+        """The spec as a plain dict (TOML-able; ``source`` excluded)."""
+        out: dict[str, Any] = {"name": self.name, "kind": self.kind, "section": self.section,
+                               "title_key": self.title_key, "seed": self.seed, "plant": self.plant,
+                               "parameters": dict(self.parameters), "params": copy.deepcopy(dict(self.params))}
+        if self.variant is not None:
+            out["variant"] = copy.deepcopy(self.variant)
+        if self.description:
+            out["description"] = self.description
+        return out
+
+    def digest(self) -> str:
+        """SHA-256 of the canonical JSON of :meth:`to_dict`."""
+        return hashlib.sha256(canonical_json(self.to_dict()).encode()).hexdigest()
+
+    def with_params(self, **overrides: Any) -> ExperimentSpec:
+        """A copy with some ``params`` replaced (validated against the kind's schema)."""
+        data = self.to_dict()
+        data["params"] = {**data["params"], **overrides}
+        return parse_spec(data, source=self.source)
+
+
+def canonical_json(obj: Any) -> str:
+    """Deterministic JSON (sorted keys, no whitespace) used for hashing."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
+
+
+def _type_name(types: tuple[type, ...]) -> str:
+    names = {str: "string", int: "integer", float: "number", bool: "boolean", dict: "table", list: "array"}
+    return " or ".join(names.get(t, t.__name__) for t in types)
+
+
+def _check_value(problems: list[str], where: str, value: Any, default: Any) -> Any:
+    """Check ``value`` against the type of ``default``; return the (normalized) value."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            problems.append(f"{where} = {value!r}: expected a boolean (true/false)")
+        return value
+    if isinstance(default, int | float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            problems.append(f"{where} = {value!r}: expected a number")
+            return value
+        if isinstance(default, int) and not isinstance(default, bool) and not isinstance(value, int):
+            problems.append(f"{where} = {value!r}: expected an integer")
+        return float(value) if isinstance(default, float) else value
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            problems.append(f"{where} = {value!r}: expected a string")
+        return value
+    if isinstance(default, list):
+        if not isinstance(value, list):
+            problems.append(f"{where} = {value!r}: expected an array like {default!r}")
+            return value
+        if default and all(isinstance(d, int | float) and not isinstance(d, bool) for d in default):
+            bad = [v for v in value if isinstance(v, bool) or not isinstance(v, int | float)]
+            if bad:
+                problems.append(f"{where}: entries {bad!r} are not numbers (expected an array of numbers)")
+                return value
+            return [float(v) for v in value]
+        return value
+    if isinstance(default, dict):
+        if not isinstance(value, dict):
+            problems.append(f"{where} = {value!r}: expected a table")
+        return value
+    return value
+
+
+def parse_spec(data: Mapping[str, Any], *, source: str = "<dict>") -> ExperimentSpec:
+    """Validate a spec mapping and fill in the kind's defaults.
+
+    Parameters
+    ----------
+    data : mapping
+        The parsed TOML.
+    source : str
+        Origin used in the error messages.
+
+    Returns
+    -------
+    ExperimentSpec
+
+    Raises
+    ------
+    InputError
+        Listing every problem (unknown keys with suggestions, missing keys, wrong types, unknown
+        kind or plant, unknown params).
+    """
+    from labsuite.experiments.registry import KINDS, load_kinds
+    from labsuite.models.registry import PLANTS
+
+    load_kinds()
+    problems: list[str] = []
+    for key in data:
+        if key not in TOP_LEVEL_KEYS:
+            problems.append(f"{source}: unknown key '{key}'{suggest(key, TOP_LEVEL_KEYS)}; expected one of "
+                            f"{', '.join(TOP_LEVEL_KEYS)}")
+    for key in REQUIRED_KEYS:
+        if key not in data:
+            problems.append(f"{source}: missing key '{key}' ({_type_name(TOP_LEVEL_KEYS[key])})")
+    for key, types in TOP_LEVEL_KEYS.items():
+        if key in data:
+            value = data[key]
+            if isinstance(value, bool) or not isinstance(value, types):
+                problems.append(f"{source}: '{key}' = {value!r}: expected a {_type_name(types)}")
+    kind = data.get("kind")
+    params_in = data.get("params", {}) if isinstance(data.get("params", {}), dict) else {}
+    params: dict[str, Any] = {}
+    if isinstance(kind, str):
+        if kind not in KINDS:
+            problems.append(f"{source}: unknown kind '{kind}'{suggest(kind, KINDS)}; see `labsuite experiments "
+                            "--kinds`")
+        else:
+            schema = KINDS[kind].defaults
+            for key, value in params_in.items():
+                if key not in schema:
+                    problems.append(f"{source}: [params] unknown key '{key}'{suggest(key, schema)} for kind "
+                                    f"'{kind}'; expected one of {', '.join(schema) or '(none)'}")
+                    continue
+                params[key] = _check_value(problems, f"{source}: params.{key}", value, schema[key])
+            for key, default in schema.items():
+                params.setdefault(key, copy.deepcopy(default))
+            plant_req = KINDS[kind].plant
+            if plant_req and isinstance(data.get("plant"), str) and data["plant"] != plant_req:
+                problems.append(f"{source}: kind '{kind}' needs plant '{plant_req}', got '{data['plant']}'")
+    plant = data.get("plant")
+    if isinstance(plant, str) and plant not in PLANTS:
+        problems.append(f"{source}: unknown plant '{plant}'{suggest(plant, PLANTS)}; expected one of "
+                        f"{', '.join(PLANTS)}")
+    seed = data.get("seed")
+    if isinstance(seed, int) and not isinstance(seed, bool) and seed < 0:
+        problems.append(f"{source}: seed = {seed}: expected an integer >= 0")
+    overrides = data.get("parameters", {})
+    if isinstance(overrides, dict) and isinstance(plant, str) and plant in PLANTS:
+        from labsuite.models.base import validate_parameter_values
+
+        problems += validate_parameter_values(PLANTS[plant].PARAMETERS, overrides, require_all=False,
+                                              origin=f"{source}: [parameters]")
+    if problems:
+        raise InputError(problems)
+    return ExperimentSpec(name=data["name"], kind=kind, section=data["section"], title_key=data["title_key"],
+                          seed=int(data["seed"]), plant=plant, variant=data.get("variant"),
+                          parameters={k: float(v) for k, v in overrides.items()}, params=params,
+                          description=data.get("description", ""), source=source)
+
+
+def load_spec(path: str | Path) -> ExperimentSpec:
+    """Load and validate a spec TOML file.
+
+    Raises
+    ------
+    InputError
+        Missing file, invalid TOML, or any validation problem (all listed).
+    """
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"spec file '{path}' does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"spec file '{path}': invalid TOML: {exc}") from None
+    return parse_spec(data, source=path.name)
