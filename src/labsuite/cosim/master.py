@@ -1,0 +1,465 @@
+"""The fixed-step co-simulation master.
+
+Wiring is by name, ``"plant.phi -> kalman.y_phi"``, and is checked before anything runs: unknown
+blocks or signals (with the nearest name suggested), inputs wired twice, unwired block inputs,
+unit mismatches, sample times that are not integer multiples of the master step, and
+direct-feedthrough algebraic loops. Every problem is listed in one
+:class:`~labsuite.errors.InputError`.
+
+Order within a master step ``k`` (time ``t_k = t0_s + k * dt_s``, computed from the integer ``k``):
+
+1. The continuous blocks' (FMUs') outputs at ``t_k`` are on the bus (read after initialization,
+   then after each advance).
+2. The discrete blocks run in a topological order of their direct-feedthrough dependencies (so
+   measurements -> noise/quantizer -> estimator -> controller -> saturation); ties keep the order
+   in which the blocks were given. A block runs only at its sample hits (``k`` a multiple of
+   ``sample_time_s / dt_s``) and holds its outputs in between (sample-and-hold). A non-feedthrough
+   input wired from a block later in the order sees that block's value from step ``k - 1`` (the
+   estimator's ``u`` is the control applied over ``[t_{k-1}, t_k)``).
+3. All signals at ``t_k`` are recorded and checked: a non-finite value stops the run with a
+   :class:`~labsuite.errors.SimulationError` naming the time, block and signal, keeping the partial
+   result; a value beyond its divergence bound ends the run as ``status = "unstable"``, with the
+   message ``"unstable at t = ... s: ..."`` (checked every :data:`DIVERGENCE_CHECK_STEPS` steps on the
+   recorded rows, the first offending sample is reported and the result is cut there).
+4. The continuous blocks get their wired inputs (held over ``[t_k, t_{k+1})``) and advance by ``dt_s``.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from labsuite.cosim.block import Block, ContinuousBlock, units_compatible
+from labsuite.cosim.result import SimResult
+from labsuite.errors import InputError, SimulationError, suggest
+
+__all__ = ["Connection", "Simulation", "parse_connection", "DIVERGENCE_CHECK_STEPS", "DEFAULT_DIVERGENCE_BOUND"]
+
+#: Steps between two divergence checks on the recorded rows (non-finite values are checked every step).
+DIVERGENCE_CHECK_STEPS = 50
+#: Default bound on |signal| (in the signal's unit) beyond which the run is declared unstable.
+DEFAULT_DIVERGENCE_BOUND = 1e6
+
+
+@dataclass(frozen=True)
+class Connection:
+    """One wire ``src_block.src_signal -> dst_block.dst_signal``."""
+
+    src_block: str
+    src_signal: str
+    dst_block: str
+    dst_signal: str
+
+    def __str__(self) -> str:
+        return f"{self.src_block}.{self.src_signal} -> {self.dst_block}.{self.dst_signal}"
+
+
+def parse_connection(item: str | tuple[str, str] | Connection) -> Connection:
+    """Parse ``"a.x -> b.u"`` or ``("a.x", "b.u")`` into a :class:`Connection`.
+
+    Raises
+    ------
+    InputError
+        When the text is not of the form ``block.signal -> block.signal``.
+    """
+    if isinstance(item, Connection):
+        return item
+    if isinstance(item, str):
+        parts = [p.strip() for p in item.split("->")]
+    else:
+        parts = [str(p).strip() for p in item]
+    if len(parts) != 2 or any("." not in p for p in parts):
+        raise InputError(f"connection {item!r}: expected 'block.signal -> block.signal'")
+    (sb, _, ss), (db, _, ds) = (p.partition(".") for p in parts)
+    if not (sb and ss and db and ds):
+        raise InputError(f"connection {item!r}: expected 'block.signal -> block.signal'")
+    return Connection(sb, ss, db, ds)
+
+
+class Simulation:
+    """A closed loop of FMUs and Python blocks on a fixed master step.
+
+    Parameters
+    ----------
+    blocks : sequence
+        :class:`~labsuite.cosim.block.Block` (discrete) and
+        :class:`~labsuite.cosim.block.ContinuousBlock` (e.g. :class:`~labsuite.cosim.FMUBlock`) objects.
+    connections : iterable of str or (str, str)
+        Wires ``"src.signal -> dst.signal"``.
+    dt_s : float
+        Master step in s.
+    t0_s : float
+        Start time in s.
+    divergence_bound : float
+        Default bound on ``|signal|`` for the instability verdict (signal units).
+    divergence_bounds : mapping of str to float, optional
+        Per-signal bounds by ``"block.signal"`` (e.g. ``{"plant.phi": 1.5}`` rad).
+
+    Raises
+    ------
+    InputError
+        Listing every wiring, unit, sample-time and algebraic-loop problem.
+    """
+
+    def __init__(self, blocks: Sequence[Block | ContinuousBlock], connections: Iterable, *, dt_s: float,
+                 t0_s: float = 0.0, divergence_bound: float = DEFAULT_DIVERGENCE_BOUND,
+                 divergence_bounds: Mapping[str, float] | None = None):
+        problems: list[str] = []
+        try:
+            self.dt_s = float(dt_s)
+            self.t0_s = float(t0_s)
+        except (TypeError, ValueError):
+            raise InputError(f"dt_s = {dt_s!r}, t0_s = {t0_s!r}: expected numbers in s") from None
+        if not (math.isfinite(self.dt_s) and self.dt_s > 0):
+            problems.append(f"dt_s = {dt_s!r}: expected a finite master step > 0 s")
+        if not math.isfinite(self.t0_s):
+            problems.append(f"t0_s = {t0_s!r}: expected a finite start time in s")
+        if not divergence_bound > 0:
+            problems.append(f"divergence_bound = {divergence_bound!r}: expected > 0")
+        self.divergence_bound = float(divergence_bound)
+        self.blocks: dict[str, Any] = {}
+        for blk in blocks:
+            name = getattr(blk, "name", None)
+            if not isinstance(name, str) or not name or "." in name or "->" in name:
+                problems.append(f"block {blk!r}: name {name!r} must be a non-empty string without '.'")
+                continue
+            if name in self.blocks:
+                problems.append(f"block name '{name}' is used twice")
+                continue
+            self.blocks[name] = blk
+            for group in ("inputs", "outputs"):
+                names = [s.name for s in getattr(blk, group)]
+                dup = sorted({n for n in names if names.count(n) > 1})
+                if dup:
+                    problems.append(f"block '{name}': duplicate {group[:-1]} names {dup}")
+        self.continuous = [b for b in self.blocks.values() if isinstance(b, ContinuousBlock)]
+        self.discrete = [b for b in self.blocks.values() if not isinstance(b, ContinuousBlock)]
+        self._ratio: dict[str, int] = {}
+        for b in self.discrete:
+            ts = getattr(b, "sample_time_s", None)
+            if ts is None:
+                self._ratio[b.name] = 1
+                continue
+            r = float(ts) / self.dt_s if self.dt_s > 0 else float("nan")
+            if not (math.isfinite(r) and r >= 1 - 1e-9 and abs(r - round(r)) <= 1e-9 * max(1.0, r)):
+                problems.append(f"block '{b.name}': sample_time_s = {ts!r} is not an integer multiple of the "
+                                f"master step dt_s = {self.dt_s!r} (ratio {r:.6g})")
+            else:
+                self._ratio[b.name] = int(round(r))
+        self.connections: list[Connection] = []
+        for item in connections:
+            try:
+                self.connections.append(parse_connection(item))
+            except InputError as exc:
+                problems += exc.problems
+        self._src: dict[tuple[str, str], tuple[str, str]] = {}
+        for c in self.connections:
+            problems += self._check_connection(c)
+        for b in self.discrete:
+            for s in b.inputs:
+                if (b.name, s.name) not in self._src:
+                    problems.append(f"input '{b.name}.{s.name}' [{s.unit}] is not connected")
+        self.divergence_bounds: dict[str, float] = {}
+        all_outputs = [f"{b.name}.{s.name}" for b in self.blocks.values() for s in b.outputs]
+        for key, val in (divergence_bounds or {}).items():
+            if key not in all_outputs:
+                problems.append(f"divergence_bounds: signal '{key}' is unknown{suggest(key, all_outputs)}")
+            elif not val > 0:
+                problems.append(f"divergence_bounds['{key}'] = {val!r}: expected > 0")
+            else:
+                self.divergence_bounds[key] = float(val)
+        if not problems:
+            problems += self._order()
+        if problems:
+            raise InputError(problems)
+
+    # -- checks --------------------------------------------------------------------------
+    def _check_connection(self, c: Connection) -> list[str]:
+        out = []
+        src, dst = self.blocks.get(c.src_block), self.blocks.get(c.dst_block)
+        if src is None:
+            out.append(f"connection '{c}': unknown block '{c.src_block}'{suggest(c.src_block, self.blocks)}")
+        if dst is None:
+            out.append(f"connection '{c}': unknown block '{c.dst_block}'{suggest(c.dst_block, self.blocks)}")
+        if out:
+            return out
+        so = {s.name: s for s in src.outputs}
+        di = {s.name: s for s in dst.inputs}
+        if c.src_signal not in so:
+            out.append(f"connection '{c}': block '{c.src_block}' has no output '{c.src_signal}'"
+                       f"{suggest(c.src_signal, so)}; outputs: {', '.join(so) or '(none)'}")
+        if c.dst_signal not in di:
+            out.append(f"connection '{c}': block '{c.dst_block}' has no input '{c.dst_signal}'"
+                       f"{suggest(c.dst_signal, di)}; inputs: {', '.join(di) or '(none)'}")
+        if out:
+            return out
+        key = (c.dst_block, c.dst_signal)
+        if key in self._src:
+            prev = self._src[key]
+            out.append(f"connection '{c}': input '{c.dst_block}.{c.dst_signal}' is already driven by "
+                       f"'{prev[0]}.{prev[1]}'")
+            return out
+        su, du = so[c.src_signal].unit, di[c.dst_signal].unit
+        if not units_compatible(su, du):
+            out.append(f"connection '{c}': unit mismatch, output '{c.src_block}.{c.src_signal}' is in [{su}] "
+                       f"but input '{c.dst_block}.{c.dst_signal}' expects [{du}]")
+            return out
+        self._src[key] = (c.src_block, c.src_signal)
+        return out
+
+    def _order(self) -> list[str]:
+        """Topological order of the discrete blocks along direct-feedthrough edges (Kahn)."""
+        names = [b.name for b in self.discrete]
+        deps: dict[str, dict[str, str]] = {n: {} for n in names}
+        for (db, ds), (sb, ss) in self._src.items():
+            if db not in deps or sb not in deps:
+                continue
+            ft = getattr(self.blocks[db], "feedthrough", None)
+            if ft is None or ds in ft:
+                deps[db].setdefault(sb, f"{sb}.{ss} -> {db}.{ds}")
+        order: list[str] = []
+        remaining = list(names)
+        while remaining:
+            ready = [n for n in remaining if all(d in order for d in deps[n])]
+            if not ready:
+                cyc = self._find_cycle(remaining, deps)
+                return ["algebraic loop through direct-feedthrough inputs: " + "; ".join(cyc)
+                        + " (break it with a block whose input has no direct feedthrough, e.g. a delay)"]
+            order.append(ready[0])
+            remaining.remove(ready[0])
+        self.order = order
+        return []
+
+    @staticmethod
+    def _find_cycle(remaining: list[str], deps: dict[str, dict[str, str]]) -> list[str]:
+        start = remaining[0]
+        path, seen = [start], {start: 0}
+        node = start
+        while True:
+            nxt = next(d for d in deps[node] if d in remaining)
+            if nxt in seen:
+                cyc = path[seen[nxt]:] + [nxt]
+                return [deps[cyc[i + 1]][cyc[i]] if cyc[i] in deps[cyc[i + 1]] else "?" for i in range(len(cyc) - 1)]
+            seen[nxt] = len(path)
+            path.append(nxt)
+            node = nxt
+
+    # -- run -----------------------------------------------------------------------------
+    def run(self, *, t_final_s: float, seed: int | None = None) -> SimResult:
+        """Run from ``t0_s`` to ``t_final_s``.
+
+        Parameters
+        ----------
+        t_final_s : float
+            Final time in s; ``(t_final_s - t0_s) / dt_s`` must be an integer (within 1e-9).
+        seed : int, optional
+            Seed of the run; each discrete block gets its own generator spawned from it (in the
+            order the blocks were given), so adding a block does not change the others' noise.
+            ``None`` draws fresh entropy (recorded in the metadata).
+
+        Returns
+        -------
+        SimResult
+            ``status`` is ``"ok"`` or ``"unstable"``.
+
+        Raises
+        ------
+        InputError
+            Bad ``t_final_s`` or seed.
+        SimulationError
+            FMU error, exception in a block or non-finite value; ``.partial`` holds the result up to
+            the failing time, ``.time_s``, ``.block`` and ``.signal`` locate it.
+        """
+        span = (float(t_final_s) - self.t0_s) / self.dt_s
+        n = int(round(span))
+        if not (math.isfinite(span) and n >= 1 and abs(span - n) <= 1e-9 * max(1.0, span)):
+            raise InputError(f"t_final_s = {t_final_s!r}: (t_final_s - t0_s) / dt_s = {span:.9g} must be a "
+                             f"positive integer (t0_s = {self.t0_s}, dt_s = {self.dt_s})")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0):
+            raise InputError(f"seed = {seed!r}: expected a non-negative integer")
+        ss = np.random.SeedSequence(None if seed is None else int(seed))
+        children = ss.spawn(len(self.discrete))
+        rngs = {b.name: np.random.default_rng(c) for b, c in zip(self.discrete, children, strict=True)}
+
+        layout: list[tuple[str, str, str, str]] = []  # (block, signal, unit, description)
+        slices: dict[str, tuple[int, int]] = {}
+        bus_order = [b.name for b in self.continuous] + self.order
+        for name in bus_order:
+            blk = self.blocks[name]
+            a = len(layout)
+            layout += [(name, s.name, s.unit, s.description) for s in blk.outputs]
+            slices[name] = (a, len(layout))
+        index = {(b, s): i for i, (b, s, _, _) in enumerate(layout)}
+        nbus = len(layout)
+        bus = np.zeros(nbus)
+        rec = np.empty((n + 1, nbus))
+        bounds = np.full(nbus, self.divergence_bound)
+        for key, val in self.divergence_bounds.items():
+            b, _, s = key.partition(".")
+            bounds[index[(b, s)]] = val
+
+        def src_index(blk) -> np.ndarray:
+            return np.array([index[self._src[(blk.name, s.name)]] for s in blk.inputs
+                             if (blk.name, s.name) in self._src], dtype=np.intp)
+
+        plan_all, plan_multi = [], []
+        for name in self.order:
+            blk = self.blocks[name]
+            a, b = slices[name]
+            entry = (blk.step, src_index(blk), a, b, self._ratio[name], name)
+            (plan_all if self._ratio[name] == 1 else plan_multi).append(entry)
+        # Keep the topological order across both kinds: one list, with a flag.
+        plan = [(step, idx, a, b, r, name) for (step, idx, a, b, r, name) in
+                sorted(plan_all + plan_multi, key=lambda e: self.order.index(e[5]))]
+        cplan = []
+        meta_blocks: dict[str, Any] = {}
+        state = {"k": 0, "phase": "initialization"}
+        t_final = self.t0_s + n * self.dt_s
+        opened: list[ContinuousBlock] = []
+        wall0 = _time.perf_counter()
+        try:
+            try:
+                for blk in self.continuous:
+                    wired = [s.name for s in blk.inputs if (blk.name, s.name) in self._src]
+                    blk.open(t0_s=self.t0_s, t_final_s=t_final, wired_inputs=wired)
+                    opened.append(blk)
+                    a, b = slices[blk.name]
+                    ubuf = np.zeros(len(wired))
+                    blk.bind(ubuf, bus[a:b])
+                    blk.read_outputs(self.t0_s)
+                    cplan.append((blk.advance, src_index(blk), ubuf, blk.name))
+                for blk in self.discrete:
+                    init = blk.reset(rng=rngs[blk.name], t0_s=self.t0_s)
+                    if init is not None:
+                        a, b = slices[blk.name]
+                        bus[a:b] = init
+                k = self._loop(n, bus, rec, bounds, plan, cplan, state)
+            except SimulationError as exc:
+                k = state["k"]
+                partial = self._result(rec[:k + 1] if state["phase"] != "initialization" else rec[:0], layout,
+                                       k, n, seed, ss, meta_blocks, "failed", str(exc), wall0)
+                exc.partial = partial
+                raise
+            except Exception as exc:
+                k = state["k"]
+                where = state.get("block", "?")
+                t = self.t0_s + k * self.dt_s
+                partial = self._result(rec[:k], layout, k, n, seed, ss, meta_blocks, "failed", str(exc), wall0)
+                raise SimulationError(f"block '{where}' raised {type(exc).__name__} at t = {t:.6g} s "
+                                      f"({state['phase']}): {exc}", time_s=t, block=where,
+                                      partial=partial) from exc
+        finally:
+            for blk in opened:
+                blk.close()
+        if k < 0:  # unstable
+            krow, col = state["unstable"]
+            t = self.t0_s + krow * self.dt_s
+            b, s, unit, _ = layout[col]
+            msg = (f"unstable at t = {t:.6g} s: {b}.{s} = {rec[krow, col]:.6g} {unit} exceeds the divergence "
+                   f"bound {bounds[col]:.6g} {unit}")
+            return self._result(rec[:krow + 1], layout, krow, n, seed, ss, meta_blocks, "unstable", msg, wall0)
+        return self._result(rec, layout, n, n, seed, ss, meta_blocks, "ok", "", wall0)
+
+    def _loop(self, n, bus, rec, bounds, plan, cplan, state) -> int:
+        """The hot loop; returns ``n`` when complete, ``-1`` when a divergence bound was exceeded."""
+        t0, dt = self.t0_s, self.dt_s
+        isfinite = math.isfinite
+        ones = np.ones(bus.shape[0])
+        dot = bus.dot
+        take = bus.take
+        check = DIVERGENCE_CHECK_STEPS
+        last_checked = 0
+        state["phase"] = "step"
+        k = 0
+        for k in range(n + 1):
+            t = t0 + k * dt
+            for step, idx, a, b, r, name in plan:
+                if r == 1 or k % r == 0:
+                    state["block"] = name
+                    bus[a:b] = step(t, take(idx))
+            rec[k] = bus
+            if not isfinite(dot(ones)):
+                state["k"] = k
+                self._raise_nonfinite(bus, t, state)
+            if k - last_checked >= check or k == n:
+                seg = rec[last_checked:k + 1]
+                bad = np.abs(seg) > bounds
+                if bad.any():
+                    rows, cols = np.nonzero(bad)
+                    state["unstable"] = (last_checked + int(rows[0]), int(cols[0]))
+                    state["k"] = k
+                    return -1
+                last_checked = k + 1
+            if k == n:
+                break
+            state["k"] = k
+            for adv, idx, ubuf, name in cplan:
+                state["block"] = name
+                take(idx, out=ubuf)
+                adv(t, dt)
+        state["k"] = n
+        return n
+
+    def _raise_nonfinite(self, bus, t, state):
+        col = int(np.nonzero(~np.isfinite(bus))[0][0]) if not np.all(np.isfinite(bus)) else -1
+        if col < 0:  # finite but the sum overflowed: leave it to the divergence check
+            return
+        names = [(b.name, s.name) for b in [*self.continuous, *(self.blocks[n] for n in self.order)]
+                 for s in b.outputs]
+        b, s = names[col]
+        raise SimulationError(f"non-finite value at t = {t:.6g} s: block '{b}' output '{s}' = {bus[col]}",
+                              time_s=t, block=b, signal=s)
+
+    def _result(self, rows, layout, k, n, seed, ss, meta_blocks, status, message, wall0) -> SimResult:
+        import fmpy
+        import scipy
+
+        import labsuite
+
+        m = rows.shape[0]
+        time_s = self.t0_s + np.arange(m) * self.dt_s
+        signals: dict[str, np.ndarray] = {}
+        units: dict[str, str] = {}
+        descr: dict[str, str] = {}
+        for i, (b, s, unit, d) in enumerate(layout):
+            key = f"{b}.{s}"
+            signals[key] = rows[:, i].copy()
+            units[key] = unit
+            descr[key] = d
+        index = {(b, s): i for i, (b, s, _, _) in enumerate(layout)}
+        for blk in self.continuous:  # inputs applied to the FMUs (held over [t_k, t_k+1))
+            for s in blk.inputs:
+                src = self._src.get((blk.name, s.name))
+                if src is not None:
+                    key = f"{blk.name}.{s.name}"
+                    signals[key] = rows[:, index[src]].copy()
+                    units[key] = s.unit
+                    descr[key] = f"input applied to {blk.name} (from {src[0]}.{src[1]})"
+        wall = _time.perf_counter() - wall0
+        blocks_meta = {}
+        for name, blk in self.blocks.items():
+            try:
+                params = blk.parameters()
+            except Exception as exc:  # noqa: BLE001 - metadata must not hide the run's outcome
+                params = {"error": str(exc)}
+            blocks_meta[name] = {"type": type(blk).__name__, "sample_time_s": getattr(blk, "sample_time_s", None),
+                                 "parameters": params}
+        meta = {
+            "seed": seed, "entropy": int(ss.entropy) if seed is None else None,
+            "t0_s": self.t0_s, "dt_s": self.dt_s, "steps_planned": n, "steps_done": max(0, m - 1),
+            "t_final_s": self.t0_s + n * self.dt_s, "order": list(self.order),
+            "connections": [str(c) for c in self.connections],
+            "divergence_bound": self.divergence_bound, "divergence_bounds": dict(self.divergence_bounds),
+            "blocks": blocks_meta,
+            "fmu_sha256": {b.name: getattr(b, "sha256", None) for b in self.continuous},
+            "descriptions": descr,
+            "wall_time_s": wall, "us_per_step": 1e6 * wall / max(1, m - 1),
+            "versions": {"labsuite": labsuite.__version__, "fmpy": fmpy.__version__, "numpy": np.__version__,
+                         "scipy": scipy.__version__},
+        }
+        return SimResult(time_s, signals, units, meta, status, message)
