@@ -15,6 +15,17 @@ from labsuite.control.design.linear import (
     symbolic_linearization,
 )
 from labsuite.control.design.lqr import LQRDesign, lqr
+from labsuite.control.design.structure import (
+    ModeInfo,
+    Note,
+    RankTest,
+    StructureReport,
+    SweepResult,
+    analyze_structure,
+    state_scaling,
+    sweep_structure,
+)
+from labsuite.control.design.trim import TrimResult, trim, trim_point
 
 __all__ = [
     "LQRDesign",
@@ -27,4 +38,15 @@ __all__ = [
     "linearize",
     "SymbolicLinearization",
     "symbolic_linearization",
+    "TrimResult",
+    "trim",
+    "trim_point",
+    "ModeInfo",
+    "Note",
+    "RankTest",
+    "StructureReport",
+    "SweepResult",
+    "analyze_structure",
+    "state_scaling",
+    "sweep_structure",
 ]
