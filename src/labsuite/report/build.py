@@ -1,0 +1,200 @@
+"""Write a complete report directory atomically.
+
+Layout of ``reports/<name>/``::
+
+    report.html      self-contained (CSS inline, figures as data: URIs)
+    report.pdf       WeasyPrint rendering of the same HTML (print CSS)
+    results.json     every number of the report under stable keys (see docs/report.md)
+    figures/<experiment>/<figure>.svg   (and .png with ``png=True``)
+
+Everything is rendered into a temporary directory next to the target and renamed into place at the
+end, so an interrupted or failing run never leaves a half-written report (the previous report, if
+any, stays until the new one is complete).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from labsuite.experiments.results import ExperimentResult, to_jsonable
+from labsuite.report.catalog import load_catalog
+from labsuite.report.render import Document, build_document, render_html
+
+__all__ = ["ReportFiles", "write_report", "results_json", "RESULTS_SCHEMA"]
+
+log = logging.getLogger(__name__)
+
+#: Version tag of the results.json layout (documented in docs/report.md).
+RESULTS_SCHEMA = "labsuite-report/1"
+
+
+@dataclass(frozen=True)
+class ReportFiles:
+    """What :func:`write_report` produced.
+
+    Parameters
+    ----------
+    directory : pathlib.Path
+        The report directory.
+    html, pdf, results : pathlib.Path or None
+        The files (``pdf`` None when disabled).
+    figures : tuple of pathlib.Path
+        Figure files.
+    missing_keys : tuple of str
+        Message keys absent from the catalog (rendered as the key itself).
+    failed : tuple of str
+        Names of the failed experiments.
+    timings_s : mapping
+        Wall time of each stage in s (``document``, ``html``, ``pdf``, ``files``).
+    """
+
+    directory: Path
+    html: Path
+    pdf: Path | None
+    results: Path
+    figures: tuple[Path, ...]
+    missing_keys: tuple[str, ...]
+    failed: tuple[str, ...]
+    timings_s: Mapping[str, float]
+
+
+def results_json(doc: Document) -> dict[str, Any]:
+    """The machine-readable twin of the report (JSON-safe; NaN/inf -> null).
+
+    Keys: ``schema``, ``lang``, ``command``, ``generated_utc``, ``versions``, ``missing_message_keys``,
+    ``experiments`` (name -> ``ExperimentResult.to_json_dict()`` plus ``report`` with the figure and table
+    numbers), ``models`` (name -> variant and parameters), ``paper_reference``, ``figures`` and ``tables``
+    (number -> experiment, key, file).
+    """
+    exps = {}
+    for name, r in doc.results.items():
+        d = r.to_json_dict()
+        ev = doc.experiments.get(name)
+        if ev is not None:
+            d["report"] = {"section_number": ev.number, "anchor": ev.id,
+                           "figures": {f.key: f.number for f in ev.figures},
+                           "tables": {t.key: t.number for t in ev.tables}}
+        exps[name] = d
+    return to_jsonable({
+        "schema": RESULTS_SCHEMA, "lang": doc.lang, "command": doc.command, "generated_utc": doc.generated_utc,
+        "versions": doc.versions, "missing_message_keys": sorted(doc.catalog.missing),
+        "experiments": exps,
+        "models": {m["name"]: {"variant": m["variant"],
+                               "parameters": {q["name"]: {"value": float(str(q["value"]).replace("−", "-"))
+                                                          if "×" not in str(q["value"]) else None,
+                                                          "unit": q["unit"]} for q in m["parameters"]}}
+                   for m in doc.models},
+        "paper_reference": doc.paper,
+        "figures": [{"number": f.number, "experiment": f.experiment, "key": f.key, "file": f.file}
+                    for f in doc.figures],
+        "tables": [{"number": t.number, "key": t.key, "anchor": t.id} for t in doc.tables],
+    })
+
+
+def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *, lang: str = "es",
+                 command: str = "labsuite report", pdf: bool = True, png: bool = False,
+                 models: Sequence[Any] | None = None, figure_cache: str | Path | None = None,
+                 generated_utc: str | None = None) -> ReportFiles:
+    """Render and write a report directory atomically.
+
+    Parameters
+    ----------
+    results : mapping of str to ExperimentResult
+        Experiment name -> result (failed ones render as marked failures).
+    out_dir : path
+        Target directory (replaced as a whole when complete).
+    lang : {"es", "en"}
+        Language.
+    command : str
+        The command that reproduces the report.
+    pdf : bool
+        Also write report.pdf (WeasyPrint).
+    png : bool
+        Also write every figure as PNG (150 dpi) next to its SVG.
+    models : sequence of PlantModel, optional
+        Plants of the model chapter (default: every registered plant).
+    figure_cache : path, optional
+        Rendered-figure cache directory (None: no cache).
+    generated_utc : str, optional
+        Timestamp for the title page.
+
+    Returns
+    -------
+    ReportFiles
+    """
+    from labsuite.report.figures import render_figure
+    from labsuite.report.pdf import html_to_pdf
+
+    target = Path(out_dir).resolve()
+    target.parent.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    catalog = load_catalog(lang)
+    doc = build_document(results, lang=lang, command=command, models=models, catalog=catalog,
+                         figure_cache=figure_cache, generated_utc=generated_utc)
+    timings["document"] = time.perf_counter() - t0
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    try:
+        t0 = time.perf_counter()
+        html_text = render_html(doc)
+        (tmp / "report.html").write_text(html_text, encoding="utf-8")
+        timings["html"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        fig_files = []
+        for f in doc.figures:
+            p = tmp / f.file
+            p.parent.mkdir(parents=True, exist_ok=True)
+            p.write_bytes(f.svg)
+            fig_files.append(target / f.file)
+        if png:
+            specs = {(r.name, s.key): s for r in results.values() for s in r.figures}
+            for f in doc.figures:
+                p = (tmp / f.file).with_suffix(".png")
+                p.write_bytes(render_figure(specs[(f.experiment, f.key)], fmt="png"))
+                fig_files.append(target / Path(f.file).with_suffix(".png"))
+        timings["files"] = time.perf_counter() - t0
+        pdf_path = None
+        if pdf:
+            t0 = time.perf_counter()
+            html_to_pdf(html_text, tmp / "report.pdf")
+            pdf_path = target / "report.pdf"
+            timings["pdf"] = time.perf_counter() - t0
+        # results.json last: it records the missing keys found while rendering everything else.
+        (tmp / "results.json").write_text(json.dumps(results_json(doc), indent=2, sort_keys=True,
+                                                     ensure_ascii=False), encoding="utf-8")
+        _swap_into_place(tmp, target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if catalog.missing:
+        log.warning("report %s: %d message keys missing from the %s catalog: %s", target.name,
+                    len(catalog.missing), lang, ", ".join(sorted(catalog.missing)))
+    return ReportFiles(directory=target, html=target / "report.html", pdf=pdf_path, results=target / "results.json",
+                       figures=tuple(fig_files), missing_keys=tuple(sorted(catalog.missing)),
+                       failed=tuple(e.name for e in doc.failed), timings_s=timings)
+
+
+def _swap_into_place(tmp: Path, target: Path) -> None:
+    """Rename ``tmp`` to ``target``; an existing ``target`` is moved aside first and removed afterwards."""
+    os.chmod(tmp, 0o755)
+    if target.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+        os.rmdir(old)
+        os.replace(target, old)
+        try:
+            os.replace(tmp, target)
+        except BaseException:
+            os.replace(old, target)
+            raise
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, target)

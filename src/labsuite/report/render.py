@@ -1,0 +1,669 @@
+"""Experiment results -> document model -> self-contained HTML (jinja2).
+
+:func:`build_document` turns the experiments' results (plus the plant models) into a
+:class:`Document`: numbered chapters, sections, figures (rendered to SVG, embedded as ``data:`` URIs so
+the HTML needs no other file and no network), tables and translated findings, all cross-referenced.
+:func:`render_html` fills the templates of ``templates/`` (one per section) with it. Language is only a
+catalog and template concern: the same document is built for ``es`` and ``en``.
+"""
+
+from __future__ import annotations
+
+import base64
+import datetime as _dt
+import hashlib
+import html
+import importlib.metadata
+import json
+import logging
+import math
+import platform
+import re
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import jinja2
+from markupsafe import Markup
+
+from labsuite.experiments.results import ExperimentResult, FigureSpec, Table, to_jsonable
+from labsuite.report.catalog import Catalog, load_catalog
+
+__all__ = [
+    "CONCEPTS", "CHAPTERS", "FigureView", "TableView", "ExperimentView", "Chapter", "Document",
+    "build_document", "render_html", "format_number", "chapter_of", "software_versions", "template_dir",
+]
+
+log = logging.getLogger(__name__)
+
+#: The six concepts of the guide's section 3.1, in the guide's order (catalog keys ``concept.<key>.*``).
+CONCEPTS = ("stabilizable", "detectable", "kalman_decomposition", "separation_principle", "lqr_margins", "ltr")
+
+#: Chapter keys in report order (catalog keys ``chapter.<key>``); experiments go to the chapter
+#: :func:`chapter_of` gives their ``section``.
+CHAPTERS = ("concepts", "model", "simulation", "rig", "paper", "other", "appendix")
+
+#: Packages whose versions the appendix lists.
+VERSIONED_PACKAGES = ("labsuite", "numpy", "scipy", "casadi", "fmpy", "control", "cvxpy", "clarabel", "scs",
+                      "matplotlib", "jinja2", "weasyprint")
+
+
+def template_dir() -> Path:
+    """Directory of the shipped jinja2 templates (package data)."""
+    return Path(__file__).resolve().parent / "templates"
+
+
+# -- formatting ---------------------------------------------------------------------------------
+def format_number(value: Any, *, digits: int = 4) -> Markup:
+    """Format one number for a table cell: ints as they are, floats with ``digits`` significant digits.
+
+    Very large or small magnitudes use ``a×10^b`` (HTML superscript); ``None``/NaN -> an em dash;
+    booleans -> ✓ / ✗; strings are escaped unchanged.
+    """
+    if value is None:
+        return Markup("—")
+    if isinstance(value, bool):
+        return Markup("✓") if value else Markup("✗")
+    if isinstance(value, int):
+        return Markup(html.escape(f"{value:d}"))
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return Markup("—") if math.isnan(value) else Markup("∞" if value > 0 else "−∞")
+        if value == 0.0:
+            return Markup("0")
+        mag = abs(value)
+        if 1e-3 <= mag < 1e5:
+            text = f"{value:.{digits}g}"
+            return Markup(text.replace("-", "−"))
+        mant, _, exp = f"{value:.{digits - 1}e}".partition("e")
+        mant = mant.rstrip("0").rstrip(".")
+        return Markup(f"{mant.replace('-', '−')}×10<sup>{int(exp)}</sup>")
+    if isinstance(value, Mapping) and set(value) == {"re", "im"}:
+        re_, im = value["re"], value["im"]
+        sign = "−" if (im or 0) < 0 else "+"
+        return Markup(f"{format_number(re_, digits=digits)} {sign} {format_number(abs(im or 0), digits=digits)}j")
+    if isinstance(value, Sequence) and not isinstance(value, str):
+        return Markup(", ").join(format_number(v, digits=digits) for v in value)
+    return Markup(html.escape(str(value)))
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^a-zA-Z0-9]+", "-", text).strip("-").lower()
+
+
+def _section_key(section: str) -> tuple:
+    """Natural sort key of a section string (``"guide-3.2.10"`` after ``"guide-3.2.9"``)."""
+    return tuple((0, int(p)) if p.isdigit() else (1, p) for p in re.split(r"[^a-zA-Z0-9]+|(?<=\D)(?=\d)", section)
+                 if p)
+
+
+def chapter_of(section: str) -> str:
+    """Chapter key of an experiment's ``section``.
+
+    ``guide-3.1[.k]`` -> concepts, ``guide-2*``/``model*`` -> model, ``guide-3.2*`` -> simulation,
+    ``guide-3.3*``/``rig*`` -> rig, ``paper*`` -> paper, anything else -> other.
+    """
+    s = section.strip().lower().replace(" ", "-")
+    if re.match(r"guide-?3[.-]1(\D|$)", s):
+        return "concepts"
+    if re.match(r"guide-?2(\D|$)", s) or s.startswith("model"):
+        return "model"
+    if re.match(r"guide-?3[.-]2(\D|$)", s):
+        return "simulation"
+    if re.match(r"guide-?3[.-]3(\D|$)", s) or s.startswith("rig"):
+        return "rig"
+    if s.startswith("paper"):
+        return "paper"
+    return "other"
+
+
+def concept_of(result: ExperimentResult) -> str | None:
+    """Concept key an experiment of the concepts chapter illustrates (``meta["concept"]`` or ``guide-3.1.k``)."""
+    c = result.meta.get("concept") if isinstance(result.meta, Mapping) else None
+    if isinstance(c, str) and c in CONCEPTS:
+        return c
+    m = re.match(r"guide-?3[.-]1[.-](\d+)", result.section.strip().lower().replace(" ", "-"))
+    if m and 1 <= int(m.group(1)) <= len(CONCEPTS):
+        return CONCEPTS[int(m.group(1)) - 1]
+    return None
+
+
+# -- views --------------------------------------------------------------------------------------
+@dataclass
+class FigureView:
+    """A numbered, rendered figure."""
+
+    id: str
+    number: int
+    key: str
+    experiment: str
+    caption: Markup
+    svg: bytes
+    file: str
+
+    @property
+    def data_uri(self) -> str:
+        """The SVG as a ``data:`` URI (self-contained HTML)."""
+        return "data:image/svg+xml;base64," + base64.b64encode(self.svg).decode("ascii")
+
+
+@dataclass
+class TableView:
+    """A numbered table with formatted cells."""
+
+    id: str
+    number: int
+    key: str
+    caption: Markup
+    header: list[Markup]
+    rows: list[list[Markup]]
+    numeric: list[bool]
+
+
+@dataclass
+class ExperimentView:
+    """One experiment as the templates see it."""
+
+    id: str
+    number: str
+    name: str
+    title: Markup
+    section: str
+    status: str
+    error: str | None
+    figures: list[FigureView]
+    tables: list[TableView]
+    findings: list[Markup]
+    numbers: Mapping[str, Any]
+    meta: Mapping[str, Any]
+    concept: str | None = None
+
+    @property
+    def failed(self) -> bool:
+        """Whether the experiment failed."""
+        return self.status != "ok"
+
+
+@dataclass
+class Chapter:
+    """A numbered chapter (one template each)."""
+
+    key: str
+    id: str
+    number: str
+    title: Markup
+    template: str
+    experiments: list[ExperimentView] = field(default_factory=list)
+    sections: list[tuple[str, str, Markup]] = field(default_factory=list)  # (id, number, title) for the TOC
+    extra_tables: dict[str, Any] = field(default_factory=dict)  # tables the chapter itself builds
+
+
+@dataclass
+class Document:
+    """Everything the templates need; also the source of ``results.json``."""
+
+    lang: str
+    catalog: Catalog
+    title: Markup
+    command: str
+    generated_utc: str
+    chapters: list[Chapter]
+    experiments: dict[str, ExperimentView]
+    figures: list[FigureView]
+    tables: list[TableView]
+    models: list[dict[str, Any]]
+    versions: dict[str, str]
+    results: dict[str, ExperimentResult]
+    paper: dict[str, Any]
+
+    @property
+    def failed(self) -> list[ExperimentView]:
+        """Experiments that failed."""
+        return [e for e in self.experiments.values() if e.failed]
+
+
+# -- helpers --------------------------------------------------------------------------------------
+def software_versions() -> dict[str, str]:
+    """Python, platform and the versions of :data:`VERSIONED_PACKAGES` (``"not installed"`` when absent)."""
+    out = {"python": platform.python_version(), "platform": platform.platform(terse=True)}
+    for pkg in VERSIONED_PACKAGES:
+        try:
+            out[pkg] = importlib.metadata.version(pkg)
+        except importlib.metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def figure_digest(spec: FigureSpec) -> str:
+    """SHA-256 of a figure's full content (data, labels, styles): the key of the rendered-figure cache."""
+    import numpy as np
+
+    from labsuite.report.figures import STYLE
+
+    h = hashlib.sha256()
+    h.update(repr(sorted((k, str(v)) for k, v in STYLE.items())).encode())
+    h.update(repr((spec.key, spec.ncols)).encode())
+    for p in spec.panels:
+        h.update(repr((p.xlabel, p.ylabel, p.title, p.kind, p.categories, p.hlines)).encode())
+        if p.z is not None:
+            h.update(np.ascontiguousarray(p.z, dtype=float).tobytes())
+        for ln in p.lines:
+            h.update(repr((ln.label, ln.style)).encode())
+            h.update(np.ascontiguousarray(ln.x, dtype=float).tobytes())
+            h.update(np.ascontiguousarray(ln.y, dtype=float).tobytes())
+    return h.hexdigest()
+
+
+def _render_svg(spec: FigureSpec, cache_dir: Path | None) -> bytes:
+    from labsuite.report.figures import render_figure
+
+    if cache_dir is None:
+        return render_figure(spec, fmt="svg")
+    path = cache_dir / f"{figure_digest(spec)}.svg"
+    if path.exists():
+        return path.read_bytes()
+    svg = render_figure(spec, fmt="svg")
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".tmp{id(svg)}")
+    tmp.write_bytes(svg)
+    tmp.replace(path)
+    return svg
+
+
+def _caption(cat: Catalog, key: str, params: Mapping[str, Any]) -> Markup:
+    return cat.html(key, params)
+
+
+def _table_view(cat: Catalog, t: Table, *, id_: str, number: int) -> TableView:
+    header = []
+    for i, col in enumerate(t.columns):
+        text = cat.html(col[1:]) if col.startswith("@") else Markup(html.escape(col))
+        unit = t.units[i] if i < len(t.units) else ""
+        if unit:
+            text = Markup("{} <span class=\"unit\">[{}]</span>").format(text, unit)
+        header.append(text)
+    rows, numeric = [], [True] * len(t.columns)
+    for r in t.rows:
+        cells = []
+        for i, v in enumerate(r):
+            if isinstance(v, str) and v.startswith("@"):
+                cells.append(cat.html(v[1:]))
+            else:
+                cells.append(format_number(v))
+            if i < len(numeric) and not (v is None or (isinstance(v, int | float) and not isinstance(v, bool))):
+                numeric[i] = False
+        rows.append(cells)
+    return TableView(id=id_, number=number, key=t.key, caption=_caption(cat, t.caption_key, t.caption_params),
+                     header=header, rows=rows, numeric=numeric)
+
+
+def _model_views(cat: Catalog, models: Sequence[Any]) -> list[dict[str, Any]]:
+    views = []
+    for m in models:
+        pkey = f"model.{m.name}"
+        params = [{"name": q.name, "symbol": q.symbol, "value": format_number(float(m.parameter_values[q.name]),
+                                                                                digits=5),
+                   "value_si": float(m.parameter_values[q.name]), "unit": q.unit,
+                   "description": cat.text(f"{pkey}.param.{q.name}", default=q.description),
+                   "source": q.source} for q in m.parameters]
+        decisions = []
+        for d in m.decisions:
+            dk = f"{pkey}.decision.{d.key}"
+            decisions.append({
+                "key": d.key, "equations": d.equations, "selected": m.variant.get(d.key, d.default),
+                "default": d.default, "choices": d.choices,
+                "title": cat.text(f"{dk}.title", default=d.title),
+                "document_says": cat.text(f"{dk}.document_says", default=d.document_says),
+                "physics_says": cat.text(f"{dk}.physics_says", default=d.physics_says),
+                "justification": cat.text(f"{dk}.justification", default=d.justification)})
+
+        def variables(vs, group, _pkey=pkey):
+            return [{"name": v.name, "symbol": v.symbol, "unit": v.unit, "kind": v.kind,
+                     "description": cat.text(f"{_pkey}.{group}.{v.name}", default=v.description)} for v in vs]
+
+        try:
+            op = m.default_operating_point()
+            op_view = {"label": op.label, "residual": format_number(float(op.residual)),
+                       "x0": [(n, format_number(float(v))) for n, v in zip(m.state_names, op.x0, strict=True)],
+                       "u0": [(n, format_number(float(v))) for n, v in zip(m.input_names, op.u0, strict=True)]}
+        except Exception as exc:  # noqa: BLE001 - a model problem must not break the report
+            log.warning("model %s: operating point failed: %s", m.name, exc)
+            op_view = None
+        views.append({"name": m.name, "id": f"model-{_slug(m.name)}",
+                      "title": cat.text(f"{pkey}.title", default=m.title),
+                      "summary": cat.text(f"{pkey}.summary", default=""),
+                      "states": variables(m.states, "state"), "inputs": variables(m.inputs, "input"),
+                      "outputs": variables(m.outputs, "output"), "parameters": params, "decisions": decisions,
+                      "variant": dict(m.variant), "operating_point": op_view})
+    return views
+
+
+def _default_models() -> list[Any]:
+    from labsuite.models.registry import get_plant, list_plants
+
+    return [get_plant(name) for name, _ in list_plants()]
+
+
+def _paper_reference() -> dict[str, Any]:
+    try:
+        from labsuite.models import helicopter
+    except ImportError:  # pragma: no cover - the models layer is always there
+        return {}
+    return {"results": dict(helicopter.PAPER_RESULTS), "K0": helicopter.PAPER_K0.tolist(),
+            "K1": helicopter.PAPER_K1.tolist()}
+
+
+def _new_table(cat: Catalog, tables: list[TableView], *, id_: str, caption_key: str, header: Sequence[Any],
+               rows: Sequence[Sequence[Any]], numeric: Sequence[bool] | None = None,
+               caption_params: Mapping[str, Any] | None = None) -> TableView:
+    """A numbered table built by the report itself (cells already Markup or plain values)."""
+
+    def cell(v):
+        return v if isinstance(v, Markup) else format_number(v)
+
+    tv = TableView(id=id_, number=len(tables) + 1, key=id_, caption=cat.html(caption_key, caption_params or {}),
+                   header=[h if isinstance(h, Markup) else Markup(html.escape(str(h))) for h in header],
+                   rows=[[cell(c) for c in r] for r in rows],
+                   numeric=list(numeric) if numeric is not None else [False] * len(header))
+    tables.append(tv)
+    return tv
+
+
+def _code(text: Any) -> Markup:
+    return Markup("<code>{}</code>").format(text)
+
+
+def _model_tables(cat: Catalog, mv: dict[str, Any], tables: list[TableView]) -> dict[str, TableView]:
+    rows = []
+    for group, vs in (("state", mv["states"]), ("input", mv["inputs"]), ("output", mv["outputs"])):
+        for v in vs:
+            g = cat.text(f"model.group.{group}") + (f" ({cat.text('model.kind.' + v['kind'])})" if v["kind"] else "")
+            rows.append([Markup(html.escape(g)), _code(v["name"]), Markup(html.escape(v["unit"] or "—")),
+                         Markup(html.escape(v["description"]))])
+    variables = _new_table(cat, tables, id_=f"tab-{mv['id']}-variables", caption_key="model.variables_caption",
+                           caption_params={"plant": mv["name"]},
+                           header=[cat.html("model.group"), cat.html("model.name"), cat.html("model.unit"),
+                                   cat.html("model.description")], rows=rows)
+    drows = []
+    for d in mv["decisions"]:
+        sel = _code(d["selected"])
+        if d["selected"] != d["default"]:
+            sel += Markup(' <span class="badge">{}</span>').format(cat.text("model.non_default"))
+        sel += Markup('<br><span class="choices">{}: {}</span>').format(cat.text("model.choices"),
+                                                                       ", ".join(d["choices"]))
+        drows.append([Markup("<strong>{}</strong><br>{}").format(d["title"], _code(d["key"])),
+                      Markup(html.escape(d["equations"])), Markup(html.escape(d["document_says"])),
+                      Markup(html.escape(d["physics_says"])), sel])
+    decisions = _new_table(cat, tables, id_=f"tab-{mv['id']}-decisions", caption_key="model.decisions_caption",
+                           caption_params={"plant": mv["name"]},
+                           header=[cat.html("model.decision"), cat.html("model.equations"),
+                                   cat.html("model.document_says"), cat.html("model.physics_says"),
+                                   cat.html("model.selected")], rows=drows)
+    return {"variables": variables, "decisions": decisions}
+
+
+def paper_rows(paper: Mapping[str, Any], experiments: Sequence[ExperimentView]) -> list[dict[str, Any]]:
+    """The paper's reported values next to the values the paper experiments computed.
+
+    A paper value ``k`` (e.g. ``"mu"``) is matched with the number ``k`` or ``<prefix>.k`` of a successful
+    experiment of the paper chapter (first match in report order); unmatched values show an em dash.
+    """
+    rows = []
+    for k, v in (paper.get("results", {}) if paper else {}).items():
+        ours, source = None, ""
+        for e in experiments:
+            if e.failed:
+                continue
+            for nk, nv in e.numbers.items():
+                if nk == k or nk.endswith("." + k):
+                    ours, source = nv, f"{e.name}: {nk}"
+                    break
+            if source:
+                break
+        rows.append({"key": k, "paper": v, "ours": ours, "source": source})
+    return rows
+
+
+def _paper_tables(cat: Catalog, paper: Mapping[str, Any], experiments: Sequence[ExperimentView],
+                  tables: list[TableView]) -> dict[str, TableView]:
+    if not paper:
+        return {}
+    rows = [[_code(r["key"]), r["paper"], r["ours"], _code(r["source"]) if r["source"] else Markup("—")]
+            for r in paper_rows(paper, experiments)]
+    ref = _new_table(cat, tables, id_="tab-paper-reference", caption_key="paper.reference.caption",
+                     header=[cat.html("paper.quantity"), cat.html("paper.paper_value"),
+                             cat.html("paper.labsuite_value"), cat.html("paper.source")],
+                     rows=rows, numeric=[False, True, True, False])
+    grows = []
+    for name in ("K0", "K1"):
+        for i, r in enumerate(paper.get(name, ()), start=1):
+            grows.append([Markup("<var>K</var><sub>{}</sub>, {} {}").format(name[1], cat.text("paper.row"), i),
+                          *[format_number(float(v), digits=3) for v in r]])
+    ncols = max((len(r) for r in paper.get("K0", ())), default=0)
+    gains = _new_table(cat, tables, id_="tab-paper-gains", caption_key="paper.gains_caption",
+                       header=[Markup(""), *[Markup(str(j)) for j in range(1, ncols + 1)]], rows=grows,
+                       numeric=[False] + [True] * ncols)
+    return {"reference": ref, "gains": gains}
+
+
+def _appendix_tables(cat: Catalog, model_views: Sequence[dict[str, Any]], experiments: Mapping[str, ExperimentView],
+                     versions: Mapping[str, str], tables: list[TableView]) -> dict[str, Any]:
+    out: dict[str, Any] = {"parameters": []}
+    for mv in model_views:
+        rows = [[_code(q["name"]), q["value"], Markup(html.escape(q["unit"] or "—")),
+                 Markup(html.escape(q["description"])), Markup('<span class="source">{}</span>').format(q["source"])]
+                for q in mv["parameters"]]
+        out["parameters"].append((mv, _new_table(
+            cat, tables, id_=f"tab-app-parameters-{mv['id']}", caption_key="appendix.parameters_caption",
+            caption_params={"plant": mv["name"], "title": mv["title"]},
+            header=[cat.html("model.name"), cat.html("appendix.value"), cat.html("model.unit"),
+                    cat.html("model.description"), cat.html("appendix.source")], rows=rows,
+            numeric=[False, True, False, False, False])))
+    rows = []
+    for e in experiments.values():
+        status = (Markup('<span class="badge badge-failed">{}</span>').format(cat.text("appendix.failed"))
+                  if e.failed else cat.html("appendix.ok"))
+        hashes = Markup("<br>").join(Markup("{}: {}").format(_code(k), _code(v)) for k, v in run_hashes(e))
+        rows.append([Markup('<a href="#{}">{}</a>').format(e.id, _code(e.name)), status, e.meta.get("seed"),
+                     hashes or Markup("—")])
+    out["runs"] = _new_table(cat, tables, id_="tab-app-runs", caption_key="appendix.runs_caption",
+                             header=[cat.html("appendix.experiment"), cat.html("appendix.status"),
+                                     cat.html("appendix.seed"), cat.html("appendix.hashes")], rows=rows,
+                             numeric=[False, False, True, False])
+    out["versions"] = _new_table(cat, tables, id_="tab-app-versions", caption_key="appendix.versions_caption",
+                                 header=[cat.html("appendix.package"), cat.html("appendix.version")],
+                                 rows=[[_code(k), _code(v)] for k, v in versions.items()])
+    return out
+
+
+# -- the document --------------------------------------------------------------------------------
+def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es", command: str = "labsuite report",
+                   models: Sequence[Any] | None = None, catalog: Catalog | None = None,
+                   figure_cache: str | Path | None = None,
+                   render_svg: Callable[[FigureSpec], bytes] | None = None,
+                   generated_utc: str | None = None) -> Document:
+    """Build the numbered, translated, cross-referenced document of a report.
+
+    Parameters
+    ----------
+    results : mapping of str to ExperimentResult
+        Experiment name -> result (failed ones included).
+    lang : {"es", "en"}
+        Report language.
+    command : str
+        The exact command that reproduces the report (printed in the appendix).
+    models : sequence of PlantModel, optional
+        Plants described in the model chapter (default: every registered plant, default variant).
+    catalog : Catalog, optional
+        Message catalog (default: the shipped one of ``lang``).
+    figure_cache : path, optional
+        Directory of rendered SVGs keyed by figure content (None: render every figure).
+    render_svg : callable, optional
+        ``FigureSpec -> SVG bytes`` (default: :func:`labsuite.report.figures.render_figure`).
+    generated_utc : str, optional
+        Timestamp printed on the title page (default: now, ISO 8601, UTC).
+
+    Returns
+    -------
+    Document
+    """
+    cat = catalog if catalog is not None else load_catalog(lang)
+    cache_dir = Path(figure_cache) if figure_cache is not None else None
+    draw = render_svg or (lambda spec: _render_svg(spec, cache_dir))
+    models = list(models) if models is not None else _default_models()
+    stamp = generated_utc or _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat().replace("+00:00", "Z")
+
+    by_chapter: dict[str, list[ExperimentResult]] = {k: [] for k in CHAPTERS}
+    for r in results.values():
+        by_chapter[chapter_of(r.section)].append(r)
+    for k in by_chapter:
+        by_chapter[k].sort(key=lambda r: (_section_key(r.section), r.name))
+    if by_chapter["concepts"]:
+        order = {c: i for i, c in enumerate(CONCEPTS)}
+        by_chapter["concepts"].sort(key=lambda r: (order.get(concept_of(r) or "", 99), _section_key(r.section),
+                                                   r.name))
+
+    model_views = _model_views(cat, models)
+    versions = software_versions()
+    chapters: list[Chapter] = []
+    figures: list[FigureView] = []
+    tables: list[TableView] = []
+    experiments: dict[str, ExperimentView] = {}
+    templates = {"concepts": "concepts.html.j2", "model": "model.html.j2", "simulation": "experiments.html.j2",
+                 "rig": "experiments.html.j2", "paper": "paper.html.j2", "other": "experiments.html.j2",
+                 "appendix": "appendix.html.j2"}
+    for ckey in CHAPTERS:
+        if ckey in ("other", "rig") and not by_chapter[ckey]:
+            continue
+        number = str(len(chapters) + 1) if ckey != "appendix" else "A"
+        ch = Chapter(key=ckey, id=f"ch-{ckey}", number=number, title=cat.html(f"chapter.{ckey}"),
+                     template=templates[ckey])
+        if ckey == "concepts":
+            for i, c in enumerate(CONCEPTS, start=1):
+                ch.sections.append((f"concept-{c}", f"{number}.{i}", cat.html(f"concept.{c}.title")))
+        if ckey == "model":
+            for i, m in enumerate(models, start=1):
+                ch.sections.append((f"model-{_slug(m.name)}", f"{number}.{i}",
+                                    Markup(html.escape(cat.text(f"model.{m.name}.title", default=m.title)))))
+        for i, r in enumerate(by_chapter[ckey], start=1):
+            eid = f"exp-{_slug(r.name)}"
+            offset = len(models) if ckey == "model" else 0
+            enumber = f"{number}.{i + offset}" if ckey != "concepts" else ""
+            ev = ExperimentView(id=eid, number=enumber, name=r.name, title=cat.html(r.title_key),
+                                section=r.section, status=r.status, error=r.error, figures=[], tables=[],
+                                findings=[cat.html(f.key, f.params) for f in r.findings],
+                                numbers=dict(r.numbers), meta=dict(r.meta), concept=concept_of(r))
+            if r.status != "ok" and not r.error:
+                ev.error = "(no error message)"
+            for spec in r.figures:
+                fid = f"fig-{_slug(r.name)}-{_slug(spec.key)}"
+                try:
+                    svg = draw(spec)
+                except Exception as exc:  # noqa: BLE001 - one bad figure must not lose the report
+                    log.warning("experiment %s: figure %s could not be drawn: %s", r.name, spec.key, exc)
+                    ev.findings.append(Markup('<span class="figure-error">{}: {}</span>').format(spec.key, exc))
+                    continue
+                fv = FigureView(id=fid, number=len(figures) + 1, key=spec.key, experiment=r.name,
+                                caption=_caption(cat, spec.caption_key, spec.caption_params), svg=svg,
+                                file=f"figures/{_slug(r.name)}/{_slug(spec.key)}.svg")
+                figures.append(fv)
+                ev.figures.append(fv)
+            for t in r.tables:
+                tv = _table_view(cat, t, id_=f"tab-{_slug(r.name)}-{_slug(t.key)}", number=len(tables) + 1)
+                tables.append(tv)
+                ev.tables.append(tv)
+            ch.experiments.append(ev)
+            experiments[r.name] = ev
+            if ckey != "concepts":
+                ch.sections.append((eid, enumber, ev.title))
+        if ckey == "paper":
+            ch.sections.insert(0, ("paper-reference", f"{number}.0", cat.html("paper.reference.title")))
+        if ckey == "appendix":
+            parts = [("app-reproduce", cat.html("appendix.reproduce"))]
+            parts += [(f"app-parameters-{mv['id']}", cat.html("appendix.parameters", {"title": mv["title"]}))
+                      for mv in model_views]
+            parts += [("app-runs", cat.html("appendix.runs")), ("app-versions", cat.html("appendix.versions"))]
+            ch.sections = [(sid, f"A.{i}", title) for i, (sid, title) in enumerate(parts, start=1)]
+        chapters.append(ch)
+        if ckey == "model":
+            for mv in model_views:
+                mv["tables"] = _model_tables(cat, mv, tables)
+        elif ckey == "paper":
+            ch.extra_tables = _paper_tables(cat, _paper_reference(), ch.experiments, tables)
+        elif ckey == "appendix":
+            ch.extra_tables = _appendix_tables(cat, model_views, experiments, versions, tables)
+
+    return Document(lang=lang, catalog=cat, title=cat.html("report.title"), command=command,
+                    generated_utc=stamp, chapters=chapters, experiments=experiments, figures=figures, tables=tables,
+                    models=model_views, versions=versions, results=dict(results), paper=_paper_reference())
+
+
+# -- HTML -----------------------------------------------------------------------------------------
+def _environment() -> jinja2.Environment:
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(template_dir())), autoescape=True,
+                             undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True)
+    env.filters["num"] = format_number
+    env.filters["tojson_pretty"] = lambda v: json.dumps(to_jsonable(v), indent=1, sort_keys=True,
+                                                        ensure_ascii=False)
+    return env
+
+
+_ENV: jinja2.Environment | None = None
+
+
+def render_html(doc: Document) -> str:
+    """Render the document to one self-contained HTML page (CSS inline, figures as ``data:`` URIs).
+
+    Parameters
+    ----------
+    doc : Document
+        From :func:`build_document`.
+
+    Returns
+    -------
+    str
+        The HTML text.
+    """
+    global _ENV
+    if _ENV is None:
+        _ENV = _environment()
+    cat = doc.catalog
+
+    def t(key: str, **params: Any) -> Markup:
+        return cat.html(key, params)
+
+    def tt(key: str, **params: Any) -> str:
+        return cat.text(key, params)
+
+    css = (template_dir() / "report.css").read_text(encoding="utf-8")
+    return _ENV.get_template("report.html.j2").render(
+        doc=doc, t=t, tt=tt, css=Markup(css), concepts=CONCEPTS, fig_ref=_ref(doc, "figure"),
+        tab_ref=_ref(doc, "table"))
+
+
+def _flatten(obj: Any, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    if isinstance(obj, Mapping):
+        for k, v in obj.items():
+            out.update(_flatten(v, f"{prefix}{k}."))
+    else:
+        out[prefix[:-1]] = obj
+    return out
+
+
+def run_hashes(e: ExperimentView) -> list[tuple[str, str]]:
+    """The content hashes recorded in an experiment's ``meta`` (FMU, spec, cache key), flattened and sorted."""
+    flat = _flatten(e.meta)
+    return sorted((k, str(v)) for k, v in flat.items()
+                  if re.search(r"hash|sha|digest|cache_key", k, re.IGNORECASE) and v not in (None, ""))
+
+
+def _ref(doc: Document, what: str) -> Callable[[Any], Markup]:
+    """A cross-reference maker: view -> ``<a class="xref" href="#id">Figure 3</a>``."""
+    word = doc.catalog.text(f"ref.{what}")
+
+    def ref(view) -> Markup:
+        return Markup('<a class="xref" href="#{}">{}&nbsp;{}</a>').format(view.id, word, view.number)
+
+    return ref
