@@ -7,6 +7,14 @@ the helicopter paper. Every result is a frozen dataclass.
 
 from __future__ import annotations
 
+from labsuite.control.design.cost import (
+    ChannelMargins,
+    CostIndex,
+    LoopMargins,
+    cost_J,
+    lqr_margins,
+    theoretical_cost,
+)
 from labsuite.control.design.kalman import DiscreteObserver, KalmanDesign, discretize_observer, kalman
 from labsuite.control.design.linear import (
     LinearModel,
@@ -49,4 +57,10 @@ __all__ = [
     "analyze_structure",
     "state_scaling",
     "sweep_structure",
+    "CostIndex",
+    "cost_J",
+    "theoretical_cost",
+    "ChannelMargins",
+    "LoopMargins",
+    "lqr_margins",
 ]
