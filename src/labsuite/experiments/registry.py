@@ -21,6 +21,8 @@ __all__ = ["Kind", "KINDS", "kind", "load_kinds", "SPEC_DIR", "shipped_specs", "
 #: Modules that register kinds (imported lazily by :func:`load_kinds`).
 LIBRARY_MODULES = (
     "labsuite.experiments.library.twin_model",
+    "labsuite.experiments.library.twin_sim",
+    "labsuite.experiments.library.twin_control",
     "labsuite.experiments.library.heli",
 )
 

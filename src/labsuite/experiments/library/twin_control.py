@@ -1,0 +1,317 @@
+"""LQR, Kalman filter and LQG on the Twin Rotor FMU (guide §3.2 items 7, 8, 9)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from labsuite.experiments.context import Context, line, panel
+from labsuite.experiments.library._common import diag_matrix, pct_change, twin_op_kwargs
+from labsuite.experiments.library._metrics import cost_J, rms, settling_time_s
+from labsuite.experiments.library._sim import Traj, TwinRun
+from labsuite.experiments.library.twin_sim import run_point
+from labsuite.experiments.registry import kind
+
+#: Defaults shared by the closed-loop kinds (design point, weights, initial condition, timing).
+CL_DEFAULTS: dict[str, Any] = {
+    "phi0_rad": 0.2, "theta0_rad": 0.0, "dtheta0_rad_s": 0.0,
+    "Q_diag": [200.0, 1.0, 100.0, 1.0, 0.0, 0.0, 0.0, 0.0], "R_diag": [1.0, 1.0],
+    "phi_init_offset_rad": 0.2, "theta_init_offset_rad": 0.0,
+    "t_final_s": 10.0, "dt_s": 0.002, "ctrl_dt_s": 0.002, "settle_band_rad": 0.01,
+}
+KF_DEFAULTS: dict[str, Any] = {"V_diag": [8.6e-4, 3.0e-4], "W_diag": [1.3e-6, 1.7e-6]}
+
+
+def design_point(ctx_or_params: Mapping[str, Any], model):
+    """Linearization at the spec's operating point and the LQR weights."""
+    from labsuite.control.design import linearize
+
+    P = ctx_or_params
+    lm = linearize(model, twin_op_kwargs(P))
+    Q = diag_matrix("Q_diag", P["Q_diag"], lm.n_states)
+    R = diag_matrix("R_diag", P["R_diag"], len(lm.control_names))
+    return lm, Q, R
+
+
+def initial_state(lm, P: Mapping[str, Any]) -> np.ndarray:
+    """Absolute initial state: the operating point displaced in phi (and theta)."""
+    x = lm.x0.copy()
+    x[lm.state_index("phi")] += float(P["phi_init_offset_rad"])
+    x[lm.state_index("theta")] += float(P["theta_init_offset_rad"])
+    return x
+
+
+def u_op_of(lm) -> np.ndarray:
+    """Operating-point controls (model's control order)."""
+    names = list(lm.input_names)
+    return np.array([lm.u0[names.index(c)] for c in lm.control_names])
+
+
+def observer_of(lm, L: np.ndarray) -> dict[str, Any]:
+    """The estimator matrices handed to the co-simulation (deviation coordinates)."""
+    return {"A": lm.A, "B": lm.B, "C": lm.C, "D": lm.D, "L": L}
+
+
+def closed_loop_run(lm, P: Mapping[str, Any], *, K, controller: str = "state_feedback", L=None,
+                    W=None, V=None, seed: int = 0, **kw) -> TwinRun:
+    """A closed-loop :class:`TwinRun` from the spec's timing and initial condition."""
+    return TwinRun(t_final_s=float(P["t_final_s"]), dt_s=float(P["dt_s"]), x_init=tuple(initial_state(lm, P)),
+                   controller=controller, K=np.asarray(K), x_op=tuple(lm.x0), u_op=tuple(u_op_of(lm)),
+                   observer=observer_of(lm, L) if L is not None else None, xhat_init=tuple(lm.x0),
+                   ctrl_dt_s=float(P["ctrl_dt_s"]), W=W, V=V, seed=seed, **kw)
+
+
+def J_of(tr: Traj, lm, Q, R) -> float:
+    """Guide eq. (20) on a run with the given weights."""
+    return cost_J(tr.t_s, tr.x, tr.u, lm.x0, u_op_of(lm), Q, R)
+
+
+def _settle(tr: Traj, lm, band: float) -> float:
+    i = lm.state_index("phi")
+    return settling_time_s(tr.t_s, tr.x[:, i], lm.x0[i], band=band)
+
+
+def _peak_du(tr: Traj, lm) -> float:
+    return float(np.max(np.abs(tr.u - u_op_of(lm))))
+
+
+@kind("twin.lqr_sweep", plant="twin-rotor", uses_fmu=True, cost=8.0,
+      defaults=CL_DEFAULTS | {"q_scales": [0.1, 1.0, 10.0], "r_scales": [0.1, 1.0, 10.0]})
+def lqr_sweep(ctx: Context) -> None:
+    """Guide §3.2 item 7: LQR for a 3 x 3 sweep of Q and R on the nonlinear FMU from phi(0) != 0."""
+    from labsuite.control.design import lqr
+
+    P = ctx.params
+    model = ctx.plant()
+    lm, Q0, R0 = design_point(P, model)
+    qs, rs = [float(v) for v in P["q_scales"]], [float(v) for v in P["r_scales"]]
+    designs, runs = [], []
+    for qi, q in enumerate(qs):
+        for ri, r in enumerate(rs):
+            d = lqr(lm.A, lm.B, q * Q0, r * R0)
+            designs.append((qi, ri, q, r, d))
+            runs.append(closed_loop_run(lm, P, K=d.K, seed=ctx.spec.seed))
+    trajs = ctx.map(run_point, [(ctx.spec, run, "spec") for run in runs])
+    x_dev0 = initial_state(lm, P) - lm.x0
+    rows = []
+    Jgrid = np.full((len(qs), len(rs)), np.nan)
+    Tgrid = np.full((len(qs), len(rs)), np.nan)
+    phi_lines = []
+    limits = model.input_limits
+    lim = min(min(abs(lo), abs(hi)) for lo, hi in limits.values()) if limits else np.inf
+    for (qi, ri, q, r, d), tr in zip(designs, trajs, strict=True):
+        tag = f"q{q:g}_r{r:g}"
+        J_own = J_of(tr, lm, q * Q0, r * R0)
+        J_ref = J_of(tr, lm, Q0, R0)
+        J_pred = float(x_dev0 @ d.P @ x_dev0)
+        ts = _settle(tr, lm, float(P["settle_band_rad"]))
+        ok = tr.status == "ok"
+        ctx.number(f"{tag}.J_own", J_own)
+        ctx.number(f"{tag}.J_ref", J_ref)
+        ctx.number(f"{tag}.J_linear_pred", J_pred)
+        ctx.number(f"{tag}.settling_time_s", ts)
+        ctx.number(f"{tag}.peak_du_V", _peak_du(tr, lm))
+        ctx.number(f"{tag}.slowest_pole_1_s", float(d.poles[-1].real))
+        ctx.number(f"{tag}.stable", ok)
+        Jgrid[qi, ri] = J_ref
+        Tgrid[qi, ri] = ts
+        rows.append((q, r, round(J_own, 6), round(J_pred, 6), round(J_ref, 6), ts, round(_peak_du(tr, lm), 4),
+                     round(float(d.poles[-1].real), 4), "ok" if ok else tr.status))
+        phi_lines.append(line(tr.t_s, tr.state("phi"), f"Q×{q:g} R×{r:g}"))
+    ctx.table("sweep", "tab.lqr.sweep", ("Q scale", "R scale", "J (own Q,R)", "J* = Δx0'PΔx0", "J (base Q,R)",
+                                         "t_s(φ)", "max|Δu|", "max Re(pole)", "status"), rows,
+              units=("1", "1", "", "", "", "s", "V", "1/s", ""))
+    # Selection: stable, actuator within limits, fastest phi settling; ties broken by J_ref.
+    cand = [(Tgrid[qi, ri], Jgrid[qi, ri], qi, ri) for (qi, ri, *_), tr in zip(designs, trajs, strict=True)
+            if tr.status == "ok" and np.isfinite(Tgrid[qi, ri])
+            and ctx.numbers[f"q{qs[qi]:g}_r{rs[ri]:g}.peak_du_V"] <= lim]
+    if not cand:
+        ctx.finding("lqr.no_acceptable_design")
+    else:
+        ts_sel, J_sel, qi, ri = min(cand)
+        ctx.number("selected.q_scale", qs[qi])
+        ctx.number("selected.r_scale", rs[ri])
+        ctx.number("selected.settling_time_s", float(ts_sel))
+        ctx.number("selected.J_ref", float(J_sel))
+        d_sel = designs[qi * len(rs) + ri][4]
+        ctx.table("K_selected", "tab.lqr.K_selected", ("", *lm.state_names),
+                  [(c, *[float(f"{v:.5g}") for v in d_sel.K[i]]) for i, c in enumerate(lm.control_names)])
+        ctx.finding("lqr.selected", q_scale=qs[qi], r_scale=rs[ri], settling_time_s=float(ts_sel),
+                    J=float(J_sel))
+        tr = trajs[qi * len(rs) + ri]
+        ctx.figure("selected", "fig.lqr.selected", [
+            panel([line(tr.t_s, tr.state("phi"), "φ"), line(tr.t_s, tr.state("theta"), "θ", "--")], "t [s]",
+                  "angle [rad]", hlines=((float(lm.x0[0]), "φ0"),)),
+            panel([line(tr.t_s, tr.control("v_phi"), "v_φ"), line(tr.t_s, tr.control("v_theta"), "v_θ", "--")],
+                  "t [s]", "u [V]"),
+        ], ncols=2, q_scale=qs[qi], r_scale=rs[ri])
+    ctx.figure("phi_all", "fig.lqr.phi_all", [panel(phi_lines, "t [s]", "φ [rad]")])
+    ctx.figure("grid", "fig.lqr.grid", [
+        panel([], "R scale", "Q scale", kind="heatmap", z=Jgrid, categories=tuple(f"{v:g}" for v in rs),
+              title="J (base Q, R)"),
+        panel([], "R scale", "Q scale", kind="heatmap", z=Tgrid, categories=tuple(f"{v:g}" for v in rs),
+              title="t_s(φ) [s]"),
+    ], ncols=2, q_scales=qs, r_scales=rs)
+    # Effects of Q and R (middle row/column against its neighbours), from the measured numbers.
+    mid_q, mid_r = len(qs) // 2, len(rs) // 2
+    if len(rs) >= 2:
+        ctx.finding("lqr.J_change_R", pct=pct_change(Jgrid[mid_q, -1], Jgrid[mid_q, 0]), r_from=rs[0],
+                    r_to=rs[-1], q=qs[mid_q], settle_from_s=float(Tgrid[mid_q, 0]),
+                    settle_to_s=float(Tgrid[mid_q, -1]))
+    if len(qs) >= 2:
+        ctx.finding("lqr.J_change_Q", pct=pct_change(Jgrid[-1, mid_r], Jgrid[0, mid_r]), q_from=qs[0],
+                    q_to=qs[-1], r=rs[mid_r], settle_from_s=float(Tgrid[0, mid_r]),
+                    settle_to_s=float(Tgrid[-1, mid_r]))
+    own = np.array([ctx.numbers[f"q{q:g}_r{r:g}.J_own"] for _, _, q, r, _ in designs])
+    pred = np.array([ctx.numbers[f"q{q:g}_r{r:g}.J_linear_pred"] for _, _, q, r, _ in designs])
+    rel = float(np.max(np.abs(own - pred) / np.abs(pred)))
+    ctx.number("J_own_vs_linear_pred_max_rel_diff", rel)
+    ctx.finding("lqr.nonlinear_vs_linear_J", max_rel_diff_pct=100 * rel)
+    ctx.meta["op_label"] = lm.label
+
+
+def _est_rms(tr: Traj, lm, names=("phi", "theta", "dphi", "dtheta"), t_from_s: float = 0.0) -> dict[str, float]:
+    k = tr.t_s >= t_from_s
+    return {n: rms(tr.state(n)[k] - tr.est(n)[k]) for n in names}
+
+
+@kind("twin.kalman", plant="twin-rotor", uses_fmu=True, cost=6.0,
+      defaults=CL_DEFAULTS | KF_DEFAULTS | {"noise_scales": [1.0, 10.0], "W_adjust_scale": 10.0,
+                                            "design_scales": [0.1, 10.0], "transient_s": 2.0})
+def kalman_filter(ctx: Context) -> None:
+    """Guide §3.2 item 8: Kalman filter with the guide's V, W; robustness; adjusted V, W; effect on J."""
+    from labsuite.control.design import kalman, lqr
+
+    P = ctx.params
+    model = ctx.plant()
+    lm, Q, R = design_point(P, model)
+    V = diag_matrix("V_diag", P["V_diag"], len(lm.output_names))
+    W = diag_matrix("W_diag", P["W_diag"], len(lm.disturbance_names))
+    K = lqr(lm.A, lm.B, Q, R).K
+    kf = kalman(lm.A, lm.C, lm.G, W, V)
+    ctx.table("L", "tab.kalman.L", ("", *lm.output_names),
+              [(s, *[float(f"{v:.5g}") for v in kf.L[i]]) for i, s in enumerate(lm.state_names)])
+    ctx.number("observer_slowest_pole_1_s", float(kf.poles[-1].real))
+    seeds = ctx.point_seeds(16)
+    runs: list[tuple[str, TwinRun]] = []
+    # (a) estimation on the LQR loop (feedback on the true state), noise at the design intensities,
+    # (b) the same filter under stronger noise, (c) W adjusted for the strong noise.
+    for s in P["noise_scales"]:
+        runs.append((f"est_noise{s:g}", closed_loop_run(lm, P, K=K, L=kf.L, W=s * W, V=s * V, seed=seeds[0])))
+    s_max = float(max(P["noise_scales"]))
+    kf_adj = kalman(lm.A, lm.C, lm.G, float(P["W_adjust_scale"]) * W, V)
+    runs.append(("est_adjusted", closed_loop_run(lm, P, K=K, L=kf_adj.L, W=s_max * W, V=s_max * V,
+                                                 seed=seeds[0])))
+    # (d) LQG with V or W of the design scaled: the effect on J.
+    designs = {"nominal": kf}
+    for s in P["design_scales"]:
+        designs[f"V{s:g}"] = kalman(lm.A, lm.C, lm.G, W, s * V)
+        designs[f"W{s:g}"] = kalman(lm.A, lm.C, lm.G, s * W, V)
+    for label, d in designs.items():
+        runs.append((f"lqg_{label}", closed_loop_run(lm, P, K=K, L=d.L, W=W, V=V, controller="lqg",
+                                                     seed=seeds[1])))
+    trajs = dict(zip([r[0] for r in runs], ctx.map(run_point, [(ctx.spec, r, "spec") for _, r in runs]),
+                     strict=True))
+    t_tr = float(P["transient_s"])
+    for label, tr in trajs.items():
+        if label.startswith("est"):
+            for n, v in _est_rms(tr, lm, t_from_s=t_tr).items():
+                ctx.number(f"{label}.rms_err_{n}", v)
+        else:
+            ctx.number(f"{label}.J", J_of(tr, lm, Q, R))
+        ctx.number(f"{label}.stable", tr.status == "ok")
+    tr = trajs[f"est_noise{P['noise_scales'][0]:g}"]
+    ctx.figure("estimate", "fig.kalman.estimate", [
+        panel([line(tr.t_s, tr.state(n), n), line(tr.t_s, tr.est(n), n + "_hat", "--")], "t [s]",
+              f"{n} [{model.states[model.index('states', n)].unit}]")
+        for n in ("phi", "dphi", "theta", "dtheta")], ncols=2)
+    trb = trajs[f"est_noise{s_max:g}"]
+    tra = trajs["est_adjusted"]
+    ctx.figure("robustness", "fig.kalman.robustness", [
+        panel([line(trb.t_s, trb.state("dphi"), "dphi"), line(trb.t_s, trb.est("dphi"), "dphi_hat (W)", "--"),
+               line(tra.t_s, tra.est("dphi"), "dphi_hat (W adjusted)", ":")], "t [s]", "dφ/dt [rad/s]")],
+        noise_scale=s_max, W_adjust_scale=float(P["W_adjust_scale"]))
+    e_nom = ctx.numbers[f"est_noise{s_max:g}.rms_err_dphi"]
+    e_adj = ctx.numbers["est_adjusted.rms_err_dphi"]
+    ctx.finding("kalman.robustness", noise_scale=s_max,
+                rms_growth_pct=pct_change(e_nom, ctx.numbers[f"est_noise{P['noise_scales'][0]:g}.rms_err_dphi"]))
+    ctx.finding("kalman.adjusted_W", W_scale=float(P["W_adjust_scale"]), rms_change_pct=pct_change(e_adj, e_nom))
+    J0 = ctx.numbers["lqg_nominal.J"]
+    rows = [("nominal", 1.0, 1.0, round(J0, 6), 0.0)]
+    for s in P["design_scales"]:
+        for which in ("V", "W"):
+            Jx = ctx.numbers[f"lqg_{which}{s:g}.J"]
+            rows.append((f"{which}×{s:g}", s if which == "V" else 1.0, s if which == "W" else 1.0, round(Jx, 6),
+                         round(pct_change(Jx, J0), 3)))
+            ctx.finding(f"kalman.J_change_{which}", scale=s, pct=pct_change(Jx, J0))
+    ctx.table("J_vs_VW", "tab.kalman.J_vs_VW", ("design", "V scale", "W scale", "J", "ΔJ"), rows,
+              units=("", "1", "1", "", "%"))
+    ctx.meta["op_label"] = lm.label
+
+
+@kind("twin.lqg", plant="twin-rotor", uses_fmu=True, cost=7.0,
+      defaults=CL_DEFAULTS | KF_DEFAULTS | {"vw_changes_pct": [-50.0, 50.0, 100.0, 200.0]})
+def lqg(ctx: Context) -> None:
+    """Guide §3.2 item 9: LQG against LQR (J compared), with V and W changed by -50/+50/+100/+200 %."""
+    from labsuite.control.design import kalman, lqr
+
+    P = ctx.params
+    model = ctx.plant()
+    lm, Q, R = design_point(P, model)
+    V = diag_matrix("V_diag", P["V_diag"], len(lm.output_names))
+    W = diag_matrix("W_diag", P["W_diag"], len(lm.disturbance_names))
+    K = lqr(lm.A, lm.B, Q, R).K
+    seed = ctx.point_seeds(1)[0]
+    runs = [("lqr", closed_loop_run(lm, P, K=K, W=W, V=V, seed=seed))]
+    kf0 = kalman(lm.A, lm.C, lm.G, W, V)
+    runs.append(("lqg_nominal", closed_loop_run(lm, P, K=K, L=kf0.L, W=W, V=V, controller="lqg", seed=seed)))
+    gain_rel = {}
+    for pct in P["vw_changes_pct"]:
+        f = 1.0 + pct / 100.0
+        for which, (Wd, Vd) in (("V", (W, f * V)), ("W", (f * W, V)), ("VW", (f * W, f * V))):
+            d = kalman(lm.A, lm.C, lm.G, Wd, Vd)
+            gain_rel[(which, pct)] = float(np.linalg.norm(d.L - kf0.L) / np.linalg.norm(kf0.L))
+            if which == "VW":
+                continue  # same L as nominal (only W/V matters): recorded, not re-simulated
+            runs.append((f"lqg_{which}{pct:+g}", closed_loop_run(lm, P, K=K, L=d.L, W=W, V=V, controller="lqg",
+                                                                 seed=seed)))
+    trajs = dict(zip([r[0] for r in runs], ctx.map(run_point, [(ctx.spec, r, "spec") for _, r in runs]),
+                     strict=True))
+    J = {k: J_of(tr, lm, Q, R) for k, tr in trajs.items()}
+    for k, v in J.items():
+        ctx.number(f"{k}.J", v)
+        ctx.number(f"{k}.stable", trajs[k].status == "ok")
+    ctx.finding("lqg.vs_lqr", pct=pct_change(J["lqg_nominal"], J["lqr"]), J_lqr=J["lqr"], J_lqg=J["lqg_nominal"])
+    rows = [("LQR (true state)", "", "", round(J["lqr"], 6), 0.0), ("LQG nominal", 0.0, 0.0,
+                                                                    round(J["lqg_nominal"], 6),
+                                                                    round(pct_change(J["lqg_nominal"], J["lqr"]), 3))]
+    for pct in P["vw_changes_pct"]:
+        for which in ("V", "W"):
+            key = f"lqg_{which}{pct:+g}"
+            rows.append((f"LQG {which} {pct:+g} %", pct if which == "V" else 0.0, pct if which == "W" else 0.0,
+                         round(J[key], 6), round(pct_change(J[key], J["lqr"]), 3)))
+            ctx.number(f"{key}.L_rel_change", gain_rel[(which, pct)])
+        ctx.number(f"lqg_VW{pct:+g}.L_rel_change", gain_rel[("VW", pct)])
+    ctx.table("J", "tab.lqg.J", ("controller", "ΔV", "ΔW", "J", "J vs LQR"), rows, units=("", "%", "%", "", "%"))
+    worst = max(gain_rel[("VW", p)] for p in P["vw_changes_pct"])
+    ctx.finding("lqg.common_scaling_same_gain", max_rel_change=worst)
+    span_V = [J[f"lqg_V{p:+g}"] for p in P["vw_changes_pct"]]
+    span_W = [J[f"lqg_W{p:+g}"] for p in P["vw_changes_pct"]]
+    ctx.finding("lqg.J_range_V", min_pct=pct_change(min(span_V), J["lqg_nominal"]),
+                max_pct=pct_change(max(span_V), J["lqg_nominal"]))
+    ctx.finding("lqg.J_range_W", min_pct=pct_change(min(span_W), J["lqg_nominal"]),
+                max_pct=pct_change(max(span_W), J["lqg_nominal"]))
+    a, b = trajs["lqr"], trajs["lqg_nominal"]
+    ctx.figure("lqg_vs_lqr", "fig.lqg.vs_lqr", [
+        panel([line(a.t_s, a.state("phi"), "φ LQR"), line(b.t_s, b.state("phi"), "φ LQG", "--")], "t [s]",
+              "φ [rad]"),
+        panel([line(a.t_s, a.state("theta"), "θ LQR"), line(b.t_s, b.state("theta"), "θ LQG", "--")], "t [s]",
+              "θ [rad]"),
+        panel([line(a.t_s, a.control("v_phi"), "v_φ LQR"), line(b.t_s, b.control("v_phi"), "v_φ LQG", "--")],
+              "t [s]", "v_φ [V]"),
+        panel([line(np.arange(len(rows)), [r[3] for r in rows], "J")], "ΔV, ΔW [%]", "J", kind="bar",
+              categories=tuple(r[0] for r in rows)),
+    ], ncols=2)
+    ctx.meta["op_label"] = lm.label
