@@ -89,9 +89,8 @@ def results_json(doc: Document) -> dict[str, Any]:
         "versions": doc.versions, "missing_message_keys": sorted(doc.catalog.missing),
         "experiments": exps,
         "models": {m["name"]: {"variant": m["variant"],
-                               "parameters": {q["name"]: {"value": float(str(q["value"]).replace("−", "-"))
-                                                          if "×" not in str(q["value"]) else None,
-                                                          "unit": q["unit"]} for q in m["parameters"]}}
+                               "parameters": {q["name"]: {"value": q["value_si"], "unit": q["unit"]}
+                                              for q in m["parameters"]}}
                    for m in doc.models},
         "paper_reference": doc.paper,
         "figures": [{"number": f.number, "experiment": f.experiment, "key": f.key, "file": f.file}

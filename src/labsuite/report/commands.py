@@ -1,0 +1,141 @@
+"""``labsuite report``: run (or reuse cached) experiments and write the HTML/PDF report."""
+
+from __future__ import annotations
+
+import re
+import shlex
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+
+from labsuite.errors import InputError, suggest
+from labsuite.experiments.results import ExperimentResult
+from labsuite.report.catalog import LANGUAGES
+
+__all__ = ["register", "collect_results", "default_out_dir", "reproduce_command"]
+
+
+def default_out_dir(lang: str, only: Sequence[str] | None) -> Path:
+    """``reports/lab-<lang>`` for the full report, ``reports/<names>-<lang>`` for a partial one."""
+    if not only:
+        return Path("reports") / f"lab-{lang}"
+    stem = re.sub(r"[^A-Za-z0-9._-]+", "_", "+".join(only))[:80]
+    return Path("reports") / f"{stem}-{lang}"
+
+
+def reproduce_command(*, lang: str, only: Sequence[str] | None, out: str | None, no_cache: bool,
+                      no_pdf: bool = False, png: bool = False) -> str:
+    """The exact ``labsuite report`` command line that regenerates this report."""
+    argv = ["labsuite", "report", "--lang", lang]
+    if only:
+        argv += ["--only", *only]
+    if out:
+        argv += ["--out", out]
+    if no_cache:
+        argv.append("--no-cache")
+    if no_pdf:
+        argv.append("--no-pdf")
+    if png:
+        argv.append("--png")
+    return shlex.join(argv)
+
+
+def collect_results(names: Sequence[str] | None = None, *, cache: bool = True, cache_dir: str | Path | None = None,
+                    workers: int | None = None,
+                    progress: Callable[[int, int, object], None] | None = None) -> dict[str, ExperimentResult]:
+    """Run (or load from the cache) the shipped experiments ``names`` (all when None), in spec order.
+
+    Parameters
+    ----------
+    names : sequence of str, optional
+        Experiment names (every problem listed, with the nearest valid name).
+    cache : bool
+        Reuse cached results.
+    cache_dir : path, optional
+        Experiment cache directory (default: the experiments layer's).
+    workers : int, optional
+        Processes (default: the local cores).
+    progress : callable, optional
+        ``progress(done, total, run_report)``.
+
+    Returns
+    -------
+    dict of str to ExperimentResult
+        Failed experiments included (status ``"failed"``).
+
+    Raises
+    ------
+    InputError
+        Unknown experiment names.
+    """
+    from labsuite.experiments import registry, runner
+
+    valid = registry.spec_names()
+    if names:
+        problems = [f"--only '{n}': unknown experiment{suggest(n, valid)}" for n in names if n not in valid]
+        if problems:
+            raise InputError(problems)
+        selected = [n for n in valid if n in set(names)]
+    else:
+        selected = valid
+    specs = [registry.get_spec(n) for n in selected]
+    reports = runner.run_many(specs, cache_dir=cache_dir, use_cache=cache, workers=workers, progress=progress)
+    return {rep.result.name: rep.result for rep in reports}
+
+
+def _progress(done: int, total: int, rep) -> None:
+    res = rep.result
+    state = "ok" if res.status == "ok" else "FAILED"
+    how = " (cached)" if getattr(rep, "cached", False) else ""
+    print(f"[{done}/{total}] {res.name}: {state}{how} {getattr(rep, 'wall_time_s', 0.0):.1f} s", file=sys.stderr)
+
+
+def _cmd_report(args) -> int:
+    from labsuite.report.build import write_report
+
+    if args.lang not in LANGUAGES:  # argparse choices already check; kept for programmatic calls
+        raise InputError(f"--lang {args.lang!r}: expected one of {', '.join(LANGUAGES)}")
+    t0 = time.perf_counter()
+    results: Mapping[str, ExperimentResult] = collect_results(
+        args.only or None, cache=not args.no_cache, cache_dir=args.cache_dir, workers=args.workers,
+        progress=None if args.quiet else _progress)
+    t_exp = time.perf_counter() - t0
+    out = Path(args.out) if args.out else default_out_dir(args.lang, args.only)
+    command = reproduce_command(lang=args.lang, only=args.only, out=args.out, no_cache=args.no_cache,
+                                no_pdf=args.no_pdf, png=args.png)
+    figure_cache = None if args.no_cache else out.parent / ".figure-cache"
+    files = write_report(results, out, lang=args.lang, command=command, pdf=not args.no_pdf, png=args.png,
+                         figure_cache=figure_cache)
+    t_all = time.perf_counter() - t0
+    print(f"report written to {files.directory}/ ({len(results)} experiments, {len(files.figures)} figure files; "
+          f"experiments {t_exp:.1f} s, rendering {t_all - t_exp:.1f} s)")
+    for p in (files.html, files.pdf, files.results):
+        if p is not None:
+            print(f"  {p}")
+    if files.missing_keys:
+        print(f"warning: {len(files.missing_keys)} message keys missing from the '{args.lang}' catalog "
+              f"(rendered as the key): {', '.join(files.missing_keys)}", file=sys.stderr)
+    if files.failed:
+        print(f"{len(files.failed)} experiment(s) failed (marked in the report): {', '.join(files.failed)}",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def register(sub) -> None:
+    """Register ``report``."""
+    p = sub.add_parser("report", help="run (or reuse cached) experiments and write the HTML/PDF lab report",
+                       description="Run the experiments (reusing cached results) and write report.html "
+                                   "(self-contained), report.pdf, results.json and the figures, atomically.")
+    p.add_argument("--lang", choices=LANGUAGES, default="es", help="report language (default: es)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="output directory (default: reports/lab-<lang>, or reports/<names>-<lang> with --only)")
+    p.add_argument("--only", nargs="+", default=None, metavar="NAME", help="only these experiments")
+    p.add_argument("--no-cache", action="store_true", help="recompute every experiment and figure")
+    p.add_argument("--no-pdf", action="store_true", help="skip report.pdf (HTML, JSON and figures only)")
+    p.add_argument("--png", action="store_true", help="also write every figure as PNG")
+    p.add_argument("--cache-dir", default=None, metavar="DIR", help="experiment cache directory")
+    p.add_argument("--workers", type=int, default=None, help="processes for the experiments (default: cores)")
+    p.add_argument("--quiet", action="store_true", help="no per-experiment progress lines")
+    p.set_defaults(func=_cmd_report)

@@ -1,0 +1,76 @@
+"""write_report: files, results.json, atomicity."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+import labsuite.report.build as build
+from labsuite.report.build import RESULTS_SCHEMA, write_report
+
+
+@pytest.fixture
+def with_test_keys(monkeypatch, catalog_with_test_keys):
+    monkeypatch.setattr(build, "load_catalog", lambda lang: catalog_with_test_keys(lang))
+
+
+def test_files_and_results_json(tmp_path, results, with_test_keys):
+    files = write_report(results, tmp_path / "rep", lang="en", command="labsuite report --lang en", pdf=False,
+                         png=True, generated_utc="2026-01-01T00:00:00Z")
+    names = sorted(p.relative_to(files.directory).as_posix() for p in files.directory.rglob("*") if p.is_file())
+    assert names == ["figures/lqr-sweep/cost.png", "figures/lqr-sweep/cost.svg", "figures/lqr-sweep/step.png",
+                     "figures/lqr-sweep/step.svg", "figures/rig-steps/map.png", "figures/rig-steps/map.svg",
+                     "report.html", "results.json"]
+    data = json.loads(files.results.read_text(encoding="utf-8"))
+    assert data["schema"] == RESULTS_SCHEMA and data["lang"] == "en"
+    assert data["command"] == "labsuite report --lang en"
+    lqr = data["experiments"]["lqr-sweep"]
+    assert lqr["numbers"] == {"J.Q1R1": 12.5, "J.Q2R1": 1.5e-7}  # every number, unchanged
+    assert lqr["report"]["figures"] == {"step": 1, "cost": 2} and lqr["report"]["section_number"] == "3.1"
+    assert data["experiments"]["kalman"]["status"] == "failed"
+    assert data["missing_message_keys"] == ["test.finding.not_in_catalog"]
+    assert data["models"]["twin-rotor"]["parameters"]["L_a_phi"] == {"value": 0.00086, "unit": "H"}
+    assert data["paper_reference"]["results"]["mu"] == 0.49
+    assert [f["file"] for f in data["figures"]] == ["figures/lqr-sweep/step.svg", "figures/lqr-sweep/cost.svg",
+                                                    "figures/rig-steps/map.svg"]
+    assert files.failed == ("kalman",) and files.missing_keys == ("test.finding.not_in_catalog",)
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "no temporary directory left"
+
+
+def test_a_crash_leaves_the_previous_report_untouched(tmp_path, results, with_test_keys, monkeypatch):
+    target = tmp_path / "rep"
+    write_report(results, target, lang="en", pdf=False)
+    before = {p.name: p.read_bytes() for p in target.iterdir() if p.is_file()}
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("disk full while writing the PDF")
+
+    monkeypatch.setattr("labsuite.report.pdf.html_to_pdf", boom)
+    with pytest.raises(RuntimeError, match="disk full"):
+        write_report(results, target, lang="es", pdf=True)
+    after = {p.name: p.read_bytes() for p in target.iterdir() if p.is_file()}
+    assert after == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"], "temporary directory removed"
+
+
+def test_a_crash_leaves_no_half_written_new_report(tmp_path, results, with_test_keys, monkeypatch):
+    monkeypatch.setattr("labsuite.report.pdf.html_to_pdf",
+                        lambda *a, **k: (_ for _ in ()).throw(KeyboardInterrupt()))
+    with pytest.raises(KeyboardInterrupt):
+        write_report(results, tmp_path / "rep", lang="en", pdf=True)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_figure_cache_is_used(tmp_path, results, with_test_keys, monkeypatch):
+    cache = tmp_path / "figcache"
+    write_report(results, tmp_path / "a", lang="en", pdf=False, figure_cache=cache)
+    assert len(list(cache.glob("*.svg"))) == 3
+
+    def no_render(*args, **kwargs):
+        raise AssertionError("figure re-rendered although cached")
+
+    monkeypatch.setattr("labsuite.report.figures.render_figure", no_render)
+    files = write_report(results, tmp_path / "b", lang="en", pdf=False, figure_cache=cache)
+    assert (files.directory / "figures/rig-steps/map.svg").read_bytes() == (
+        tmp_path / "a/figures/rig-steps/map.svg").read_bytes()

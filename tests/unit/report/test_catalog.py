@@ -1,0 +1,62 @@
+"""Message catalogs: es/en parity, missing keys visible, formatting."""
+
+from __future__ import annotations
+
+import logging
+
+import pytest
+
+from labsuite.errors import InputError
+from labsuite.report.catalog import LANGUAGES, Catalog, format_fields, load_catalog
+
+
+def test_languages_have_the_same_keys_and_parameters():
+    es, en = load_catalog("es"), load_catalog("en")
+    assert set(es.messages) == set(en.messages), set(es.messages) ^ set(en.messages)
+    mismatched = {k: (format_fields(es.messages[k]), format_fields(en.messages[k])) for k in es.messages
+                  if format_fields(es.messages[k]) != format_fields(en.messages[k])}
+    assert not mismatched
+
+
+@pytest.mark.parametrize("lang", LANGUAGES)
+def test_every_message_is_nonempty_and_formattable(lang):
+    cat = load_catalog(lang)
+    for key, text in cat.messages.items():
+        assert text.strip(), key
+        # Formatting with dummy values of the right names must work (catches stray single braces).
+        dummy = dict.fromkeys(format_fields(text), 1.5)
+        text.format(**dummy)
+
+
+def test_missing_key_renders_as_key_and_logs(caplog):
+    cat = Catalog(lang="en", messages={"a.b": "A {x:.1f}"})
+    with caplog.at_level(logging.WARNING, logger="labsuite.report.catalog"):
+        out = cat.html("no.such.key", {"x": 1})
+    assert "no.such.key" in out and 'class="missing-key"' in out
+    assert "no.such.key" in caplog.text
+    assert cat.missing == {"no.such.key"}
+    assert str(cat.html("a.b", {"x": 2.25})) == "A 2.2"  # 2.25 -> "2.2" (round half to even in format)
+
+
+def test_parameters_that_do_not_fit_are_visible(caplog):
+    cat = Catalog(lang="en", messages={"a.b": "A {x:.1f}"})
+    with caplog.at_level(logging.WARNING, logger="labsuite.report.catalog"):
+        out = cat.html("a.b", {"y": 1})
+    assert 'class="missing-key"' in out and "a.b" in out
+    assert "does not fit" in caplog.text
+
+
+def test_html_escapes_messages_and_parameters():
+    cat = Catalog(lang="en", messages={"k": "<b>{v}</b>"})
+    assert str(cat.html("k", {"v": "<script>"})) == "&lt;b&gt;&lt;script&gt;&lt;/b&gt;"
+
+
+def test_default_text_is_not_a_missing_key():
+    cat = Catalog(lang="es", messages={})
+    assert cat.text("model.x.param.J", default="inertia") == "inertia"
+    assert not cat.missing
+
+
+def test_unknown_language_is_an_input_error():
+    with pytest.raises(InputError, match="did you mean 'es'"):
+        load_catalog("ess")

@@ -1,0 +1,77 @@
+"""FigureSpec -> matplotlib: what is drawn is what was declared, in the report style."""
+
+from __future__ import annotations
+
+import io
+import re
+
+import matplotlib.image as mpimg
+import numpy as np
+import pytest
+
+from labsuite.errors import InputError
+from labsuite.experiments.results import FigureSpec, Line, Panel
+from labsuite.report.figures import PALETTE, check_figure_spec, figure_to_matplotlib, render_figure
+
+
+def test_labels_legend_and_style(results):
+    spec = results["lqr-sweep"].figures[0]
+    fig = figure_to_matplotlib(spec)
+    ax0, ax1 = fig.axes[:2]
+    assert (ax0.get_xlabel(), ax0.get_ylabel()) == ("t [s]", "angle [rad]")
+    assert ax1.get_ylabel() == "u [V]"
+    assert [t.get_text() for t in ax0.get_legend().get_texts()] == ["φ", "θ", "ref"]
+    assert not ax0.spines["top"].get_visible() and not ax0.spines["right"].get_visible()
+    assert ax0.lines[0].get_color() == PALETTE[0] and ax0.lines[1].get_linestyle() == "--"
+
+
+def test_svg_carries_the_text_and_no_date(results):
+    svg = render_figure(results["lqr-sweep"].figures[0]).decode("utf-8")
+    assert svg.lstrip().startswith("<?xml") and "<svg" in svg
+    texts = re.findall(r"<!-- (.*?) -->", svg)
+    assert {"t [s]", "angle [rad]", "u [V]", "φ", "θ"} <= set(texts)
+    assert "<dc:date>" not in svg  # reproducible files
+
+
+def test_svg_is_deterministic(results):
+    spec = results["lqr-sweep"].figures[1]
+    assert render_figure(spec) == render_figure(spec)
+
+
+@pytest.mark.parametrize("which", [("lqr-sweep", 1), ("rig-steps", 0)])
+def test_bar_and_heatmap_png_have_ink(results, which):
+    spec = results[which[0]].figures[which[1]]
+    img = mpimg.imread(io.BytesIO(render_figure(spec, fmt="png")), format="png")
+    dark = (img[..., :3].mean(axis=2) < 0.9).mean()
+    # A drawn figure has axes, ticks and bars/cells: well over 1 % non-white pixels; a blank one has 0.
+    assert dark > 0.01
+
+
+def test_log_axes():
+    x = np.linspace(1.0, 10.0, 20)
+    spec = FigureSpec(key="k", caption_key="c", panels=(Panel(lines=(Line(x, x**2, "a"),), xlabel="x [-]",
+                                                              ylabel="y [-]", kind="loglog"),))
+    ax = figure_to_matplotlib(spec).axes[0]
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "log"
+
+
+def test_long_lines_are_decimated_but_keep_endpoints():
+    x = np.linspace(0.0, 1.0, 100_001)
+    spec = FigureSpec(key="k", caption_key="c", panels=(Panel(lines=(Line(x, x, "a"),)),))
+    ax = figure_to_matplotlib(spec).axes[0]
+    xd = ax.lines[0].get_xdata()
+    assert len(xd) <= 2100
+    assert xd[0] == 0.0 and xd[-1] == 1.0
+
+
+def test_bad_spec_lists_every_problem():
+    spec = FigureSpec(key="bad", caption_key="c", ncols=0, panels=(
+        Panel(lines=(Line(np.zeros(3), np.zeros(4), "a"),), kind="pie"),
+        Panel(kind="heatmap")))
+    problems = check_figure_spec(spec)
+    assert len(problems) == 4, problems
+    with pytest.raises(InputError) as exc:
+        render_figure(spec)
+    assert len(exc.value.problems) == 4
+    with pytest.raises(InputError):
+        render_figure(spec, fmt="jpeg")

@@ -1,0 +1,130 @@
+"""Document model and HTML: numbering, cross-references, self-containment, failures, languages."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from labsuite.report.render import (
+    CONCEPTS,
+    build_document,
+    chapter_of,
+    concept_of,
+    format_number,
+    paper_rows,
+    render_html,
+)
+
+
+@pytest.fixture
+def doc(results, catalog_with_test_keys):
+    return build_document(results, lang="en", catalog=catalog_with_test_keys("en"), command="labsuite report",
+                          generated_utc="2026-01-01T00:00:00Z")
+
+
+@pytest.fixture
+def html_text(doc):
+    return render_html(doc)
+
+
+@pytest.mark.parametrize(("section", "chapter"), [
+    ("guide-3.1.5", "concepts"), ("guide 3.1 item 2", "concepts"), ("guide-2.4", "model"),
+    ("guide-3.2.7", "simulation"), ("guide-3.2.10", "simulation"), ("guide-3.3.1", "rig"),
+    ("paper-4.4", "paper"), ("misc", "other"), ("guide-3.10", "other")])
+def test_chapter_of(section, chapter):
+    assert chapter_of(section) == chapter
+
+
+def test_concept_of(results):
+    assert concept_of(results["concept-margins"]) == "lqr_margins"  # guide-3.1.5 = the 5th concept
+    assert CONCEPTS[4] == "lqr_margins"
+
+
+def test_figures_and_tables_are_numbered_in_reading_order(doc):
+    assert [f.number for f in doc.figures] == list(range(1, len(doc.figures) + 1))
+    assert [t.number for t in doc.tables] == list(range(1, len(doc.tables) + 1))
+    # lqr-sweep (simulation chapter) comes before rig-steps (rig chapter)
+    assert [(f.experiment, f.key) for f in doc.figures] == [("lqr-sweep", "step"), ("lqr-sweep", "cost"),
+                                                             ("rig-steps", "map")]
+    ids = [f.id for f in doc.figures] + [t.id for t in doc.tables]
+    assert len(ids) == len(set(ids))
+
+
+def test_chapters_follow_the_guide(doc):
+    assert [c.key for c in doc.chapters] == ["concepts", "model", "simulation", "rig", "paper", "appendix"]
+    assert [c.number for c in doc.chapters] == ["1", "2", "3", "4", "5", "A"]
+    sim = doc.chapters[2]
+    assert [e.number for e in sim.experiments] == ["3.1", "3.2"]
+
+
+def test_html_is_self_contained(html_text):
+    assert not re.search(r"""(src|href)\s*=\s*["'](https?:|//|file:)""", html_text)
+    assert "<link" not in html_text and "@import" not in html_text
+    srcs = re.findall(r'<img [^>]*src="([^"]+)"', html_text)
+    assert len(srcs) == 3 and all(s.startswith("data:image/svg+xml;base64,") for s in srcs)
+    assert "<script" not in html_text
+
+
+def test_every_cross_reference_has_a_target(html_text):
+    ids = set(re.findall(r'\sid="([^"]+)"', html_text))
+    hrefs = set(re.findall(r'href="#([^"]+)"', html_text))
+    assert hrefs, "the report has cross-references"
+    assert hrefs <= ids, hrefs - ids
+    assert len(re.findall(r'\sid="([^"]+)"', html_text)) == len(ids), "duplicate ids"
+
+
+def test_concepts_are_all_defined_and_shown(html_text, doc):
+    cat = doc.catalog
+    for c in CONCEPTS:
+        assert f'id="concept-{c}"' in html_text
+        first_sentence = cat.text(f"concept.{c}.definition").split(".")[0]
+        assert first_sentence.replace("'", "&#39;") in html_text
+    # the concept experiment (guide-3.1.5) is shown under its concept with its finding formatted
+    block = html_text.split('id="concept-lqr_margins"')[1].split('id="concept-ltr"')[0]
+    assert "The phase margin is 71.2°." in block
+
+
+def test_failed_experiment_is_marked_and_the_rest_renders(html_text):
+    block = html_text.split('id="exp-kalman"')[1].split("</section>")[0]
+    assert 'class="failure"' in block and "solver diverged at t = 3.2 s &lt;block kalman&gt;" in block
+    assert "J changes by -34.2 %." in html_text  # the other experiments are complete
+    title_page = html_text.split('class="title-page"')[1].split("</section>")[0]
+    assert "summary-failure" in title_page and 'href="#exp-kalman"' in title_page
+
+
+def test_missing_key_is_visible(html_text, doc):
+    assert '<span class="missing-key" title="missing message key">test.finding.not_in_catalog' in html_text
+    assert doc.catalog.missing == {"test.finding.not_in_catalog"}
+
+
+def test_table_cells(doc):
+    tv = next(t for t in doc.tables if t.key == "sweep")
+    assert [str(h) for h in tv.header] == ["design", "J", 'settling time <span class="unit">[s]</span>', "ok"]
+    assert [str(c) for c in tv.rows[1]] == ["Q2 R1", "1.5×10<sup>-7</sup>", "—", "✗"]
+    assert tv.numeric == [False, True, True, False]
+
+
+def test_paper_values_side_by_side(doc):
+    rows = {r["key"]: r for r in paper_rows(doc.paper, doc.chapters[4].experiments)}
+    assert rows["mu"]["paper"] == pytest.approx(0.49, abs=0) and rows["mu"]["ours"] == 0.4871
+    assert rows["mu"]["source"] == "paper-lmi: lmi.mu"
+    assert rows["T_s"]["ours"] == 30.2
+    assert rows["sigma"]["ours"] is None
+
+
+@pytest.mark.parametrize("lang", ["es", "en"])
+def test_both_languages_render_the_frame_completely(results, catalog_with_test_keys, lang):
+    cat = catalog_with_test_keys(lang)
+    html_text = render_html(build_document(results, lang=lang, catalog=cat, generated_utc="x"))
+    assert f'<html lang="{lang}">' in html_text
+    assert cat.missing == {"test.finding.not_in_catalog"}  # only the fixture's deliberately absent key
+    assert ("Índice" in html_text) == (lang == "es") and ("Contents" in html_text) == (lang == "en")
+
+
+@pytest.mark.parametrize(("value", "text"), [
+    (None, "—"), (True, "✓"), (3, "3"), (0.0, "0"), (1234.5678, "1235"), (-0.5, "−0.5"),
+    (2.5e-7, "2.5×10<sup>-7</sup>"), (float("nan"), "—"), (float("inf"), "∞"), ("a<b", "a&lt;b"),
+    ({"re": -1.0, "im": -2.0}, "−1 − 2j"), ((1, 2.5), "1, 2.5")])
+def test_format_number(value, text):
+    assert str(format_number(value)) == text
