@@ -1,0 +1,325 @@
+"""Numeric checks of a student's answers against the reference for that student's parameters.
+
+Every check returns ``(score, lines)``; every malformed field (missing, wrong type, wrong shape, NaN) gives
+a specific line and zero for the task. Tolerances are relative and scaled to the problem's conditioning:
+
+* vectors: ``|s_i - r_i| <= rtol |r_i| + 1e-9 (1 + ||r||_inf)`` per entry;
+* ``A``, ``B``, ``C``: compared entry by entry *in the balanced coordinates* of the reference ``A``
+  (``scipy.linalg.matrix_balance``; the stiff twin-rotor model spans 1e-3 .. 1e4), with an entry floor
+  of ``1e-6`` times the balanced matrix's largest entry;
+* gains are compared through invariants, not entries: the closed-loop eigenvalues (multiset match,
+  ``|ds| <= eig_rtol max(|s|, 1e-6 rho(A))``) and the relative excess cost of the student's gain
+  (``tr X(K) / tr P - 1`` with the Lyapunov cost matrix ``X(K)``; zero exactly at the optimum) or of the
+  student's observer (``tr S(L) / tr S* - 1``);
+* the delay LMI certificate is re-verified (Theorem 1 with the student's own gains and matrices) instead
+  of being matched against a reference solution, which is not unique.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+
+from labsuite.grading.reference import Reference, lyap_cost
+
+__all__ = ["FieldError", "read_matrix", "read_vector", "read_int", "read_number", "read_modes", "grade_numeric",
+           "match_modes"]
+
+
+class FieldError(Exception):
+    """A malformed answer field (the message is the feedback line)."""
+
+
+def _field(answers: Mapping[str, Any], name: str):
+    if name not in answers:
+        raise FieldError(f"missing field '{name}'")
+    return answers[name]
+
+
+def _number(value, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise FieldError(f"{where}: expected a number, got {type(value).__name__} {value!r:.40}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise FieldError(f"{where}: {v} is not a finite number")
+    return v
+
+
+def read_matrix(answers, name: str, shape: tuple[int, int]) -> np.ndarray:
+    """A finite float matrix of ``shape`` from a list of rows (a 1x1 matrix may be a number)."""
+    value = _field(answers, name)
+    if isinstance(value, int | float) and not isinstance(value, bool) and shape == (1, 1):
+        return np.array([[_number(value, name)]])
+    if not isinstance(value, list) or not all(isinstance(r, list) for r in value):
+        raise FieldError(f"'{name}': expected a list of {shape[0]} rows of {shape[1]} numbers")
+    if len(value) != shape[0] or any(len(r) != shape[1] for r in value):
+        got = f"{len(value)} rows of lengths {sorted({len(r) for r in value})}"
+        raise FieldError(f"'{name}': wrong shape, expected {shape[0]} x {shape[1]}, got {got}")
+    return np.array([[_number(v, f"{name}[{i}][{j}]") for j, v in enumerate(r)] for i, r in enumerate(value)])
+
+
+def read_vector(answers, name: str, size: int) -> np.ndarray:
+    """A finite float vector of length ``size``."""
+    value = _field(answers, name)
+    if not isinstance(value, list):
+        raise FieldError(f"'{name}': expected a list of {size} numbers, got {type(value).__name__}")
+    if len(value) != size:
+        raise FieldError(f"'{name}': wrong length, expected {size} numbers, got {len(value)}")
+    return np.array([_number(v, f"{name}[{i}]") for i, v in enumerate(value)])
+
+
+def read_number(answers, name: str) -> float:
+    """A finite number."""
+    return _number(_field(answers, name), f"'{name}'")
+
+
+def read_int(answers, name: str) -> int:
+    """An integer (a float with an integral value is accepted)."""
+    v = read_number(answers, name)
+    if v != int(v):
+        raise FieldError(f"'{name}': expected an integer, got {v}")
+    return int(v)
+
+
+def read_modes(answers, name: str) -> np.ndarray:
+    """A list of eigenvalues: numbers or ``[re, im]`` pairs (a conjugate pair is two entries)."""
+    value = _field(answers, name)
+    if not isinstance(value, list):
+        raise FieldError(f"'{name}': expected a list of eigenvalues (numbers or [re, im] pairs)")
+    out = []
+    for i, v in enumerate(value):
+        if isinstance(v, list):
+            if len(v) != 2:
+                raise FieldError(f"{name}[{i}]: a complex eigenvalue is written [re, im], got {len(v)} numbers")
+            out.append(complex(_number(v[0], f"{name}[{i}][0]"), _number(v[1], f"{name}[{i}][1]")))
+        else:
+            out.append(complex(_number(v, f"{name}[{i}]"), 0.0))
+    return np.array(out, dtype=complex)
+
+
+def match_modes(student: np.ndarray, ref: np.ndarray, *, rtol: float, scale: float) -> tuple[bool, str]:
+    """Multiset match of eigenvalues: greedy nearest pairing, ``|ds| <= rtol max(|r|, 1e-6 scale)``."""
+    if len(student) != len(ref):
+        return False, f"{len(student)} eigenvalues given, {len(ref)} expected"
+    left = list(student)
+    worst = 0.0
+    for r in sorted(ref, key=lambda z: -abs(z)):
+        j = int(np.argmin([abs(s - r) for s in left]))
+        err = abs(left[j] - r) / max(abs(r), 1e-6 * scale, 1e-300)
+        worst = max(worst, err)
+        if err > rtol:
+            return False, f"no eigenvalue within rtol {rtol:g} of {_fmt_c(r)} (nearest {_fmt_c(left[j])})"
+        left.pop(j)
+    return True, f"eigenvalues match (worst relative difference {worst:.2e} <= {rtol:g})"
+
+
+def _fmt_c(z: complex) -> str:
+    return f"{z.real:.6g}" if abs(z.imag) < 1e-12 * max(1.0, abs(z)) else f"{z.real:.6g}{z.imag:+.6g}j"
+
+
+def _balance(A: np.ndarray) -> np.ndarray:
+    _, (d, _) = sla.matrix_balance(A, permute=False, separate=True)
+    return d
+
+
+def _compare_scaled(S: np.ndarray, R: np.ndarray, rows: Sequence[str], cols: Sequence[str], r_scale, c_scale,
+                    rtol: float, what: str) -> tuple[bool, str]:
+    Sb = S / r_scale[:, None] * c_scale[None, :]
+    Rb = R / r_scale[:, None] * c_scale[None, :]
+    floor = 1e-6 * max(float(np.max(np.abs(Rb))), 1e-300)
+    err = np.abs(Sb - Rb) / (np.abs(Rb) + floor)
+    i, j = np.unravel_index(int(np.argmax(err)), err.shape)
+    if err[i, j] > rtol:
+        return False, (f"{what}[{rows[i]}, {cols[j]}] = {S[i, j]:.6g}, expected {R[i, j]:.6g} "
+                       f"(relative error {err[i, j]:.2e} > rtol {rtol:g}, in balanced coordinates)")
+    return True, f"{what} matches (worst relative error {err[i, j]:.2e} <= {rtol:g}, balanced coordinates)"
+
+
+def grade_numeric(task, answers: Mapping[str, Any] | None, ref: Reference, spec) -> tuple[float, list[str]]:
+    """Grade one numeric task; returns ``(score, feedback lines)``; never raises on bad answers."""
+    if answers is None:
+        return 0.0, [f"no answers for task '{task.id}' (expected a table [{task.id}] in the answers file)"]
+    if not isinstance(answers, dict):
+        return 0.0, [f"[{task.id}] must be a table of fields, got {type(answers).__name__}"]
+    try:
+        return _GRADERS[task.kind](task, answers, ref, spec)
+    except FieldError as exc:
+        return 0.0, [f"{exc}; 0 points for this task"]
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        return 0.0, [f"the answers could not be evaluated ({exc}); 0 points for this task"]
+
+
+def _op(task, ans, ref, spec):
+    m = ref.model
+    rtol = float(task.option("rtol", 1e-4))
+    x0 = read_vector(ans, "x0", len(m.states))
+    u0 = read_vector(ans, "u0", len(m.control_indices))
+    lines, ok = [], True
+    for what, s, r, names in (("x0", x0, ref["x0"], m.state_names),
+                              ("u0", u0, ref["u0"], [m.input_names[i] for i in m.control_indices])):
+        atol = 1e-9 * (1.0 + float(np.max(np.abs(r))))
+        err = np.abs(s - r)
+        bad = np.flatnonzero(err > rtol * np.abs(r) + atol)
+        if bad.size:
+            ok = False
+            lines += [f"{what}.{names[i]} = {s[i]:.6g}, expected {r[i]:.6g} (rtol {rtol:g})" for i in bad]
+        else:
+            lines.append(f"{what} matches (rtol {rtol:g})")
+    u_all = ref["u0_all"].copy()
+    u_all[list(m.control_indices)] = u0
+    res = float(np.max(np.abs(m.eval_f(x0, u_all))))
+    lines.append(f"residual max|f(x0, u0)| of your point with your parameters: {res:.3g}")
+    return (task.points if ok else 0.0), lines
+
+
+def _matrix(task, ans, ref, spec):
+    m = ref.model
+    q = task.option("quantity")
+    rtol = float(task.option("rtol", 1e-3))
+    R = ref[q]
+    S = read_matrix(ans, q, R.shape)
+    d = _balance(ref["A"])
+    controls = [m.input_names[i] for i in m.control_indices]
+    if q == "A":
+        ok, line = _compare_scaled(S, R, m.state_names, m.state_names, d, d, rtol, "A")
+    elif q == "B":
+        c = 1.0 / np.maximum(np.linalg.norm(R / d[:, None], axis=0), 1e-300)
+        ok, line = _compare_scaled(S, R, m.state_names, controls, d, c, rtol, "B")
+    else:
+        ok, line = _compare_scaled(S, R, m.output_names, m.state_names, np.ones(R.shape[0]), d, rtol, "C")
+    return (task.points if ok else 0.0), [line]
+
+
+def _ranks(task, ans, ref, spec):
+    rtol = float(task.option("rtol", 1e-3))
+    rc, ro = read_int(ans, "ctrb_rank"), read_int(ans, "obsv_rank")
+    modes = read_modes(ans, "unobservable_modes")
+    part = task.points / 3.0
+    score, lines = 0.0, []
+    for what, s, r in (("ctrb_rank", rc, ref["ctrb_rank"]), ("obsv_rank", ro, ref["obsv_rank"])):
+        if s == r:
+            score += part
+            lines.append(f"{what} = {s}: correct")
+        else:
+            lines.append(f"{what} = {s}: expected {r} (use a numerically sound rank: balance the model first; "
+                         "the Krylov matrix of this stiff model is badly scaled)")
+    scale = float(np.max(np.abs(np.linalg.eigvals(ref["A"]))))
+    ok, line = match_modes(modes, ref["unobservable_modes"], rtol=rtol, scale=scale)
+    lines.append(f"unobservable_modes: {line}")
+    if ok:
+        score += part
+    return score, lines
+
+
+def _lqr(task, ans, ref, spec):
+    A, B = ref["A"], ref["B"]
+    rtol, eig_rtol = float(task.option("rtol", 1e-3)), float(task.option("eig_rtol", 1e-3))
+    K = read_matrix(ans, "K", ref["K"].shape)
+    Q, R = spec.design["Q"], spec.design["R"]
+    X = lyap_cost(A, B, K, Q, R)
+    if X is None:
+        hint = " (with -K it is stable: the guide's convention is u = -K x)" if lyap_cost(A, B, -K, Q, R) is not None \
+            else ""
+        return 0.0, [f"A - B K is not stable{hint}; 0 points"]
+    excess = float(np.trace(X) / np.trace(ref["P"]) - 1.0)
+    ok_e, line_e = match_modes(np.linalg.eigvals(A - B @ K), ref["cl_poles"], rtol=eig_rtol,
+                               scale=float(np.max(np.abs(np.linalg.eigvals(A)))))
+    ok_j = excess <= rtol
+    lines = [f"closed-loop eigenvalues of A - B K: {line_e}",
+             f"excess cost of your K over the optimum: tr X(K) / tr P - 1 = {excess:.2e} "
+             f"({'<=' if ok_j else '>'} {rtol:g})"]
+    return (task.points if ok_e and ok_j else 0.0), lines
+
+
+def _kalman(task, ans, ref, spec):
+    A, C, G = ref["A"], ref["C"], ref["G"]
+    rtol, eig_rtol = float(task.option("rtol", 1e-3)), float(task.option("eig_rtol", 1e-3))
+    L = read_matrix(ans, "L", ref["L"].shape)
+    W, V = spec.design["W"], spec.design["V"]
+    Ae = A - L @ C
+    if np.max(np.linalg.eigvals(Ae).real) >= 0:
+        return 0.0, ["A - L C is not stable: the estimation error diverges; 0 points"]
+    S = sla.solve_continuous_lyapunov(Ae, -(G @ W @ G.T + L @ V @ L.T))
+    excess = float(np.trace(S) / np.trace(ref["S"]) - 1.0)
+    ok_e, line_e = match_modes(np.linalg.eigvals(Ae), ref["est_poles"], rtol=eig_rtol,
+                               scale=float(np.max(np.abs(np.linalg.eigvals(A)))))
+    ok_j = excess <= rtol
+    return (task.points if ok_e and ok_j else 0.0), [
+        f"observer eigenvalues of A - L C: {line_e}",
+        f"excess error variance of your L: tr S(L) / tr S* - 1 = {excess:.2e} ({'<=' if ok_j else '>'} {rtol:g})"]
+
+
+def _cost(task, ans, ref, spec):
+    rtol = float(task.option("rtol", 1e-3))
+    J = read_number(ans, "J")
+    Jr = ref["J"]
+    ok = abs(J - Jr) <= rtol * abs(Jr)
+    return (task.points if ok else 0.0), [f"J = {J:.6g}, expected {Jr:.6g} (rtol {rtol:g}): "
+                                          f"{'correct' if ok else 'wrong'}"]
+
+
+def verify_delay_certificate(A_hat, B_hat, K0, K1, P, Q, *, sigma: float, h_s: float, eig_tol: float
+                             ) -> tuple[bool, list[str]]:
+    """Re-verify Theorem 1 for the closed loop ``z' = (A^ + B^K0) z + B^K1 z(t-h)``.
+
+    Checks ``P > 0``, ``Q > 0`` and ``M(P, Q) + 2 sigma N(P) < 0`` with eigenvalue margins
+    ``eig_tol * ||.||`` (the LMIs are strict; numerical solvers return a margin).
+    """
+    lines, ok = [], True
+    mats = {}
+    for name, M in (("P", P), ("Q", Q)):
+        scale = max(float(np.max(np.abs(M))), 1e-300)
+        if float(np.max(np.abs(M - M.T))) > 1e-8 * scale:
+            return False, [f"{name} is not symmetric (max |{name} - {name}'| = {np.max(np.abs(M - M.T)):.3g})"]
+        Ms = 0.5 * (M + M.T)
+        lam = float(np.min(np.linalg.eigvalsh(Ms)))
+        if lam <= eig_tol * scale:
+            ok = False
+            lines.append(f"{name} is not positive definite (smallest eigenvalue {lam:.3g})")
+        mats[name] = Ms
+    if not ok:
+        return False, lines
+    P, Q = mats["P"], mats["Q"]
+    A0, A1 = A_hat + B_hat @ K0, B_hat @ K1
+    M = np.block([[P @ A0 + A0.T @ P + Q + 2 * sigma * P, P @ A1], [A1.T @ P, -math.exp(-2 * sigma * h_s) * Q]])
+    lam = float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T))))
+    margin = eig_tol * float(np.linalg.norm(M, 2))
+    if lam >= -margin:
+        return False, [f"the LMI M(P, Q) + 2 sigma N(P) < 0 fails with your K0, K1: largest eigenvalue "
+                       f"{lam:.3g} (must be < -{margin:.2g})"]
+    return True, [f"certificate verified: largest eigenvalue of M(P, Q) + 2 sigma N(P) is {lam:.3g} < 0 "
+                  f"(sigma = {sigma:g}, h = {h_s:g} s)"]
+
+
+def _delay_lmi(task, ans, ref, spec):
+    d = spec.design
+    Ah, Bh = ref["A_hat"], ref["B_hat"]
+    nz, m = Ah.shape[0], Bh.shape[1]
+    K0, K1 = read_matrix(ans, "K0", (m, nz)), read_matrix(ans, "K1", (m, nz))
+    P, Q = read_matrix(ans, "P", (nz, nz)), read_matrix(ans, "Q", (nz, nz))
+    mu = read_number(ans, "mu")
+    ok, lines = verify_delay_certificate(Ah, Bh, K0, K1, P, Q, sigma=d["sigma"], h_s=d["h_s"],
+                                         eig_tol=float(task.option("eig_tol", 1e-9)))
+    if not ok:
+        return 0.0, [*lines, "mu cannot be credited without a valid certificate; 0 points"]
+    score = 0.75 * task.points
+    lam = np.linalg.eigvalsh(0.5 * (P + P.T))
+    bound = d["gamma"] * lam[-1] / (d["sigma"] * lam[0])
+    mu_rtol = float(task.option("mu_rtol", 1e-3))
+    mu_max = d.get("mu_max", math.inf)
+    if mu < bound * (1 - mu_rtol):
+        lines.append(f"mu = {mu:.6g} is below the bound gamma lmax(P) / (sigma lmin(P)) = {bound:.6g} of (16)")
+    elif mu > mu_max:
+        lines.append(f"mu = {mu:.6g} is valid (bound {bound:.6g}) but exceeds the required mu_max = {mu_max:g}")
+    else:
+        score = task.points
+        lines.append(f"mu = {mu:.6g} >= bound {bound:.6g} of (16) and <= mu_max = {mu_max:g}: correct")
+    return score, lines
+
+
+_GRADERS = {"operating_point": _op, "matrix": _matrix, "ranks": _ranks, "lqr": _lqr, "kalman": _kalman,
+            "cost": _cost, "delay_lmi": _delay_lmi}

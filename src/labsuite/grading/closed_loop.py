@@ -1,0 +1,203 @@
+"""Closed-loop tasks: the grader steps the plant, the sandboxed controller only sees sampled measurements.
+
+The plant is the student's own parameter variant of the CasADi model, integrated exactly over each sample
+interval by CVODES (``casadi.integrator``) with the controls held (zero-order hold), so the stiff motor
+dynamics of the twin rotor are resolved; this is the same model the plant FMU is generated from. Two
+episodes are run with the same initial deviation ``[design] x0_offset`` from the operating point: a
+nominal one without noise (cost J, settling time, overshoot) and a noisy one (stability under process
+noise on the disturbance inputs and measurement noise, seeded), both checked against the input limits.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from labsuite.grading.sandbox import ControllerFailure, ControllerSession, SandboxLimits
+
+__all__ = ["Trace", "run_closed_loop", "grade_closed_loop"]
+
+
+@dataclass(frozen=True)
+class Trace:
+    """One closed-loop episode (sampled at the controller's sample time).
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (N+1,)
+        Sample times in s.
+    x : ndarray, shape (N+1, n)
+        Plant state (absolute, model units).
+    u : ndarray, shape (N, m)
+        Controls as commanded by the controller (absolute, V).
+    state_names, control_names : tuple of str
+        Column names.
+    failure : str or None
+        Why the episode stopped early (controller failure or divergence).
+    """
+
+    t_s: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    state_names: tuple[str, ...]
+    control_names: tuple[str, ...]
+    failure: str | None = None
+    failure_kind: str | None = None
+
+
+def _integrator(model, dt_s: float):
+    p = ca.DM(model.p_nominal)
+    return ca.integrator("plant", "cvodes", {"x": model.x, "p": model.u, "ode": model.f(model.x, model.u, p)},
+                         0.0, dt_s, {"abstol": 1e-9, "reltol": 1e-8})
+
+
+def run_closed_loop(session: ControllerSession, ref, spec, task, *, noisy: bool, rng: np.random.Generator,
+                    info: dict) -> Trace:
+    """Run one episode; a controller failure or divergence ends it early (recorded in the trace)."""
+    m = ref.model
+    dt = float(task.option("sample_time_s"))
+    n_steps = int(round(float(task.option("t_final_s")) / dt))
+    measured = list(task.option("measured"))
+    ci, di = list(m.control_indices), list(m.disturbance_indices)
+    controls = [m.input_names[i] for i in ci]
+    x0 = ref["x0"] + ref["dx0"]
+    u_op = ref["u0_all"].copy()
+    W = spec.design.get("W") if noisy else None
+    V = spec.design.get("V") if noisy else None
+    F = _integrator(m, dt)
+    lim = m.input_limits
+    xs, us = [x0], []
+    x = x0.copy()
+    failure = kind = None
+    dx_scale = max(float(np.max(np.abs(ref["dx0"]))), 1e-3)
+    try:
+        session.init(info)
+        for k in range(n_steps):
+            t = k * dt
+            y_all = dict(zip(m.output_names, m.eval_h(x, u_op), strict=True))
+            if V is not None:
+                noise = rng.multivariate_normal(np.zeros(V.shape[0]), V / dt)
+                for name, e in zip(m.output_names, noise, strict=True):
+                    y_all[name] += float(e)
+            states = dict(zip(m.state_names, x.tolist(), strict=True))
+            y = {name: float(y_all[name]) if name in y_all else float(states[name]) for name in measured}
+            u_cmd = session.step(t, y)
+            u_vec = np.array([u_cmd[c] for c in controls])
+            us.append(u_vec)
+            u_full = u_op.copy()
+            u_full[ci] = [np.clip(v, *lim.get(c, (-np.inf, np.inf))) for c, v in zip(controls, u_vec, strict=True)]
+            if W is not None:
+                u_full[di] = rng.multivariate_normal(np.zeros(W.shape[0]), W / dt)
+            else:
+                u_full[di] = 0.0
+            try:
+                x = np.asarray(F(x0=x, p=u_full)["xf"], dtype=float).ravel()
+            except RuntimeError:
+                failure, kind = f"the plant integration failed at t = {t + dt:.3g} s (diverging state)", "diverged"
+                break
+            xs.append(x)
+            if not np.all(np.isfinite(x)) or np.max(np.abs(x - ref["x0"])[:4]) > 1e3 * dx_scale:
+                failure, kind = f"the closed loop diverged at t = {t + dt:.3g} s", "diverged"
+                break
+    except ControllerFailure as exc:
+        failure, kind = str(exc), exc.kind
+    t_s = dt * np.arange(len(xs))
+    return Trace(t_s, np.array(xs), np.array(us).reshape(-1, len(controls)), m.state_names, tuple(controls),
+                 failure, kind)
+
+
+def _settling_time(t, e, band):
+    outside = np.flatnonzero(np.abs(e) > band)
+    if outside.size == 0:
+        return 0.0
+    if outside[-1] == len(e) - 1:
+        return float("inf")
+    return float(t[outside[-1] + 1])
+
+
+def grade_closed_loop(task, ref, spec, submission_controller, *, limits: SandboxLimits, student_id: str,
+                      info: dict) -> tuple[float, list[str], dict]:
+    """Run both episodes of a closed-loop task and award its checks; returns ``(score, lines, traces)``."""
+    if submission_controller is None:
+        return 0.0, ["no controller.py or controller.fmu submitted; 0 points for this task"], {}
+    m = ref.model
+    checks = task.option("checks")
+    seed = int(task.option("seed", 0))
+    rng = np.random.default_rng([seed, int.from_bytes(student_id.encode()[:8].ljust(8, b"\0"), "little")])
+    controls = [m.input_names[i] for i in m.control_indices]
+    with ControllerSession(submission_controller, controls=controls, limits=limits) as session:
+        nominal = run_closed_loop(session, ref, spec, task, noisy=False, rng=rng, info=info)
+        noisy = run_closed_loop(session, ref, spec, task, noisy=True, rng=rng, info=info) \
+            if nominal.failure is None else None
+        stderr = session.stderr_tail()
+    traces = {"nominal": nominal} | ({"noisy": noisy} if noisy is not None else {})
+    lines: list[str] = []
+    if nominal.failure:
+        lines.append(f"nominal episode stopped: {nominal.failure}")
+    if noisy is not None and noisy.failure:
+        lines.append(f"noisy episode stopped: {noisy.failure}")
+    if stderr.strip():
+        lines.append("controller output (last lines): " + " | ".join(stderr.strip().splitlines()[-3:]))
+    score = 0.0
+    dx = nominal.x - ref["x0"]
+    complete = nominal.failure is None
+    for key, c in checks.items():
+        pts = float(c["points"])
+        if key == "stable":
+            tol = float(c.get("tol", 0.05))
+            tr = noisy if noisy is not None else nominal
+            ok = complete and tr.failure is None
+            if ok:
+                tail = tr.x[int(0.8 * len(tr.x)):] - ref["x0"]
+                angles = [m.state_names.index(s) for s in c.get("signals", [s for s in ref["x0_offset_names"]])]
+                worst = float(np.max(np.abs(tail[:, angles])))
+                ok = worst <= tol
+                lines.append(f"stable: last 20% of the noisy episode within {tol:g} of the operating point "
+                             f"(max deviation {worst:.3g}): {'yes' if ok else 'no'}")
+            else:
+                lines.append("stable: no (an episode did not complete)")
+        elif key == "settling_time":
+            s = c["signal"]
+            i = m.state_names.index(s)
+            band = float(c.get("band", 0.05)) * max(abs(ref["dx0"][i]), 1e-12)
+            ts = _settling_time(nominal.t_s, dx[:, i], band) if complete else float("inf")
+            ok = ts <= float(c["max_s"])
+            lines.append(f"settling time of {s} ({100 * float(c.get('band', 0.05)):g}% band): {ts:.3g} s "
+                         f"({'<=' if ok else '>'} {c['max_s']:g} s)")
+        elif key == "overshoot":
+            s = c["signal"]
+            i = m.state_names.index(s)
+            d0 = ref["dx0"][i]
+            ov = float(max(0.0, np.max(-np.sign(d0) * dx[:, i])) / abs(d0) * 100) if complete and d0 else float("inf")
+            ok = ov <= float(c["max_pct"])
+            lines.append(f"overshoot of {s}: {ov:.3g} % ({'<=' if ok else '>'} {c['max_pct']:g} %)")
+        elif key == "cost":
+            Q, R = spec.design["Q"], spec.design["R"]
+            if complete:
+                dt = float(task.option("sample_time_s"))
+                xq = np.einsum("ki,ij,kj->k", dx, Q, dx)
+                du = nominal.u - ref["u0"]
+                J = float(np.trapezoid(xq, nominal.t_s) + dt * np.sum(np.einsum("ki,ij,kj->k", du, R, du)))
+            else:
+                J = float("inf")
+            ok = J <= (1 + float(c["margin"])) * ref["J"]
+            lines.append(f"cost J = {J:.4g} over {task.option('t_final_s'):g} s; optimum (state feedback) "
+                         f"J* = {ref['J']:.4g}; required J <= {1 + float(c['margin']):g} J*: {'yes' if ok else 'no'}")
+        else:  # input_limits
+            lim = m.input_limits
+            ok = complete and (noisy is None or noisy.failure is None)
+            worst = []
+            for tr in traces.values():
+                for j, cname in enumerate(controls):
+                    lo, hi = lim.get(cname, (-np.inf, np.inf))
+                    if tr.u.size and (np.min(tr.u[:, j]) < lo or np.max(tr.u[:, j]) > hi):
+                        ok = False
+                        worst.append(f"{cname} in [{np.min(tr.u[:, j]):.3g}, {np.max(tr.u[:, j]):.3g}] "
+                                     f"outside [{lo:g}, {hi:g}]")
+            lines.append("input limits respected" if ok else "input limits: " + ("; ".join(worst) or
+                                                                                 "an episode did not complete"))
+        if ok:
+            score += pts
+    return score, lines, traces

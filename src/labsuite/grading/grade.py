@@ -1,0 +1,192 @@
+"""Grade one submission, or a whole class (local process pool or a Dask cluster)."""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+from labsuite.grading.checks import grade_numeric
+from labsuite.grading.reference import compute_reference
+from labsuite.grading.results import GradeResult, TestResult, write_class_csv, write_results_json
+from labsuite.grading.sandbox import SandboxLimits, isolation_summary
+from labsuite.grading.spec import AssignmentSpec, load_assignment
+from labsuite.grading.submission import SubmissionLimits, load_submission
+from labsuite.grading.variants import student_parameters, validate_student_id
+
+__all__ = ["grade_submission", "grade_all", "controller_info", "find_submissions"]
+
+
+def controller_info(spec: AssignmentSpec, task, parameters) -> dict:
+    """What the controller's constructor receives (``Controller(info)``): only public data."""
+    m = spec.plant_model(parameters)
+    return {"plant": spec.plant, "task": task.id, "measured": list(task.option("measured")),
+            "controls": [m.input_names[i] for i in m.control_indices],
+            "sample_time_s": float(task.option("sample_time_s")), "t_final_s": float(task.option("t_final_s")),
+            "parameters": dict(parameters), "operating_point": dict(spec.operating_point),
+            "x0_offset": dict(spec.design.get("x0_offset", {})),
+            "input_limits": {k: list(v) for k, v in m.input_limits.items()}}
+
+
+def grade_submission(path: str | Path, spec: AssignmentSpec | str | Path, *, secret: bytes, student_id: str,
+                     out_dir: str | Path | None = None, limits: SandboxLimits | None = None,
+                     submission_limits: SubmissionLimits | None = None, feedback: bool = True) -> GradeResult:
+    """Grade one submission folder or zip.
+
+    Parameters
+    ----------
+    path : str or Path
+        The submission (folder or zip).
+    spec : AssignmentSpec or path
+        The assignment.
+    secret : bytes
+        Instructor secret (to recompute the student's parameters; never passed to student code).
+    student_id : str
+        The student's id (the variant's seed).
+    out_dir : path, optional
+        Where to write ``results.json`` and ``feedback.html``.
+    limits, submission_limits : optional
+        Sandbox and submission size limits.
+    feedback : bool
+        Whether to write the HTML feedback (when ``out_dir`` is given).
+
+    Returns
+    -------
+    GradeResult
+    """
+    t0 = time.monotonic()
+    if not isinstance(spec, AssignmentSpec):
+        spec = load_assignment(spec)
+    validate_student_id(student_id)
+    params = student_parameters(spec, student_id, secret)
+    ref = compute_reference(spec, params)
+    sub = load_submission(path, limits=submission_limits)
+    answers = sub.answers or {}
+    tests: list[TestResult] = []
+    traces: dict = {}
+    notes = list(sub.notes)
+    if sub.answers is not None and "student_id" in answers and answers["student_id"] != student_id:
+        notes.append(f"answers say student_id = {answers['student_id']!r}; graded as {student_id!r}")
+    with tempfile.TemporaryDirectory(prefix="labsuite-sub-") as tmp:
+        ctrl_path = None
+        if sub.controller_name:
+            ctrl_path = Path(tmp) / sub.controller_name
+            ctrl_path.write_bytes(sub.controller_bytes)
+        for task in spec.tasks:
+            if task.kind == "closed_loop":
+                from labsuite.grading.closed_loop import grade_closed_loop
+
+                score, lines, tr = grade_closed_loop(task, ref, spec, ctrl_path, limits=limits or SandboxLimits(),
+                                                     student_id=student_id,
+                                                     info=controller_info(spec, task, params))
+                traces[task.id] = tr
+            elif sub.answers is None:
+                score, lines = 0.0, [f"no readable answers ({'; '.join(sub.problems)}); 0 points"]
+            else:
+                score, lines = grade_numeric(task, answers.get(task.id), ref, spec)
+            tests.append(TestResult(name=f"{task.id}: {task.title}", score=float(score), max_score=task.points,
+                                    output="\n".join(lines), task_id=task.id))
+    result = GradeResult(student_id=student_id, assignment=spec.name, tests=tuple(tests), problems=sub.problems,
+                         execution_time_s=time.monotonic() - t0,
+                         meta={"isolation": isolation_summary(), "notes": notes}, traces=traces)
+    if out_dir is not None:
+        out = Path(out_dir)
+        write_results_json(result, out / "results.json")
+        if feedback:
+            from labsuite.grading.feedback import write_feedback
+
+            write_feedback(result, spec, ref, out / "feedback.html")
+    return result
+
+
+def find_submissions(directory: str | Path) -> dict[str, Path]:
+    """Submissions in a class folder: each sub-folder or ``.zip`` is one student (its name is the id)."""
+    out: dict[str, Path] = {}
+    for entry in sorted(Path(directory).iterdir()):
+        if entry.name.startswith("."):
+            continue
+        sid = entry.stem if entry.suffix.lower() == ".zip" else entry.name
+        if entry.is_dir() or entry.suffix.lower() == ".zip":
+            out[sid] = entry
+    return out
+
+
+def _grade_one(args) -> dict:
+    path, spec_path, secret, sid, out_dir = args
+    try:
+        r = grade_submission(path, spec_path, secret=secret, student_id=sid, out_dir=Path(out_dir) / sid)
+    except Exception as exc:  # the grader's own failure for this student: recorded, the class run continues
+        return {"student_id": sid, "score": 0.0, "max_score": "", "status": "grader-error",
+                "problems": f"{type(exc).__name__}: {exc}"}
+    row = {"student_id": sid, "score": r.score, "max_score": r.max_score, "status": "graded",
+           "problems": " | ".join(r.problems)}
+    row.update({t.task_id: t.score for t in r.tests})
+    return row
+
+
+def grade_all(directory: str | Path, spec_path: str | Path, *, secret: bytes, out_dir: str | Path,
+              workers: int | None = None, scheduler: str | None = None,
+              progress: Callable[[int, int, dict], None] | None = None) -> list[dict]:
+    """Grade every submission in ``directory``; writes per-student outputs and ``class_summary.csv``.
+
+    Parameters
+    ----------
+    directory : path
+        Class folder (one sub-folder or zip per student).
+    spec_path : path
+        Assignment file (re-loaded in each worker).
+    secret : bytes
+        Instructor secret.
+    out_dir : path
+        Output folder (``<id>/results.json``, ``<id>/feedback.html``, ``class_summary.csv``).
+    workers : int, optional
+        Local worker processes (default: the number of cores).
+    scheduler : str, optional
+        Address of a Dask scheduler (``tcp://host:8786``); requires the ``grading-dask`` extra.
+    progress : callable, optional
+        ``progress(done, total, row)`` after each submission.
+
+    Returns
+    -------
+    list of dict
+        One summary row per student.
+    """
+    spec = load_assignment(spec_path)
+    subs = find_submissions(directory)
+    jobs = [(str(p), str(spec.source), secret, sid, str(out_dir)) for sid, p in subs.items()]
+    rows: list[dict] = []
+    if scheduler:
+        try:
+            from dask.distributed import Client
+            from dask.distributed import as_completed as dask_completed
+        except ImportError as exc:
+            from labsuite.errors import InputError
+
+            raise InputError("--scheduler needs dask.distributed: pip install 'labsuite[grading-dask]'") from exc
+        with Client(scheduler) as client:
+            futures = client.map(_grade_one, jobs, pure=False)
+            for fut in dask_completed(futures):
+                rows.append(fut.result())
+                if progress:
+                    progress(len(rows), len(jobs), rows[-1])
+    else:
+        workers = workers or os.cpu_count() or 1
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(_grade_one, j) for j in jobs]
+            for fut in as_completed(futures):
+                rows.append(fut.result())
+                if progress:
+                    progress(len(rows), len(jobs), rows[-1])
+    rows.sort(key=lambda r: r["student_id"])
+    write_class_csv(rows, [t.id for t in spec.tasks], Path(out_dir) / "class_summary.csv")
+    return rows
+
+
+def print_progress(done: int, total: int, row: dict) -> None:
+    """Default progress line on stderr."""
+    print(f"[{done}/{total}] {row['student_id']}: {row['score']:g} / {row['max_score']} ({row['status']})",
+          file=sys.stderr, flush=True)
