@@ -83,7 +83,7 @@ class FMUBlock(ContinuousBlock):
 
     def __init__(self, path: str | Path, *, name: str = "plant", start_values: Mapping[str, float] | None = None,
                  outputs: Sequence[str] | None = None, interface: str = "auto", integrator: str = "Radau",
-                 rtol: float = 1e-8, atol: float = 1e-10):
+                 rtol: float = 1e-6, atol: float = 1e-9):
         import fmpy
         from fmpy.model_description import ValidationError
 
@@ -369,7 +369,8 @@ class FMUBlock(ContinuousBlock):
         dx = self._dx
         xp, dxp = xbuf.ctypes.data, dx.ctypes.data
 
-        def rhs(t, x):
+        def rhs(tau, x):  # local time tau in [0, dt_s]: exact span, no rounding of t_s + dt_s - t_s
+            t = t_s + tau
             xbuf[:] = x
             s1 = self._set_time(comp, t)
             s2 = self._set_x(comp, xp, nx)
@@ -378,8 +379,8 @@ class FMUBlock(ContinuousBlock):
                 self._check(max(s1, s2, s3), "GetDerivatives", t)
             return dx.copy()
 
-        sol = solve_ivp(rhs, (t_s, t_s + dt_s), self._x, method=self.integrator, rtol=self.rtol, atol=self.atol,
-                        first_step=min(dt_s, 1e-5), t_eval=None, dense_output=False)
+        sol = solve_ivp(rhs, (0.0, dt_s), self._x, method=self.integrator, rtol=self.rtol, atol=self.atol,
+                        first_step=dt_s)
         if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
             raise SimulationError(f"FMU '{self.name}': the {self.integrator} integrator failed on "
                                   f"[{t_s:.6g}, {t_s + dt_s:.6g}] s: {sol.message}", time_s=t_s, block=self.name)
