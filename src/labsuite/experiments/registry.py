@@ -23,6 +23,7 @@ LIBRARY_MODULES = (
     "labsuite.experiments.library.twin_model",
     "labsuite.experiments.library.twin_sim",
     "labsuite.experiments.library.twin_control",
+    "labsuite.experiments.library.twin_concepts",
     "labsuite.experiments.library.heli",
 )
 

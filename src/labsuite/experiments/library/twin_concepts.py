@@ -1,0 +1,195 @@
+"""Structure and concepts on this lab's Twin Rotor model (guide §3.2 item 5 and §3.1).
+
+Nothing here simulates: the numbers come from the design layer on the actual linearizations and
+the actual LQR/Kalman designs of the closed-loop experiments (same default weights).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from labsuite.experiments.context import Context, line, panel
+from labsuite.experiments.library._common import diag_matrix, twin_op_kwargs
+from labsuite.experiments.library.twin_control import CL_DEFAULTS, KF_DEFAULTS
+from labsuite.experiments.registry import kind
+
+
+def _structure_numbers(ctx: Context, prefix: str, rep) -> None:
+    ctx.number(f"{prefix}.kalman_ctrb_rank", rep.kalman_ctrb.rank)
+    ctx.number(f"{prefix}.kalman_obsv_rank", rep.kalman_obsv.rank)
+    ctx.number(f"{prefix}.scaled_ctrb_rank", rep.scaled_ctrb.rank)
+    ctx.number(f"{prefix}.scaled_obsv_rank", rep.scaled_obsv.rank)
+    ctx.number(f"{prefix}.controllable", rep.controllable)
+    ctx.number(f"{prefix}.observable", rep.observable)
+    ctx.number(f"{prefix}.stabilizable", rep.stabilizable)
+    ctx.number(f"{prefix}.detectable", rep.detectable)
+    ctx.number(f"{prefix}.min_modal_ctrb", rep.min_modal_ctrb)
+    ctx.number(f"{prefix}.min_modal_obsv", rep.min_modal_obsv)
+    ctx.number(f"{prefix}.gramian_ctrb_cond", rep.gramian_ctrb_cond)
+    ctx.number(f"{prefix}.gramian_obsv_cond", rep.gramian_obsv_cond)
+    ctx.number(f"{prefix}.n_uncontrollable_modes", len(rep.uncontrollable_modes))
+    ctx.number(f"{prefix}.n_unobservable_modes", len(rep.unobservable_modes))
+    for k, v in rep.input_effect.items():
+        ctx.number(f"{prefix}.input_effect_{k}", float(v))
+
+
+def _modes_table(ctx: Context, key: str, rep, label: str) -> None:
+    rows = []
+    for m in rep.modes:
+        rows.append((float(f"{m.eigenvalue.real:.6g}"), float(f"{m.eigenvalue.imag:.6g}"), m.multiplicity,
+                     ",".join(m.states), float(f"{m.pbh_ctrb:.3g}"), float(f"{m.pbh_obsv:.3g}"),
+                     "yes" if m.controllable else "no", "yes" if m.observable else "no"))
+    ctx.table(key, "tab.structure.modes", ("Re λ", "Im λ", "mult.", "states", "PBH ctrb", "PBH obsv",
+                                           "controllable", "observable"), rows,
+              units=("1/s", "rad/s", "", "", "1", "1", "", ""), label=label)
+
+
+@kind("twin.structure", plant="twin-rotor",
+      defaults={"phi0_rad": 0.0, "theta0_rad": 0.0, "dtheta0_rad_s": 0.0,
+                "positions_rad": [-0.4, -0.2, 0.0, 0.2, 0.4], "rates_rad_s": [0.0, 0.5, 1.0]})
+def structure(ctx: Context) -> None:
+    """Guide §3.2 item 5: controllability/observability with y = [phi, theta]; other points; iterate."""
+    from labsuite.control.design import linearize
+    from labsuite.control.design.structure import analyze_structure, sweep_structure
+
+    P = ctx.params
+    model = ctx.plant()
+    lm = linearize(model, twin_op_kwargs(P))
+    rep = analyze_structure(lm, input_limits=model.input_limits)
+    _structure_numbers(ctx, "op", rep)
+    _modes_table(ctx, "modes", rep, lm.label)
+    for note in rep.notes:
+        ctx.finding(note.key, **dict(note.params))
+    sw = sweep_structure(model, positions=P["positions_rad"], rates=P["rates_rad_s"])
+    ind = sw.indicators
+    ctx.figure("sweep", "fig.structure.sweep", [
+        panel([], "dθ0/dt [rad/s]", "φ0 [rad]", kind="heatmap", z=np.asarray(ind["min_modal_ctrb"]),
+              categories=tuple(f"{v:g}" for v in sw.rates), title="min modal ctrb"),
+        panel([], "dθ0/dt [rad/s]", "φ0 [rad]", kind="heatmap", z=np.asarray(ind["min_modal_obsv"]),
+              categories=tuple(f"{v:g}" for v in sw.rates), title="min modal obsv"),
+    ], ncols=2, positions=list(map(float, sw.positions)), rates=list(map(float, sw.rates)))
+    rows = []
+    for r in sw.ranking:
+        rows.append((r[sw.position_name], r[sw.rate_name], r["score"], r["min_modal_ctrb"], r["min_modal_obsv"],
+                     r["gramian_ctrb_cond"], r["kalman_ctrb_rank"], r["kalman_obsv_rank"]))
+    ctx.table("ranking", "tab.structure.ranking", ("φ0", "dθ0/dt", "score", "min modal ctrb", "min modal obsv",
+                                                   "cond Wc", "rank ctrb", "rank obsv"), rows,
+              units=("rad", "rad/s", "1", "1", "1", "1", "", ""))
+    ctx.number("sweep.n_points", int(sw.positions.size * sw.rates.size))
+    ctx.number("sweep.n_failures", len(sw.failures))
+    if sw.ranking:
+        best = sw.ranking[0]
+        ctx.number("best.phi0_rad", best[sw.position_name])
+        ctx.number("best.dtheta0_rad_s", best[sw.rate_name])
+        ctx.number("best.score", best["score"])
+        here = [r for r in sw.ranking if abs(r[sw.position_name] - lm.x0[0]) < 1e-12
+                and abs(r[sw.rate_name] - float(P["dtheta0_rad_s"])) < 1e-12]
+        ctx.finding("structure.best_point", phi0_rad=best[sw.position_name], dtheta0_rad_s=best[sw.rate_name],
+                    score=best["score"], score_here=here[0]["score"] if here else None)
+    ctx.meta["op_label"] = lm.label
+
+
+@kind("twin.concepts", plant="twin-rotor",
+      defaults=CL_DEFAULTS | KF_DEFAULTS | {"ltr_q": [0.0, 1e2, 1e4, 1e6, 1e8], "ltr_band_rad_s": 10.0,
+                                            "n_omega": 400})
+def concepts(ctx: Context) -> None:
+    """Guide §3.1 on this lab's model: stabilizability, detectability, Kalman decomposition, separation
+    principle, LQR gain/phase margins of the actual design and loop-transfer recovery of the actual LQG."""
+    from labsuite.control.design import kalman, linearize, lqr
+    from labsuite.control.design.cost import lqr_margins
+    from labsuite.control.design.structure import analyze_structure
+
+    P = ctx.params
+    model = ctx.plant()
+    lm = linearize(model, twin_op_kwargs(P))
+    rep = analyze_structure(lm, input_limits=model.input_limits)
+    _structure_numbers(ctx, "design_op", rep)
+    _modes_table(ctx, "modes", rep, lm.label)
+    # Kalman decomposition by modes: (co, c-no, nc-o, nc-no) dimensions.
+    dims = {"co": 0, "c_no": 0, "nc_o": 0, "nc_no": 0}
+    for m in rep.modes:
+        k = ("c" if m.controllable else "nc") + ("o" if m.observable else "_no")
+        k = {"co": "co", "c_no": "c_no", "nco": "nc_o", "nc_no": "nc_no"}[k]
+        dims[k] += m.multiplicity
+    for k, v in dims.items():
+        ctx.number(f"kalman_decomposition.{k}", v)
+    ctx.finding("concepts.stabilizable" if rep.stabilizable else "concepts.not_stabilizable",
+                n_uncontrollable=len(rep.uncontrollable_modes))
+    ctx.finding("concepts.detectable" if rep.detectable else "concepts.not_detectable",
+                n_unobservable=len(rep.unobservable_modes))
+    ctx.finding("concepts.kalman_decomposition", **dims)
+    # The guide's own point phi0 = 0 for comparison.
+    lm0 = linearize(model, twin_op_kwargs(P) | {"phi0_rad": 0.0})
+    rep0 = analyze_structure(lm0, input_limits=model.input_limits)
+    _structure_numbers(ctx, "hover_op", rep0)
+    Q = diag_matrix("Q_diag", P["Q_diag"], lm.n_states)
+    R = diag_matrix("R_diag", P["R_diag"], len(lm.control_names))
+    V = diag_matrix("V_diag", P["V_diag"], len(lm.output_names))
+    W = diag_matrix("W_diag", P["W_diag"], len(lm.disturbance_names))
+    d = lqr(lm.A, lm.B, Q, R)
+    kf = kalman(lm.A, lm.C, lm.G, W, V)
+    # Separation principle: the LQG loop's eigenvalues are those of A - BK and A - LC.
+    n = lm.n_states
+    Acl = np.block([[lm.A, -lm.B @ d.K], [kf.L @ lm.C, lm.A - lm.B @ d.K - kf.L @ lm.C]])
+    eig_cl = np.sort_complex(np.linalg.eigvals(Acl))
+    eig_sep = np.sort_complex(np.concatenate([d.poles, kf.poles]))
+    sep_err = float(np.max(np.abs(eig_cl - eig_sep)) / max(1.0, float(np.max(np.abs(eig_sep)))))
+    ctx.number("separation.max_rel_eig_diff", sep_err)
+    ctx.finding("concepts.separation", max_rel_diff=sep_err, n=2 * n)
+    # LQR margins of the actual design.
+    mg = lqr_margins(lm.A, lm.B, d.K, input_names=lm.control_names)
+    rows = []
+    for c in mg.channels:
+        ctx.number(f"margins.{c.input}.gain_upper", c.gain_margin_upper)
+        ctx.number(f"margins.{c.input}.gain_lower", c.gain_margin_lower)
+        ctx.number(f"margins.{c.input}.phase_deg", c.phase_margin_deg)
+        ctx.number(f"margins.{c.input}.crossover_rad_s", c.crossover_rad_s)
+        rows.append((c.input, c.gain_margin_lower, c.gain_margin_upper, c.phase_margin_deg, c.crossover_rad_s))
+    ctx.table("margins", "tab.concepts.lqr_margins", ("input", "GM low", "GM up", "PM", "ω_c"), rows,
+              units=("", "1", "1", "deg", "rad/s"))
+    ctx.number("margins.min_return_difference", mg.min_return_difference)
+    ctx.number("margins.disk_phase_deg", mg.disk_phase_margin_deg)
+    ctx.number("margins.disk_gain_low", mg.disk_gain_margin[0])
+    ctx.number("margins.disk_gain_up", mg.disk_gain_margin[1])
+    pm = min(c.phase_margin_deg for c in mg.channels)
+    ctx.finding("concepts.lqr_margins", min_phase_deg=pm, min_return_difference=mg.min_return_difference,
+                r_is_scalar=bool(np.allclose(R, R[0, 0] * np.eye(R.shape[0]))))
+    ctx.figure("return_difference", "fig.concepts.return_difference", [
+        panel([line(mg.omega_rad_s, mg.sigma_min, "σ_min(I + L(jω))")], "ω [rad/s]", "σ_min [1]",
+              kind="loglog", hlines=((1.0, "1"),))])
+    # Loop-transfer recovery (Doyle-Stein): Kalman with W -> W + q^2 B B' (fictitious noise on the inputs).
+    w = np.logspace(-2, 3, int(P["n_omega"]))
+    I_n = np.eye(n)
+    L_lqr = [d.K @ np.linalg.solve(1j * wk * I_n - lm.A, lm.B) for wk in w]
+    sig_lqr = np.array([np.linalg.svd(M, compute_uv=False)[0] for M in L_lqr])
+    Gx = np.hstack([lm.G, lm.B])
+    lines = [line(w, sig_lqr, "LQR", "-")]
+    rows = []
+    for q in P["ltr_q"]:
+        Wx = np.block([[W, np.zeros((W.shape[0], lm.B.shape[1]))],
+                       [np.zeros((lm.B.shape[1], W.shape[0])), (q ** 2) * np.eye(lm.B.shape[1])]])
+        kq = kalman(lm.A, lm.C, Gx, Wx, V)
+        Ac = lm.A - lm.B @ d.K - kq.L @ lm.C
+        err, sig = [], []
+        for wk, Ml in zip(w, L_lqr, strict=True):
+            Kc = d.K @ np.linalg.solve(1j * wk * I_n - Ac, kq.L)
+            Gp = lm.C @ np.linalg.solve(1j * wk * I_n - lm.A, lm.B)
+            Lq = Kc @ Gp
+            sig.append(np.linalg.svd(Lq, compute_uv=False)[0])
+            err.append(np.linalg.svd(Lq - Ml, compute_uv=False)[0] / max(np.linalg.svd(Ml, compute_uv=False)[0],
+                                                                         1e-300))
+        # recovery over the band up to ltr_band_rad_s (around and below the LQR crossover)
+        band = w <= float(P["ltr_band_rad_s"])
+        e = float(np.max(np.asarray(err)[band])) if np.any(band) else float("nan")
+        ctx.number(f"ltr.q{q:g}.max_rel_loop_error", e)
+        ctx.number(f"ltr.q{q:g}.observer_slowest_pole_1_s", float(kq.poles[-1].real))
+        rows.append((q, e, float(kq.poles[-1].real)))
+        lines.append(line(w, np.asarray(sig), f"LQG q = {q:g}", "--"))
+    ctx.table("ltr", "tab.concepts.ltr", ("q", "max ‖L_LQG − L_LQR‖/‖L_LQR‖", "slowest observer pole"), rows,
+              units=("", "1", "1/s"))
+    ctx.figure("ltr", "fig.concepts.ltr", [panel(lines, "ω [rad/s]", "σ_max(L(jω)) [1]", kind="loglog")])
+    errs = [r[1] for r in rows]
+    ctx.finding("concepts.ltr", q_first=rows[0][0], err_first=errs[0], q_last=rows[-1][0], err_last=errs[-1],
+                band_rad_s=float(P["ltr_band_rad_s"]),
+                monotone=bool(all(b <= a * (1 + 1e-6) for a, b in zip(errs, errs[1:], strict=False))))
+    ctx.meta["op_label"] = lm.label
