@@ -64,8 +64,7 @@ def run_closed_loop(session: ControllerSession, ref, spec, task, *, noisy: bool,
     controls = [m.input_names[i] for i in ci]
     x0 = ref["x0"] + ref["dx0"]
     u_op = ref["u0_all"].copy()
-    W = spec.design.get("W") if noisy else None
-    V = spec.design.get("V") if noisy else None
+    meas_std, dist_std = _noise(m, spec, task, dt) if noisy else ({}, np.zeros(len(di)))
     F = _integrator(m, dt)
     lim = m.input_limits
     xs, us = [x0], []
@@ -76,22 +75,16 @@ def run_closed_loop(session: ControllerSession, ref, spec, task, *, noisy: bool,
         session.init(info)
         for k in range(n_steps):
             t = k * dt
-            y_all = dict(zip(m.output_names, m.eval_h(x, u_op), strict=True))
-            if V is not None:
-                noise = rng.multivariate_normal(np.zeros(V.shape[0]), V / dt)
-                for name, e in zip(m.output_names, noise, strict=True):
-                    y_all[name] += float(e)
-            states = dict(zip(m.state_names, x.tolist(), strict=True))
-            y = {name: float(y_all[name]) if name in y_all else float(states[name]) for name in measured}
+            y_all = dict(zip(m.state_names, x.tolist(), strict=True))
+            y_all.update(zip(m.output_names, m.eval_h(x, u_op).tolist(), strict=True))
+            y = {name: float(y_all[name] + (rng.normal(0.0, meas_std[name]) if name in meas_std else 0.0))
+                 for name in measured}
             u_cmd = session.step(t, y)
             u_vec = np.array([u_cmd[c] for c in controls])
             us.append(u_vec)
             u_full = u_op.copy()
             u_full[ci] = [np.clip(v, *lim.get(c, (-np.inf, np.inf))) for c, v in zip(controls, u_vec, strict=True)]
-            if W is not None:
-                u_full[di] = rng.multivariate_normal(np.zeros(W.shape[0]), W / dt)
-            else:
-                u_full[di] = 0.0
+            u_full[di] = rng.normal(0.0, 1.0, len(di)) * dist_std
             try:
                 x = np.asarray(F(x0=x, p=u_full)["xf"], dtype=float).ravel()
             except RuntimeError:
@@ -106,6 +99,22 @@ def run_closed_loop(session: ControllerSession, ref, spec, task, *, noisy: bool,
     t_s = dt * np.arange(len(xs))
     return Trace(t_s, np.array(xs), np.array(us).reshape(-1, len(controls)), m.state_names, tuple(controls),
                  failure, kind)
+
+
+def _noise(m, spec, task, dt: float) -> tuple[dict[str, float], np.ndarray]:
+    """Standard deviations of the sampled noises: white noise of intensity (PSD) ``q`` held over ``dt`` has
+    variance ``q / dt``. Defaults: ``[design] V`` on the outputs and ``W`` on the disturbance inputs;
+    the task's ``measurement_psd`` / ``process_psd`` tables (by name) override them."""
+    di = list(m.disturbance_indices)
+    meas: dict[str, float] = {}
+    V, W = spec.design.get("V"), spec.design.get("W")
+    if V is not None:
+        meas.update({name: float(np.sqrt(V[i, i] / dt)) for i, name in enumerate(m.output_names)})
+    meas.update({k: float(np.sqrt(v / dt)) for k, v in task.option("measurement_psd", {}).items()})
+    dist = np.sqrt(np.diag(W) / dt) if W is not None else np.zeros(len(di))
+    for k, v in task.option("process_psd", {}).items():
+        dist[[m.input_names[i] for i in di].index(k)] = np.sqrt(v / dt)
+    return meas, dist
 
 
 def _settling_time(t, e, band):

@@ -21,12 +21,14 @@ from labsuite.grading.variants import student_parameters
 __all__ = ["reference_answers", "write_reference_submission", "solve_delay_lmi"]
 
 
-def solve_delay_lmi(A_hat: np.ndarray, B_hat: np.ndarray, *, sigma: float, h_s: float, eps: float = 1e-6) -> dict:
+def solve_delay_lmi(A_hat: np.ndarray, B_hat: np.ndarray, *, sigma: float, h_s: float, eps: float = 1e-4) -> dict:
     """Proposition 1 of the paper: find ``K0, K1`` and the Theorem-1 certificate ``P, Q`` with cvxpy.
 
-    Minimizes the condition number bound ``kappa`` (``I <= Q0 <= kappa I``), hence mu, with the gains
-    kept moderate (``||Y0||, ||Y1|| <= 50`` through Schur complements). Temporary until the design layer's
-    ``proposition1`` lands; the certificate is re-verified by the grader in any case.
+    Minimizes the condition-number bound ``kappa`` (``I <= Q0 <= kappa I``), hence ``mu = gamma kappa / sigma``
+    of (16), with strictness margins ``eps``. For the paper's data (sigma = 0.3, h = 0.01 s, gamma = 0.003)
+    this gives kappa = 49.6, i.e. mu = 0.496, against the paper's reported mu = 0.49, and gains close to the
+    printed K0. Temporary until the design layer's ``proposition1`` lands; the grader re-verifies the
+    certificate in any case.
 
     Returns
     -------
@@ -43,10 +45,7 @@ def solve_delay_lmi(A_hat: np.ndarray, B_hat: np.ndarray, *, sigma: float, h_s: 
     top = A_hat @ Q0 + B_hat @ Y0 + (A_hat @ Q0 + B_hat @ Y0).T + Q1 + 2 * sigma * Q0
     M = cp.bmat([[top, B_hat @ Y1], [(B_hat @ Y1).T, -math.exp(-2 * sigma * h_s) * Q1]])
     I = np.eye(nz)
-    bound = 50.0
-    cons = [Q0 >> I, Q0 << kappa * I, Q1 >> eps * I, 0.5 * (M + M.T) << -eps * np.eye(2 * nz),
-            cp.bmat([[bound * np.eye(m), Y0], [Y0.T, bound * I]]) >> 0,
-            cp.bmat([[bound * np.eye(m), Y1], [Y1.T, bound * I]]) >> 0]
+    cons = [Q0 >> I, Q0 << kappa * I, Q1 >> eps * I, 0.5 * (M + M.T) << -eps * np.eye(2 * nz)]
     prob = cp.Problem(cp.Minimize(kappa), cons)
     prob.solve(solver=cp.CLARABEL)
     if prob.status not in (cp.OPTIMAL,):

@@ -37,7 +37,7 @@ TASK_KINDS: dict[str, tuple[str, ...]] = {
     "kalman": ("rtol", "eig_rtol"),
     "cost": ("rtol",),
     "delay_lmi": ("eig_tol", "mu_rtol"),
-    "closed_loop": ("measured", "sample_time_s", "t_final_s", "checks", "seed", "horizon_s"),
+    "closed_loop": ("measured", "sample_time_s", "t_final_s", "checks", "seed", "measurement_psd", "process_psd"),
 }
 #: Quantities of a ``matrix`` task.
 MATRIX_QUANTITIES = ("A", "B", "C")
@@ -258,7 +258,7 @@ def parse_assignment(data: Mapping[str, Any], *, source: str = "<dict>") -> Assi
                 problems.append(f"{name} [design] {key} = {v!r}: expected a positive number")
             else:
                 design[key] = float(v)
-    tasks = _parse_tasks(problems, name, data.get("tasks", []), design)
+    tasks = _parse_tasks(problems, name, data.get("tasks", []), design, model)
     if problems:
         raise InputError(problems)
     return AssignmentSpec(name=a["name"], title=a.get("title", a["name"]), plant=plant, variant=a.get("variant"),
@@ -267,7 +267,7 @@ def parse_assignment(data: Mapping[str, Any], *, source: str = "<dict>") -> Assi
                           source=source, description=a.get("description", ""))
 
 
-def _parse_tasks(problems: list[str], name: str, raw, design) -> list[TaskSpec]:
+def _parse_tasks(problems: list[str], name: str, raw, design, model=None) -> list[TaskSpec]:
     tasks: list[TaskSpec] = []
     seen: set[str] = set()
     if not isinstance(raw, list) or not raw:
@@ -296,7 +296,7 @@ def _parse_tasks(problems: list[str], name: str, raw, design) -> list[TaskSpec]:
         for key in needs.get(kind, ()):
             if key not in design:
                 problems.append(f"{where}: kind '{kind}' needs [design] {key}")
-        for key in ("rtol", "eig_rtol", "eig_tol", "mu_rtol", "sample_time_s", "t_final_s", "horizon_s"):
+        for key in ("rtol", "eig_rtol", "eig_tol", "mu_rtol", "sample_time_s", "t_final_s"):
             if key in options and (isinstance(options[key], bool) or not isinstance(options[key], int | float)
                                    or not options[key] > 0):
                 problems.append(f"{where}: '{key}' = {options[key]!r} must be a positive number")
@@ -305,6 +305,7 @@ def _parse_tasks(problems: list[str], name: str, raw, design) -> list[TaskSpec]:
                             f"{', '.join(MATRIX_QUANTITIES)}")
         if kind == "closed_loop":
             _check_closed_loop(problems, where, options)
+            _check_noise(problems, where, options, model)
             if "cost" in options.get("checks", {}) and not {"Q", "R"} <= set(design):
                 problems.append(f"{where}: the 'cost' check needs [design] Q and R")
             total = options.pop("_checks_total", None)
@@ -312,6 +313,22 @@ def _parse_tasks(problems: list[str], name: str, raw, design) -> list[TaskSpec]:
                 problems.append(f"{where}: the checks' points add up to {total:g}, but the task has {points:g}")
         tasks.append(TaskSpec(id=tid, kind=kind, points=float(points), title=t.get("title", tid), options=options))
     return tasks
+
+
+def _check_noise(problems: list[str], where: str, options, model) -> None:
+    if model is None:
+        return
+    valid = {"measurement_psd": set(model.state_names) | set(model.output_names),
+             "process_psd": {model.input_names[i] for i in model.disturbance_indices}}
+    for key, names in valid.items():
+        for k, v in dict(options.get(key, {})).items():
+            if k not in names:
+                problems.append(f"{where} {key}: unknown signal '{k}'{suggest(k, names)}")
+            if isinstance(v, bool) or not isinstance(v, int | float) or v < 0:
+                problems.append(f"{where} {key}.{k} = {v!r}: expected a noise intensity >= 0")
+    for name in options.get("measured", []):
+        if name not in valid["measurement_psd"]:
+            problems.append(f"{where} measured: unknown signal '{name}'{suggest(name, valid['measurement_psd'])}")
 
 
 def _check_closed_loop(problems: list[str], where: str, options) -> None:

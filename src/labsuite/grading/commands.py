@@ -1,0 +1,117 @@
+"""``labsuite assignment make``, ``labsuite grade`` and ``labsuite grade-all``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def _secret(args, spec) -> bytes:
+    from labsuite.grading.variants import read_secret
+
+    return read_secret(variable=spec.secret_env, secret_file=args.secret_file)
+
+
+def _read_roster(path: str) -> list[str]:
+    from labsuite.errors import InputError
+
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"roster '{path}': {exc.strerror}") from None
+    ids = []
+    for line in text.splitlines():
+        item = line.split(",")[0].strip()
+        if item and not item.startswith("#") and item.lower() not in ("student_id", "id"):
+            ids.append(item)
+    if not ids:
+        raise InputError(f"roster '{path}': no student ids (one per line, or the first CSV column)")
+    return ids
+
+
+def _cmd_make(args) -> int:
+    from labsuite.grading.handout import make_handouts
+    from labsuite.grading.spec import load_assignment
+
+    spec = load_assignment(args.assignment)
+    ids = _read_roster(args.roster)
+    folders = make_handouts(spec, ids, secret=_secret(args, spec), out_dir=args.out, fmu=not args.no_fmu,
+                            fmi_version=args.fmi_version)
+    print(f"wrote {len(folders)} handouts to {args.out} (parameters{'' if args.no_fmu else ' + plant FMU'}; "
+          "no answers)")
+    return 0
+
+
+def _cmd_grade(args) -> int:
+    from labsuite.grading.grade import grade_submission
+    from labsuite.grading.spec import load_assignment
+
+    spec = load_assignment(args.assignment)
+    sub = Path(args.submission)
+    sid = args.student or (sub.stem if sub.suffix.lower() == ".zip" else sub.name)
+    out = Path(args.out) if args.out else None
+    r = grade_submission(sub, spec, secret=_secret(args, spec), student_id=sid, out_dir=out)
+    for t in r.tests:
+        print(f"{t.score:6g} / {t.max_score:<4g} {t.name}")
+        if args.verbose:
+            print("         " + t.output.replace("\n", "\n         "))
+    for p in r.problems:
+        print(f"submission: {p}")
+    print(f"total: {r.score:g} / {r.max_score:g}  ({r.execution_time_s:.1f} s)")
+    if out:
+        print(f"wrote {out / 'results.json'} and {out / 'feedback.html'}")
+    return 0
+
+
+def _cmd_grade_all(args) -> int:
+    from labsuite.grading.grade import grade_all, print_progress
+    from labsuite.grading.spec import load_assignment
+
+    spec = load_assignment(args.assignment)
+    rows = grade_all(args.directory, spec.source, secret=_secret(args, spec), out_dir=args.out, workers=args.workers,
+                     scheduler=args.scheduler, progress=None if args.quiet else print_progress)
+    errors = sum(r["status"] != "graded" for r in rows)
+    print(f"graded {len(rows)} submissions -> {Path(args.out) / 'class_summary.csv'}"
+          + (f" ({errors} grader errors)" if errors else ""), file=sys.stderr)
+    return 1 if errors else 0
+
+
+def _secret_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--secret-file", default=None, metavar="FILE",
+                   help="instructor secret (default: the assignment's secret_env variable, LABSUITE_GRADING_SECRET)")
+
+
+def register(sub) -> None:
+    """Register ``assignment``, ``grade`` and ``grade-all``."""
+    p = sub.add_parser("assignment", help="graded assignments: per-student handouts")
+    asub = p.add_subparsers(dest="assignment_command", metavar="ACTION", required=True)
+    mk = asub.add_parser("make", help="write each student's handout (parameters + plant FMU; never answers)")
+    mk.add_argument("assignment", metavar="FILE", help="assignment TOML (or a shipped name: twin-rotor-lqg, "
+                                                       "helicopter-delay)")
+    mk.add_argument("--roster", required=True, metavar="FILE", help="student ids, one per line (or first CSV column)")
+    mk.add_argument("--out", required=True, metavar="DIR", help="output folder (one sub-folder per student)")
+    mk.add_argument("--no-fmu", action="store_true", help="skip building the plant FMUs")
+    mk.add_argument("--fmi-version", type=int, choices=(2, 3), default=2)
+    _secret_option(mk)
+    mk.set_defaults(func=_cmd_make)
+
+    g = sub.add_parser("grade", help="grade one submission (folder or zip)")
+    g.add_argument("submission", metavar="SUBMISSION")
+    g.add_argument("--assignment", required=True, metavar="FILE")
+    g.add_argument("--student", default=None, help="student id (default: the submission's name)")
+    g.add_argument("--out", default=None, metavar="DIR", help="write results.json and feedback.html here")
+    g.add_argument("-v", "--verbose", action="store_true", help="print every feedback line")
+    _secret_option(g)
+    g.set_defaults(func=_cmd_grade)
+
+    ga = sub.add_parser("grade-all", help="grade a class folder (one sub-folder or zip per student)")
+    ga.add_argument("directory", metavar="DIR")
+    ga.add_argument("--assignment", required=True, metavar="FILE")
+    ga.add_argument("--out", required=True, metavar="DIR")
+    ga.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
+    ga.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="Dask scheduler address (tcp://host:8786); needs the grading-dask extra")
+    ga.add_argument("--quiet", action="store_true", help="no progress lines")
+    _secret_option(ga)
+    ga.set_defaults(func=_cmd_grade_all)
