@@ -213,12 +213,13 @@ def run_heli_cosim(model, run: HeliRun) -> Traj:
     res = _simulate(blocks, wires, dt_s=run.dt_s, t_final_s=run.t_final_s, seed=run.seed, bounds=bounds)
     x = np.column_stack([res[f"plant.{s}"] for s in states])
     u = np.column_stack([res[f"pi.{c}"] for c in controls])
-    eta = None
+    extra = {f"int_{o}": np.asarray(res[f"pi.int_{o}"]) for o in outs}
     if run.sweep is not None:
-        eta = np.column_stack([res[f"sweep.{model.inputs[i].name}"] for i in model.disturbance_indices])
+        for i in model.disturbance_indices:
+            extra[model.inputs[i].name] = np.asarray(res[f"sweep.{model.inputs[i].name}"])
+    y = np.column_stack([res[x_src[o]] for o in outs])
     meta = {"fmu_sha256": plant.sha256, "fmu": plant.path.name, "dt_s": run.dt_s, "status": res.status,
             "message": res.message, "seed": run.seed}
-    return Traj(t_s=np.asarray(res.time_s), x=x, u=u, y=eta, xhat=None, state_names=states,
-                control_names=tuple(controls), output_names=tuple(model.input_names[i] for i in
-                                                                  model.disturbance_indices) if eta is not None
-                else (), status=res.status, meta=meta)
+    return Traj(t_s=np.asarray(res.time_s), x=x, u=u, y=y, xhat=None, state_names=states,
+                control_names=tuple(controls), output_names=tuple(outs), status=res.status, meta=meta,
+                extra=extra)

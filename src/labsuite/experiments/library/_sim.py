@@ -49,6 +49,8 @@ class Traj:
         ``"ok"`` or ``"unstable"`` (the run stopped early; arrays end there).
     meta : mapping
         Simulator metadata (FMU hash, step, seeds).
+    extra : mapping
+        Further named signals (e.g. the delayed PI's integral states, the applied disturbance).
     """
 
     t_s: np.ndarray
@@ -61,6 +63,7 @@ class Traj:
     output_names: tuple[str, ...]
     status: str = "ok"
     meta: Mapping[str, Any] = field(default_factory=dict)
+    extra: Mapping[str, np.ndarray] = field(default_factory=dict)
 
     def state(self, name: str) -> np.ndarray:
         """Samples of state ``name``."""
