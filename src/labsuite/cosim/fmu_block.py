@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import math
 import shutil
 import tempfile
 from collections.abc import Mapping, Sequence
@@ -377,10 +378,20 @@ class FMUBlock(ContinuousBlock):
             s3 = self._get_dx(comp, dxp, nx)
             if s1 > 1 or s2 > 1 or s3 > 1:
                 self._check(max(s1, s2, s3), "GetDerivatives", t)
+            if not math.isfinite(dx.sum()):
+                j = int(np.nonzero(~np.isfinite(dx))[0][0])
+                bad = self.state_names[j]
+                raise SimulationError(f"FMU '{self.name}': non-finite derivative der({bad}) = {dx[j]} at t = {t:.6g} s "
+                                      f"(state {bad} = {x[j]:.6g})", time_s=t, block=self.name, signal=bad)
             return dx.copy()
 
-        sol = solve_ivp(rhs, (0.0, dt_s), self._x, method=self.integrator, rtol=self.rtol, atol=self.atol,
-                        first_step=dt_s)
+        try:
+            with np.errstate(over="raise", invalid="raise", divide="raise", under="ignore"):
+                sol = solve_ivp(rhs, (0.0, dt_s), self._x, method=self.integrator, rtol=self.rtol, atol=self.atol,
+                                first_step=dt_s)
+        except FloatingPointError as exc:
+            raise SimulationError(f"FMU '{self.name}': the {self.integrator} integrator failed on "
+                                  f"[{t_s:.6g}, {t_s + dt_s:.6g}] s: {exc}", time_s=t_s, block=self.name) from exc
         if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
             raise SimulationError(f"FMU '{self.name}': the {self.integrator} integrator failed on "
                                   f"[{t_s:.6g}, {t_s + dt_s:.6g}] s: {sol.message}", time_s=t_s, block=self.name)

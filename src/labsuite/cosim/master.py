@@ -307,15 +307,11 @@ class Simulation:
             return np.array([index[self._src[(blk.name, s.name)]] for s in blk.inputs
                              if (blk.name, s.name) in self._src], dtype=np.intp)
 
-        plan_all, plan_multi = [], []
+        plan = []
         for name in self.order:
             blk = self.blocks[name]
             a, b = slices[name]
-            entry = (blk.step, src_index(blk), a, b, self._ratio[name], name)
-            (plan_all if self._ratio[name] == 1 else plan_multi).append(entry)
-        # Keep the topological order across both kinds: one list, with a flag.
-        plan = [(step, idx, a, b, r, name) for (step, idx, a, b, r, name) in
-                sorted(plan_all + plan_multi, key=lambda e: self.order.index(e[5]))]
+            plan.append((blk.step, src_index(blk), bus[a:b], self._ratio[name], name))
         cplan = []
         meta_blocks: dict[str, Any] = {}
         state = {"k": 0, "phase": "initialization"}
@@ -326,6 +322,7 @@ class Simulation:
             try:
                 for blk in self.continuous:
                     wired = [s.name for s in blk.inputs if (blk.name, s.name) in self._src]
+                    state["block"] = blk.name
                     blk.open(t0_s=self.t0_s, t_final_s=t_final, wired_inputs=wired)
                     opened.append(blk)
                     a, b = slices[blk.name]
@@ -334,22 +331,21 @@ class Simulation:
                     blk.read_outputs(self.t0_s)
                     cplan.append((blk.advance, src_index(blk), ubuf, blk.name))
                 for blk in self.discrete:
+                    state["block"] = blk.name
                     init = blk.reset(rng=rngs[blk.name], t0_s=self.t0_s)
                     if init is not None:
                         a, b = slices[blk.name]
                         bus[a:b] = init
                 k = self._loop(n, bus, rec, bounds, plan, cplan, state)
             except SimulationError as exc:
-                k = state["k"]
-                partial = self._result(rec[:k + 1] if state["phase"] != "initialization" else rec[:0], layout,
-                                       k, n, seed, ss, meta_blocks, "failed", str(exc), wall0)
-                exc.partial = partial
+                rows = state.get("rows", 0)
+                exc.partial = self._result(rec[:rows], layout, rows, n, seed, ss, meta_blocks, "failed", str(exc),
+                                           wall0)
                 raise
             except Exception as exc:
-                k = state["k"]
-                where = state.get("block", "?")
+                k, rows, where = state["k"], state.get("rows", 0), state.get("block", "?")
                 t = self.t0_s + k * self.dt_s
-                partial = self._result(rec[:k], layout, k, n, seed, ss, meta_blocks, "failed", str(exc), wall0)
+                partial = self._result(rec[:rows], layout, rows, n, seed, ss, meta_blocks, "failed", str(exc), wall0)
                 raise SimulationError(f"block '{where}' raised {type(exc).__name__} at t = {t:.6g} s "
                                       f"({state['phase']}): {exc}", time_s=t, block=where,
                                       partial=partial) from exc
@@ -366,7 +362,10 @@ class Simulation:
         return self._result(rec, layout, n, n, seed, ss, meta_blocks, "ok", "", wall0)
 
     def _loop(self, n, bus, rec, bounds, plan, cplan, state) -> int:
-        """The hot loop; returns ``n`` when complete, ``-1`` when a divergence bound was exceeded."""
+        """The hot loop; returns ``n`` when complete, ``-1`` when a divergence bound was exceeded.
+
+        On an exception ``state`` records the step ``k``, the block, and how many rows are complete.
+        """
         t0, dt = self.t0_s, self.dt_s
         isfinite = math.isfinite
         ones = np.ones(bus.shape[0])
@@ -375,37 +374,38 @@ class Simulation:
         check = DIVERGENCE_CHECK_STEPS
         last_checked = 0
         state["phase"] = "step"
-        k = 0
-        for k in range(n + 1):
-            t = t0 + k * dt
-            for step, idx, a, b, r, name in plan:
-                if r == 1 or k % r == 0:
-                    state["block"] = name
-                    bus[a:b] = step(t, take(idx))
-            rec[k] = bus
-            if not isfinite(dot(ones)):
-                state["k"] = k
-                self._raise_nonfinite(bus, t, state)
-            if k - last_checked >= check or k == n:
-                seg = rec[last_checked:k + 1]
-                bad = np.abs(seg) > bounds
-                if bad.any():
-                    rows, cols = np.nonzero(bad)
-                    state["unstable"] = (last_checked + int(rows[0]), int(cols[0]))
-                    state["k"] = k
-                    return -1
-                last_checked = k + 1
-            if k == n:
-                break
-            state["k"] = k
-            for adv, idx, ubuf, name in cplan:
-                state["block"] = name
-                take(idx, out=ubuf)
-                adv(t, dt)
+        k, name, rows = 0, "", 0
+        try:
+            for k in range(n + 1):
+                t = t0 + k * dt
+                rows = k
+                for step, idx, view, r, name in plan:  # noqa: B007 - name is read on errors
+                    if r == 1 or k % r == 0:
+                        view[:] = step(t, take(idx))
+                rec[k] = bus
+                rows = k + 1
+                if not isfinite(dot(ones)):
+                    self._raise_nonfinite(bus, t)
+                if k - last_checked >= check or k == n:
+                    bad = np.abs(rec[last_checked:k + 1]) > bounds
+                    if bad.any():
+                        rws, cols = np.nonzero(bad)
+                        state["unstable"] = (last_checked + int(rws[0]), int(cols[0]))
+                        state["k"] = k
+                        return -1
+                    last_checked = k + 1
+                if k == n:
+                    break
+                for adv, idx, ubuf, name in cplan:  # noqa: B007 - name is read on errors
+                    take(idx, out=ubuf)
+                    adv(t, dt)
+        except BaseException:
+            state.update(k=k, block=name, rows=rows)
+            raise
         state["k"] = n
         return n
 
-    def _raise_nonfinite(self, bus, t, state):
+    def _raise_nonfinite(self, bus, t):
         col = int(np.nonzero(~np.isfinite(bus))[0][0]) if not np.all(np.isfinite(bus)) else -1
         if col < 0:  # finite but the sum overflowed: leave it to the divergence check
             return
