@@ -12,6 +12,7 @@ import hashlib
 import hmac
 import os
 import re
+from pathlib import Path
 from collections.abc import Mapping
 
 import numpy as np
@@ -86,7 +87,7 @@ def read_secret(*, env: Mapping[str, str] | None = None, variable: str = "LABSUI
     env = os.environ if env is None else env
     if secret_file is not None:
         try:
-            secret = open(secret_file, "rb").read().strip()  # noqa: SIM115
+            secret = Path(secret_file).read_bytes().strip()
         except OSError as exc:
             raise InputError(f"secret file '{secret_file}': {exc.strerror}") from None
     elif env.get(variable):
