@@ -12,8 +12,8 @@ import hashlib
 import hmac
 import os
 import re
-from pathlib import Path
 from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
 
