@@ -1,0 +1,52 @@
+"""The design CLI: text and --json outputs, user errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from labsuite.cli import main
+
+
+def _json(capsys, argv):
+    assert main(argv) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_analyze_json_twin_rotor_relative_equilibrium(capsys):
+    out = _json(capsys, ["analyze", "twin-rotor", "--at", "dtheta0_rad_s=0.5", "--json"])
+    assert out["operating_point"]["residual"] < 1e-9
+    assert out["operating_point"]["excluded_rows"] == ["theta"]
+    assert out["structure"]["stabilizable"] and out["structure"]["detectable"]
+    assert out["linearization"]["matrices"]["A"]["rows"][0] == "phi"
+
+
+def test_analyze_text_with_symbolic(capsys):
+    assert main(["analyze", "helicopter-3dof", "--symbolic"]) == 0
+    text = capsys.readouterr().out
+    assert "B[deps, V_f] = ((K_f*L_a)/J_eps)" in text and "findings:" in text
+
+
+def test_lqr_and_kalman_json(capsys):
+    out = _json(capsys, ["lqr", "twin-rotor", "--at", "dtheta0_rad_s=0.5", "--q", "phi=10", "--json"])
+    assert out["Q_diag"]["phi"] == 10 and out["Q_diag"]["theta"] == 1
+    assert all(p[0] < 0 for p in out["lqr"]["poles"])
+    out = _json(capsys, ["kalman", "twin-rotor", "--dt", "0.001", "--json"])
+    assert out["V_diag"] == {"phi": 8.6e-4, "theta": 3.0e-4}
+    assert out["discrete"]["max_abs_pole"] < 1
+
+
+def test_lmi_json_helicopter(capsys):
+    out = _json(capsys, ["lmi", "helicopter-3dof", "--phi-norm", "5", "--json"])
+    # gamma computed from the applied sweep: sqrt(3) * 0.003 (rtol 1e-6, grid of 1 ms).
+    np.testing.assert_allclose(out["gamma"], np.sqrt(3) * 0.003, rtol=1e-6)
+    assert out["verification"]["paper"]["lmi_status"] == "certified"
+    assert out["T_s"] > 0
+
+
+def test_cli_user_errors_exit_2(capsys):
+    assert main(["lqr", "twin-rotor", "--q", "phii=1"]) == 2
+    assert "did you mean 'phi'" in capsys.readouterr().err
+    assert main(["analyze", "twin-rotor", "--at", "phi0=0.1"]) == 2
+    assert main(["analyze", "twin-rotor", "--at", "phi0_rad=1.5707963267948966", "--at", "dtheta0_rad_s=1"]) == 1
