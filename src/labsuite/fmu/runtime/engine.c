@@ -6,7 +6,8 @@
  *     Z_i = h sum_j a_ij f(x + Z_j, u, p),   x_next = x + Z_2,
  * internal step h_int = H / ceil(H / LS_H_MAX_S) for a communication step H. Inputs are held
  * constant over the communication step (zero-order hold). If the Newton iteration does not
- * converge, the step is halved (up to LS_MAX_HALVINGS times) before an error is returned.
+ * converge (with the cached Newton matrix and extrapolated stage values, then with a fresh
+ * Jacobian), the step is halved (up to LS_MAX_HALVINGS times) before an error is returned.
  */
 #include <math.h>
 #include <stdarg.h>
@@ -77,6 +78,7 @@ static void load_start_values(ls_instance *inst) {
     inst->stop_time_defined = 0;
     inst->xdot_valid = 0;
     inst->M_valid = 0;
+    inst->Z_valid = 0;
     inst->n_steps = inst->n_substeps = inst->n_jacobians = inst->n_f_evals = 0;
 }
 
@@ -244,11 +246,15 @@ ls_status ls_set_real(ls_instance *inst, const unsigned *vr, size_t n, const dou
     }
     for (k = 0; k < n; k++) {
         unsigned r = vr[k];
-        if (r < LS_VR_DX0) inst->x[r - LS_VR_X0] = value[k];
-        else if (r < LS_VR_P0) inst->u[r - LS_VR_U0] = value[k];
-        else {
+        if (r < LS_VR_DX0) {
+            inst->x[r - LS_VR_X0] = value[k];
+            inst->Z_valid = 0;
+        } else if (r < LS_VR_P0) {
+            inst->u[r - LS_VR_U0] = value[k]; /* the Newton iteration absorbs input changes */
+        } else {
             inst->p[r - LS_VR_P0] = value[k];
             inst->M_valid = 0;
+            inst->Z_valid = 0;
         }
         ls_log(inst, LS_OK, "logCalls", "set %s = %.17g", ls_vr_name(r), value[k]);
     }
@@ -271,6 +277,7 @@ ls_status ls_set_states(ls_instance *inst, const double *x, size_t n) {
     }
     memcpy(inst->x, x, sizeof inst->x);
     inst->xdot_valid = 0;
+    inst->Z_valid = 0;
     return LS_OK;
 }
 
@@ -353,18 +360,33 @@ static int prepare_newton_matrix(ls_instance *inst, const double *x, double h) {
     return 0;
 }
 
-/* One Radau IIA step of size h from inst->x; on success updates inst->x and returns 0. */
+/* One Radau IIA step of size h from inst->x; on success updates inst->x and returns 0.
+ * Attempt 0: the cached Newton matrix (if built for this h) and the extrapolated stage values of the
+ * previous step as initial guess; attempt 1: a fresh Jacobian, same guess; attempt 2: a fresh
+ * Jacobian and a zero guess. Redundant attempts are skipped. */
 static int radau_step(ls_instance *inst, double h) {
     double Z[LS_NZ], R[LS_NZ], F[LS_NZ], xs[LS_NX];
     int it, i, a, attempt, n = LS_NX;
-    for (attempt = 0; attempt < 2; attempt++) {
+    int have_guess = inst->Z_valid && inst->Z_h == h, was_fresh = 0;
+    for (attempt = 0; attempt < 3; attempt++) {
         double prev = 0.0;
         int converged = 0;
-        if (attempt == 1 || !inst->M_valid || inst->M_h != h) {
-            if (prepare_newton_matrix(inst, inst->x, h) != 0) return -1;
-            attempt = 1; /* a fresh matrix: no further retry */
+        if (attempt == 1 && was_fresh) continue; /* attempt 0 already had a fresh matrix */
+        if (attempt == 2 && !have_guess) break;
+        if (attempt > 0 || !inst->M_valid || inst->M_h != h) {
+            if (!(attempt == 2 && was_fresh) && prepare_newton_matrix(inst, inst->x, h) != 0) return -1;
+            was_fresh = 1;
         }
-        memset(Z, 0, sizeof Z);
+        if (attempt < 2 && have_guess) {
+            /* extrapolate the previous step's collocation polynomial (nodes 0, 1/3, 1) to the new stages */
+            for (i = 0; i < n; i++) {
+                double z1 = inst->Z_prev[i], z2 = inst->Z_prev[n + i];
+                Z[i] = -2.0 * z1 + z2;
+                Z[n + i] = -9.0 * z1 + 4.0 * z2;
+            }
+        } else {
+            memset(Z, 0, sizeof Z);
+        }
         for (it = 0; it < LS_MAX_NEWTON; it++) {
             double nrm = 0.0;
             for (a = 0; a < 2; a++) {
@@ -385,16 +407,25 @@ static int radau_step(ls_instance *inst, double h) {
                 }
             if (!isfinite(nrm)) break;
             if (nrm <= 1.0) { converged = 1; break; }
-            if (it > 0 && nrm > 0.9 * prev) break; /* too slow or diverging */
+            if (it > 0) {
+                double theta = nrm / prev; /* contraction rate */
+                if (theta >= 0.9) break;   /* too slow or diverging */
+                if (nrm * theta / (1.0 - theta) <= 1.0) { converged = 1; break; } /* remaining error small */
+            }
             prev = nrm;
         }
         if (converged) {
             for (i = 0; i < n; i++) {
                 double v = inst->x[i] + Z[n + i];
-                if (!isfinite(v)) return -1;
+                if (!isfinite(v)) { converged = 0; break; }
                 xs[i] = v;
             }
+        }
+        if (converged) {
             memcpy(inst->x, xs, sizeof xs);
+            memcpy(inst->Z_prev, Z, sizeof Z);
+            inst->Z_h = h;
+            inst->Z_valid = 1;
             inst->n_substeps++;
             return 0;
         }
@@ -407,6 +438,7 @@ static int integrate(ls_instance *inst, double h, int depth) {
     memcpy(x0, inst->x, sizeof x0);
     if (radau_step(inst, h) == 0) return 0;
     memcpy(inst->x, x0, sizeof x0);
+    inst->Z_valid = 0;
     if (depth >= LS_MAX_HALVINGS) return -1;
     if (integrate(inst, 0.5 * h, depth + 1) != 0) return -1;
     return integrate(inst, 0.5 * h, depth + 1);
@@ -592,6 +624,7 @@ ls_status ls_state_set(ls_instance *inst, const void *state) {
     inst->n_steps = s->n_steps;
     inst->xdot_valid = 0;
     inst->M_valid = 0;
+    inst->Z_valid = 0;
     return LS_OK;
 }
 

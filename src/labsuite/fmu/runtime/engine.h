@@ -66,6 +66,9 @@ struct ls_instance {
     int piv[LS_NZ];
     double M_h;
     int M_valid;
+    double Z_prev[LS_NZ]; /* stage increments of the last step (initial guess of the next one) */
+    double Z_h;
+    int Z_valid;
     unsigned long long n_steps;
     unsigned long long n_substeps;
     unsigned long long n_jacobians;

@@ -17,9 +17,19 @@
         if (!ls_allowed(INST(c), fn, modes)) return fmi2Error;                                       \
     } while (0)
 
+/* The message is passed as the format string with every '%' doubled, so that importers that do not
+ * expand the variadic arguments (e.g. ctypes callbacks) still see the text. */
 static void fmi2_log(ls_instance *inst, ls_status status, const char *category, const char *message) {
     const fmi2CallbackFunctions *cb = (const fmi2CallbackFunctions *)inst->callbacks;
-    if (cb && cb->logger) cb->logger(cb->componentEnvironment, inst->name, (fmi2Status)status, category, "%s", message);
+    char buf[2100];
+    size_t i, k = 0;
+    if (!cb || !cb->logger) return;
+    for (i = 0; message[i] && k + 2 < sizeof buf; i++) {
+        if (message[i] == '%') buf[k++] = '%';
+        buf[k++] = message[i];
+    }
+    buf[k] = 0;
+    cb->logger(cb->componentEnvironment, inst->name, (fmi2Status)status, category, buf);
 }
 
 static fmi2Status fail(ls_instance *inst, ls_status s) {
@@ -220,11 +230,12 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
 
 #define ME_CHECK(c, fn, modes)                                                                       \
     do {                                                                                             \
-        CHECK(c, fn, modes);                                                                         \
+        if (!ls_valid(INST(c))) return fmi2Error;                                                    \
         if (INST(c)->kind != LS_MODEL_EXCHANGE) {                                                    \
             ls_log(INST(c), LS_ERROR, "logStatusError", "%s: only for ModelExchange instances", fn); \
             return fmi2Error;                                                                        \
         }                                                                                            \
+        CHECK(c, fn, modes);                                                                         \
     } while (0)
 
 fmi2Status fmi2EnterEventMode(fmi2Component c) {
@@ -317,11 +328,12 @@ fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal
 
 #define CS_CHECK(c, fn, modes)                                                                       \
     do {                                                                                             \
-        CHECK(c, fn, modes);                                                                         \
+        if (!ls_valid(INST(c))) return fmi2Error;                                                    \
         if (INST(c)->kind != LS_CO_SIMULATION) {                                                     \
             ls_log(INST(c), LS_ERROR, "logStatusError", "%s: only for CoSimulation instances", fn);  \
             return fmi2Error;                                                                        \
         }                                                                                            \
+        CHECK(c, fn, modes);                                                                         \
     } while (0)
 
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,

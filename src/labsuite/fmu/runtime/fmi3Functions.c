@@ -18,19 +18,21 @@
     } while (0)
 #define ME_CHECK(c, fn, modes)                                                                       \
     do {                                                                                             \
-        CHECK(c, fn, modes);                                                                         \
+        if (!ls_valid(INST(c))) return fmi3Error;                                                    \
         if (INST(c)->kind != LS_MODEL_EXCHANGE) {                                                    \
             ls_log(INST(c), LS_ERROR, "logStatusError", "%s: only for ModelExchange instances", fn); \
             return fmi3Error;                                                                        \
         }                                                                                            \
+        CHECK(c, fn, modes);                                                                         \
     } while (0)
 #define CS_CHECK(c, fn, modes)                                                                       \
     do {                                                                                             \
-        CHECK(c, fn, modes);                                                                         \
+        if (!ls_valid(INST(c))) return fmi3Error;                                                    \
         if (INST(c)->kind != LS_CO_SIMULATION) {                                                     \
             ls_log(INST(c), LS_ERROR, "logStatusError", "%s: only for CoSimulation instances", fn);  \
             return fmi3Error;                                                                        \
         }                                                                                            \
+        CHECK(c, fn, modes);                                                                         \
     } while (0)
 
 #define GET_MODES (LS_INIT | LS_EVENT | LS_CONT | LS_STEP | LS_TERMINATED | LS_ERROR_MODE)
