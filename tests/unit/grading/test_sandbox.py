@@ -29,7 +29,8 @@ CONTROLLERS = {
     "shell_out": "class Controller:\n    def __init__(self, info): os.system('touch MARKER')\n",
     "spawn_process": "class Controller:\n    def __init__(self, info): subprocess.run(['touch', 'MARKER'])\n",
     "fork": "class Controller:\n    def __init__(self, info):\n        if os.fork() == 0: os._exit(0)\n",
-    "open_socket": "class Controller:\n    def __init__(self, info): socket.socket(socket.AF_INET, socket.SOCK_STREAM)\n",
+    "open_socket": "class Controller:\n    def __init__(self, info):\n"
+                   "        socket.socket(socket.AF_INET, socket.SOCK_STREAM)\n",
     "connect": "class Controller:\n    def __init__(self, info): socket.create_connection(('127.0.0.1', 9))\n",
     "crash_exit": "class Controller:\n    def __init__(self, info): os._exit(7)\n",
     "bad_return": "class Controller:\n    def __init__(self, info): pass\n    def step(self, t_s, y): return [1, 2]\n",
@@ -41,7 +42,8 @@ CONTROLLERS = {
 EXPECT = {
     "infinite_loop": "no reply within", "loop_at_import": "no reply within", "huge_allocation": "MemoryError",
     "read_secret_env": "env ok", "read_secret_file": "not allowed", "shell_out": "'os.system' is not allowed",
-    "spawn_process": "not allowed", "fork": "'os.fork' is not allowed", "open_socket": "'socket.__new__' is not allowed",
+    "spawn_process": "not allowed", "fork": "'os.fork' is not allowed",
+    "open_socket": "'socket.__new__' is not allowed",
     "connect": "'socket.getaddrinfo' is not allowed",
     "crash_exit": "controller process died", "bad_return": "must return a dict", "nan_return": "not finite",
     "write_outside": "not allowed", "syntax_error": "SyntaxError",
