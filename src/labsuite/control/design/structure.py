@@ -525,8 +525,9 @@ class SweepResult:
         ``kalman_ctrb_rank``, ``kalman_obsv_rank``, ``n_uncontrollable``, ``n_unobservable`` and
         ``effect_<input>`` per control input.
     ranking : tuple of dict
-        Points sorted best first by ``score = min(min_modal_ctrb, min_modal_obsv)`` (ties by the smallest
-        Gramian condition); each entry has the point and its indicators.
+        Points sorted best first by ``score = min(band_modal_ctrb, band_modal_obsv)``, the smallest modal
+        indices over the modes slower than ``bandwidth_rad_s`` (ties by the smallest Gramian condition); each
+        entry has the point and its indicators.
     failures : tuple of str
         Points without an equilibrium and why.
     state_scale : dict
@@ -558,7 +559,8 @@ _SWEEP_DEFAULTS = {"twin-rotor": ("phi0_rad", "dtheta0_rad_s"), "helicopter-3dof
 
 def sweep_structure(model, *, positions: Sequence[float], rates: Sequence[float],
                     position_name: str | None = None, rate_name: str | None = None,
-                    fixed: Mapping[str, float] | None = None, alpha_rad_s: float = 0.05) -> SweepResult:
+                    fixed: Mapping[str, float] | None = None, alpha_rad_s: float = 0.05,
+                    bandwidth_rad_s: float = 100.0) -> SweepResult:
     """Iterate operating points in position and velocity and rank them by the indicators (guide §3.2 item 5).
 
     Every point is solved with :func:`labsuite.control.design.trim.trim_point` and linearized; the state
@@ -577,6 +579,10 @@ def sweep_structure(model, *, positions: Sequence[float], rates: Sequence[float]
         Further operating-point keywords held constant.
     alpha_rad_s : float
         Gramian shift (see :func:`analyze_structure`).
+    bandwidth_rad_s : float
+        Modes with ``|lambda|`` above this are left out of the ranking score (the Twin Rotor's electrical
+        modes near 9300 rad/s have observability indices ~1e-11 at every point: they decay in 0.1 ms and
+        say nothing about the choice of operating point).
 
     Returns
     -------
@@ -595,7 +601,8 @@ def sweep_structure(model, *, positions: Sequence[float], rates: Sequence[float]
         raise InputError("sweep_structure: positions and rates must be non-empty")
     base = linearize(model)
     d = state_scaling(base)
-    keys = ["min_modal_ctrb", "min_modal_obsv", "gramian_ctrb_cond", "gramian_obsv_cond", "hsv_ratio",
+    keys = ["min_modal_ctrb", "min_modal_obsv", "band_modal_ctrb", "band_modal_obsv",
+            "gramian_ctrb_cond", "gramian_obsv_cond", "hsv_ratio",
             "kalman_ctrb_rank", "kalman_obsv_rank", "n_uncontrollable", "n_unobservable"]
     keys += [f"effect_{nm}" for nm in base.control_names]
     ind = {k: np.full((P.size, R.size), np.nan) for k in keys}
@@ -611,7 +618,12 @@ def sweep_structure(model, *, positions: Sequence[float], rates: Sequence[float]
             rep = analyze_structure(linearize(model, tr.op), state_scale=d, alpha_rad_s=alpha_rad_s,
                                     input_limits=model.input_limits)
             hsv = rep.hankel_singular_values
+            band = [m for m in rep.modes if abs(m.eigenvalue) <= bandwidth_rad_s]
+            bc = [m.modal_ctrb if np.isfinite(m.modal_ctrb) else m.pbh_ctrb for m in band]
+            bo = [m.modal_obsv if np.isfinite(m.modal_obsv) else m.pbh_obsv for m in band]
             vals = {"min_modal_ctrb": rep.min_modal_ctrb, "min_modal_obsv": rep.min_modal_obsv,
+                    "band_modal_ctrb": float(min(bc)) if bc else float("nan"),
+                    "band_modal_obsv": float(min(bo)) if bo else float("nan"),
                     "gramian_ctrb_cond": rep.gramian_ctrb_cond, "gramian_obsv_cond": rep.gramian_obsv_cond,
                     "hsv_ratio": float(hsv[-1] / hsv[0]) if hsv.size and hsv[0] > 0 else 0.0,
                     "kalman_ctrb_rank": rep.kalman_ctrb.rank, "kalman_obsv_rank": rep.kalman_obsv.rank,
@@ -620,7 +632,7 @@ def sweep_structure(model, *, positions: Sequence[float], rates: Sequence[float]
             vals |= {f"effect_{k}": v for k, v in rep.input_effect.items()}
             for k, v in vals.items():
                 ind[k][i, j] = v
-            score = np.nanmin([vals["min_modal_ctrb"], vals["min_modal_obsv"]])
+            score = np.nanmin([vals["band_modal_ctrb"], vals["band_modal_obsv"]])
             rows.append({position_name: float(pv), rate_name: float(rv), "score": float(score)} | {
                 k: (float(v) if np.isfinite(v) else None) for k, v in vals.items()})
     rows.sort(key=lambda r: (-(r["score"] if np.isfinite(r["score"]) else -1.0),

@@ -106,5 +106,8 @@ def test_sweep_ranks_relative_equilibria_above_hover():
     eff = sw.indicators["effect_v_theta"]
     assert eff[0, 0] < 1e-10 and eff[1, 0] > 1e-3
     assert eff[0, 2] > eff[0, 1] > 1e-3
-    assert sw.ranking[0]["dtheta0_rad_s"] != 0.0
+    # Hover (phi0 = 0, no yaw rate) ranks last: its tail-motor modes are exactly unobservable (score 0).
+    last = sw.ranking[-1]
+    assert (last["phi0_rad"], last["dtheta0_rad_s"]) == (0.0, 0.0) and last["score"] == 0.0
+    assert sw.ranking[0]["score"] > 1e-4
     assert len(sw.ranking) == 6 and not sw.failures
