@@ -1,0 +1,144 @@
+"""Closed loops on plant FMUs: LQR from phi(0) = 0.3, Kalman convergence, seeds, third-party FMU, delayed PI, CLI."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from labsuite.control.blocks import build_loop
+from labsuite.models import get_plant
+
+HELPER = Path(__file__).resolve().parents[1] / "unit" / "cosim" / "casadi_fmu.py"
+
+
+@pytest.fixture(scope="module")
+def twin_rotor():
+    return get_plant("twin-rotor")
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory, twin_rotor):
+    from labsuite.fmu import ensure_fmu
+
+    out = tmp_path_factory.mktemp("fmus")
+    heli = get_plant("helicopter-3dof")
+    return {"tr2": ensure_fmu(twin_rotor, fmi_version=2, out_dir=out),
+            "tr3": ensure_fmu(twin_rotor, fmi_version=3, out_dir=out),
+            "heli2": ensure_fmu(heli, fmi_version=2, out_dir=out)}
+
+
+@pytest.fixture(scope="module")
+def casadi_fmu(tmp_path_factory, twin_rotor):
+    spec = importlib.util.spec_from_file_location("casadi_fmu", HELPER)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.build_casadi_me_fmu(twin_rotor, tmp_path_factory.mktemp("casadi"))
+
+
+@pytest.mark.parametrize("fmu_key", ["tr2", "tr3"])
+def test_lqr_about_hover_stabilizes_the_nonlinear_plant_from_phi0(fmus, twin_rotor, fmu_key):
+    loop = build_loop(twin_rotor, fmus[fmu_key], controller="lqr", dt_s=1e-3, initial_state={"phi": 0.3},
+                      process_noise=False)
+    r = loop.run(t_final_s=15.0, seed=0)
+    assert r.ok, r.message
+    phi, theta = r["plant.phi"], r["plant.theta"]
+    assert phi[0] == pytest.approx(0.3, abs=1e-15)
+    # closed-loop poles of the linear design: slowest about -0.6 rad/s -> after 15 s |phi| < 1 % of phi(0)
+    assert np.max(np.abs(phi[r.time_s > 12.0])) < 3e-3
+    assert np.max(np.abs(theta[r.time_s > 12.0])) < 1e-2
+
+
+def test_aggressive_lqr_saturates_at_the_actuator_limits(fmus, twin_rotor):
+    loop = build_loop(twin_rotor, fmus["tr2"], controller="lqr", dt_s=1e-3, initial_state={"phi": 0.3},
+                      process_noise=False, R=1e-3 * np.eye(2))
+    r = loop.run(t_final_s=2.0)
+    lo, hi = twin_rotor.input_limits["v_phi"]
+    v = r["plant.v_phi"]
+    assert np.all((v >= lo) & (v <= hi))
+    assert np.count_nonzero(np.abs(v) == hi) > 10  # clipped exactly at the limit for a while
+    K = loop.designs["lqr"].K
+    op = twin_rotor.default_operating_point()
+    x = np.array([r[f"plant.{s}"][0] for s in twin_rotor.state_names])
+    assert abs(op.u0[1] - (K @ (x - op.x0))[1]) > hi  # the unsaturated command would exceed it
+
+
+def test_open_loop_from_phi0_does_not_settle(fmus, twin_rotor):
+    # the control: without feedback the same initial condition keeps swinging (lightly damped pendulum)
+    r = build_loop(twin_rotor, fmus["tr2"], controller="open-loop", initial_state={"phi": 0.3},
+                   process_noise=False).run(t_final_s=15.0)
+    assert np.max(np.abs(r["plant.phi"][r.time_s > 12.0])) > 0.1
+
+
+def test_kalman_estimate_converges_to_the_true_state(fmus, twin_rotor):
+    # LQG with a wrong initial estimate (phi_hat = 0 while phi = 0.3) and the guide's noise
+    loop = build_loop(twin_rotor, fmus["tr2"], controller="lqg", dt_s=1e-3, initial_state={"phi": 0.3},
+                      xhat0={"phi": 0.0})
+    r = loop.run(t_final_s=30.0, seed=5)
+    assert r.ok, r.message
+    err = np.abs(r["kalman.phi_hat"] - r["plant.phi"])
+    assert err[0] == pytest.approx(0.3, abs=1e-12)
+    # slowest filter poles about -0.18 rad/s: e^(-0.18 * 25) ~ 1 %; the noise floor is ~1e-3 rad
+    assert np.max(err[r.time_s > 25.0]) < 0.02
+    for s in ("dphi", "theta", "dtheta"):
+        e = np.abs(r[f"kalman.{s}_hat"] - r[f"plant.{s}"])
+        assert np.max(e[r.time_s > 25.0]) < 0.05, s
+    # and the LQG loop regulates: the guide's W drives a wander of a few 0.01 rad (seed 5: 0.056 rad)
+    assert np.max(np.abs(r["plant.phi"][r.time_s > 25.0])) < 0.15
+
+
+def test_same_seed_same_result_other_seed_other_noise(fmus, twin_rotor):
+    loop = build_loop(twin_rotor, fmus["tr2"], controller="lqg", dt_s=1e-3, initial_state={"phi": 0.1})
+    a, b, c = (loop.run(t_final_s=1.0, seed=s) for s in (1, 1, 2))
+    for key in ("plant.phi", "kalman.phi_hat", "pnoise.tau_d_phi", "meas.phi"):
+        np.testing.assert_array_equal(a[key], b[key])  # bit-identical
+    assert not np.allclose(a["pnoise.tau_d_phi"], c["pnoise.tau_d_phi"])
+    assert not np.allclose(a["meas.phi"], c["meas.phi"])
+    assert a.metadata["seed"] == 1 and a.metadata["fmu_sha256"]["plant"]
+    assert a.metadata["blocks"]["kalman"]["parameters"]["mode"] == "continuous"
+
+
+def test_third_party_fmu_in_closed_loop_matches_labsuite_fmu(casadi_fmu, fmus, twin_rotor):
+    kw = dict(controller="lqr", dt_s=1e-2, initial_state={"phi": 0.3}, process_noise=False)
+    r_me = build_loop(twin_rotor, casadi_fmu, **kw).run(t_final_s=2.0)
+    r_cs = build_loop(twin_rotor, fmus["tr2"], **kw).run(t_final_s=2.0)
+    assert r_me.metadata["blocks"]["plant"]["parameters"]["generation_tool"] == "CasADi"
+    # same equations; the CS FMU's internal solver vs. the master's Radau: 1e-5 rad
+    np.testing.assert_allclose(r_me["plant.phi"], r_cs["plant.phi"], rtol=0, atol=1e-5)
+    np.testing.assert_allclose(r_me["plant.theta"], r_cs["plant.theta"], rtol=0, atol=1e-5)
+
+
+def test_delayed_pi_with_sweep_keeps_the_helicopter_practically_stable(fmus):
+    heli = get_plant("helicopter-3dof")
+    loop = build_loop(heli, fmus["heli2"], controller="delayed-pi", dt_s=1e-3, initial_state={"eps": 0.1},
+                      quantize=True, sweep={"intervals": [(5.0, 10.0), (15.0, np.inf)]})
+    r = loop.run(t_final_s=20.0, seed=0)
+    assert r.ok, r.message
+    assert loop.simulation.blocks["delayed_pi"].delay_samples == 1  # h = 0.01 s at T_s = 0.01 s
+    # paper: mu = 0.49 practical-stability bound; the response decays to a small neighbourhood
+    z = np.sqrt(sum(r[f"plant.{s}"] ** 2 for s in heli.state_names))
+    assert np.max(z[r.time_s > 18.0]) < 0.05
+    eps_q = r["encoder.eps"]
+    q = 2 * np.pi / 4096
+    np.testing.assert_allclose(eps_q / q, np.round(eps_q / q), rtol=0, atol=1e-9)  # encoder counts
+    assert np.max(np.abs(r["sweep.eta_eps"])) == pytest.approx(0.003, rel=1e-3)
+    assert np.all(r["sweep.eta_eps"][(r.time_s > 10.001) & (r.time_s < 14.999)] == 0.0)
+
+
+def test_cli_simulate_writes_a_result(tmp_path, fmus, capsys):
+    from labsuite.cli import main
+    from labsuite.cosim import load_npz
+
+    out = tmp_path / "lqg.npz"
+    rc = main(["simulate", "twin-rotor", "--controller", "lqg", "--t-final", "0.5", "--dt", "0.001", "--seed", "3",
+               "--initial", "phi=0.2", "--fmu", str(fmus["tr2"]), "--out", str(out)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "twin-rotor / lqg: ok" in text and "us/step" in text
+    r = load_npz(out)
+    assert r.metadata["seed"] == 3 and len(r.time_s) == 501
+    assert main(["simulate", "twin-rotor", "--controller", "lqr", "--t-final", "0.1", "--initial", "ph=1",
+                 "--fmu", str(fmus["tr2"])]) == 2
+    assert "did you mean 'phi'" in capsys.readouterr().err
