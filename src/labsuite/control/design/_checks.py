@@ -95,7 +95,7 @@ def raise_if(problems: list[str]) -> None:
 
 
 def pbh_defects(A: np.ndarray, B: np.ndarray, *, rtol: float = 1e-9, only_unstable: bool = False,
-                stable_margin: float = 0.0) -> list[tuple[complex, float]]:
+                stable_rtol: float = 1e-9) -> list[tuple[complex, float]]:
     """Eigenvalues of ``A`` failing the PBH test ``rank [A - lambda I, B] = n``.
 
     The test is done on a diagonally balanced pair (scipy's ``matrix_balance`` of ``A``, the same similarity
@@ -105,7 +105,8 @@ def pbh_defects(A: np.ndarray, B: np.ndarray, *, rtol: float = 1e-9, only_unstab
     Returns
     -------
     list of (eigenvalue, relative sigma_min)
-        Eigenvalues with real part ``>= -stable_margin`` only when ``only_unstable``.
+        With ``only_unstable`` only the eigenvalues with ``Re >= -stable_rtol * max(1, |lambda|)`` are tested
+        (marginal modes such as an integrator computed as -1e-17 count as not stable).
     """
     from scipy.linalg import matrix_balance
 
@@ -121,7 +122,7 @@ def pbh_defects(A: np.ndarray, B: np.ndarray, *, rtol: float = 1e-9, only_unstab
     scale = max(np.linalg.norm(np.hstack([Ab, Bb]), 2), 1e-300)
     out = []
     for lam in np.linalg.eigvals(Ab):
-        if only_unstable and lam.real < -stable_margin:
+        if only_unstable and lam.real < -stable_rtol * max(1.0, abs(lam)):
             continue
         M = np.hstack([Ab - lam * np.eye(n), Bb.astype(complex)])
         smin = float(np.linalg.svd(M, compute_uv=False)[-1]) / scale

@@ -23,7 +23,7 @@ def _jsonable(obj):
     if isinstance(obj, complex | np.complexfloating):
         return [float(obj.real), float(obj.imag)]
     if isinstance(obj, np.generic):
-        return obj.item()
+        return _jsonable(obj.item())
     if isinstance(obj, float) and not np.isfinite(obj):
         return None
     return obj
@@ -80,10 +80,48 @@ def _add_point_args(p) -> None:
 
 
 # -- analyze -------------------------------------------------------------------------------------------------
+def _floats(text: str, what: str) -> list[float]:
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise InputError(f"{what} '{text}': expected comma-separated numbers") from None
+    if not vals:
+        raise InputError(f"{what}: expected at least one number")
+    return vals
+
+
+def _cmd_sweep(args) -> int:
+    from labsuite.control.design.structure import sweep_structure
+    from labsuite.models.commands import parse_assignments, plant_from_args
+
+    model = plant_from_args(args)
+    sw = sweep_structure(model, positions=_floats(args.sweep_positions, "--sweep-positions"),
+                         rates=_floats(args.sweep_rates, "--sweep-rates"),
+                         fixed=parse_assignments(args.at, what="--at") or None)
+    if args.json:
+        _print_json({"plant": model.name, "sweep": sw.to_dict()})
+        return 0
+    print(f"operating-point sweep [{model.name}] over {sw.position_name} x {sw.rate_name}, ranked by the "
+          "smallest in-band modal controllability/observability index (best first)")
+    print(f"  {sw.position_name:>14s} {sw.rate_name:>14s} {'score':>10s} {'ctrb':>10s} {'obsv':>10s} "
+          + " ".join(f"{k[7:]:>10s}" for k in sw.indicators if k.startswith("effect_")))
+    for r in sw.ranking:
+        eff = " ".join(f"{r[k]:10.3g}" for k in sw.indicators if k.startswith("effect_"))
+        print(f"  {r[sw.position_name]:14.4g} {r[sw.rate_name]:14.4g} {r['score']:10.3g} "
+              f"{r['band_modal_ctrb']:10.3g} {r['band_modal_obsv']:10.3g} {eff}")
+    for f in sw.failures:
+        print(f"  no equilibrium: {f}")
+    return 0
+
+
 def _cmd_analyze(args) -> int:
     from labsuite.control.design.linear import symbolic_linearization
     from labsuite.control.design.structure import analyze_structure
 
+    if args.sweep_positions or args.sweep_rates:
+        if not (args.sweep_positions and args.sweep_rates):
+            raise InputError("--sweep-positions and --sweep-rates must be given together")
+        return _cmd_sweep(args)
     model, tr, lm = _plant_and_point(args)
     rep = analyze_structure(lm, input_limits=model.input_limits)
     sym = symbolic_linearization(model, tr.op) if args.symbolic else None
@@ -234,13 +272,19 @@ def _cmd_lmi(args) -> int:
     if model.name == "helicopter-3dof" and lm.n_states + len(lm.output_names) == PAPER_K0.shape[1]:
         checks["paper"] = dl.verify_gains(lm.A, lm.B, lm.C, PAPER_K0, PAPER_K1, args.h, args.sigma)
     cols = list(lm.state_names) + [f"int_{n}" for n in lm.output_names]
+    mp = None
+    if args.map:
+        sig = _floats(args.map_sigmas, "--map-sigmas")
+        hs = _floats(args.map_hs, "--map-hs")
+        mp = dl.lmi_map(lm.A, lm.B, lm.C, sigmas=sig, hs_s=hs, gamma=gamma)
     if args.json:
         _print_json({"plant": model.name, "mode": args.mode, "sigma": args.sigma, "h_s": args.h,
                      "gamma": gamma, "gamma_source": "given" if args.gamma is not None else
                      f"sup ||eta_hat|| of the sweep with G_j = {G:g}",
                      "z": cols, "design": res.to_dict(gamma, args.phi_norm), "mu": args.mu_factor * mu_b,
                      "T_s": T, "phi_norm": args.phi_norm,
-                     "verification": {k: v.to_dict(gamma) for k, v in checks.items()}})
+                     "verification": {k: v.to_dict(gamma) for k, v in checks.items()},
+                     "map": mp.to_dict() if mp is not None else None})
         return 0
     print(f"delay LMI ({'Proposition 1' if args.mode == 'design' else 'minimal mu'}) [{model.name}] "
           f"sigma = {args.sigma:g} 1/s, h = {args.h:g} s; u = K0 z(t) + K1 z(t - h)")
@@ -255,6 +299,12 @@ def _cmd_lmi(args) -> int:
     for k, v in checks.items():
         print(f"{k} gains: LMI (20) {v.lmi_status if v.lmi_status == 'certified' else 'NOT certified'}; "
               f"rightmost root {_fmt_z(v.spectrum.roots[0])} (delay-free {v.delay_free_abscissa:.4g})")
+    if mp is not None:
+        print(f"\nminimal certified mu over (sigma, h) (gamma = {gamma:.5g}; '-' = not certified), "
+              f"{mp.elapsed_s:.2f} s:")
+        print(" " * 10 + "".join(f"{h:>10.4g}" for h in mp.hs_s))
+        for i, sg in enumerate(mp.sigmas):
+            print(f"{sg:>10.4g}" + "".join(f"{v:>10.4g}" if np.isfinite(v) else f"{'-':>10s}" for v in mp.mu[i]))
     return 0
 
 
@@ -263,6 +313,10 @@ def register(sub) -> None:
     p = sub.add_parser("analyze", help="operating point, linearization, controllability/observability report")
     _add_point_args(p)
     p.add_argument("--symbolic", action="store_true", help="also print the symbolic Jacobian entries")
+    p.add_argument("--sweep-positions", default=None, metavar="LIST",
+                   help="sweep: comma-separated positions (phi0_rad / eps0_rad) instead of one point")
+    p.add_argument("--sweep-rates", default=None, metavar="LIST",
+                   help="sweep: comma-separated cyclic rates (dtheta0_rad_s / dpsi0_rad_s)")
     p.set_defaults(func=_cmd_analyze)
 
     p = sub.add_parser("lqr", help="LQR design at an operating point (K, P, poles, margins)")
@@ -294,5 +348,8 @@ def register(sub) -> None:
     p.add_argument("--phi-norm", dest="phi_norm", type=float, default=1.0, help="||phi||_h for T (17)")
     p.add_argument("--mu-factor", dest="mu_factor", type=float, default=1.01,
                    help="mu = factor x certified bound for T")
+    p.add_argument("--map", action="store_true", help="also compute the minimal-mu map over (sigma, h)")
+    p.add_argument("--map-sigmas", default="0.1,0.2,0.3,0.5,0.8,1.2", metavar="LIST", help="map decay rates")
+    p.add_argument("--map-hs", default="0.005,0.01,0.05,0.1,0.5", metavar="LIST", help="map delays (s)")
     p.set_defaults(func=_cmd_lmi)
 

@@ -85,8 +85,8 @@ class ModeInfo:
 
     @property
     def stable(self) -> bool:
-        """Whether the real part is negative."""
-        return self.eigenvalue.real < 0
+        """Whether ``Re lambda < -1e-9 max(1, |lambda|)`` (a numerically marginal mode is not stable)."""
+        return self.eigenvalue.real < -1e-9 * max(1.0, abs(self.eigenvalue))
 
     def to_dict(self) -> dict:
         """JSON-serializable form."""

@@ -50,3 +50,17 @@ def test_cli_user_errors_exit_2(capsys):
     assert "did you mean 'phi'" in capsys.readouterr().err
     assert main(["analyze", "twin-rotor", "--at", "phi0=0.1"]) == 2
     assert main(["analyze", "twin-rotor", "--at", "phi0_rad=1.5707963267948966", "--at", "dtheta0_rad_s=1"]) == 1
+
+
+def test_analyze_sweep_json(capsys):
+    out = _json(capsys, ["analyze", "twin-rotor", "--sweep-positions", "0,0.3", "--sweep-rates", "0,0.5",
+                         "--json"])
+    sw = out["sweep"]
+    assert sw["position_name"] == "phi0_rad" and len(sw["ranking"]) == 4
+    assert sw["ranking"][-1]["score"] == 0.0  # hover: tail modes exactly unobservable
+    assert main(["analyze", "twin-rotor", "--sweep-positions", "0,0.3"]) == 2
+
+
+def test_lmi_map_text(capsys):
+    assert main(["lmi", "helicopter-3dof", "--map", "--map-sigmas", "0.3", "--map-hs", "0.01"]) == 0
+    assert "minimal certified mu" in capsys.readouterr().out

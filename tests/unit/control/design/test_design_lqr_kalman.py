@@ -137,3 +137,24 @@ def test_discretize_observer_rejects_bad_inputs():
         discretize_observer(np.eye(2), np.ones((2, 1)), np.ones((1, 3)), [[0.0]], np.ones((2, 1)), -1.0)
     msgs = " | ".join(exc.value.problems)
     assert "C: shape" in msgs and "dt_s" in msgs
+
+
+def test_helicopter_lqr_and_kalman_regression():
+    # Regression on the paper's helicopter model: LQR vs python-control, and the filter vs lqe with W on the
+    # three acceleration disturbances and V from the encoder quantization (res^2 / 12).
+    from labsuite.models.helicopter import ENCODER_RESOLUTION_RAD
+
+    lm = linearize(get_plant("helicopter-3dof"))
+    Q = np.diag([100, 10, 10, 1, 1, 1])
+    R = np.eye(2)
+    d = lqr(lm.A, lm.B, Q, R)
+    K, _, E = ct.lqr(lm.A, lm.B, Q, R)
+    # rtol 1e-7: same Riccati equation, two solvers, well conditioned (no stiffness).
+    np.testing.assert_allclose(d.K, K, rtol=1e-7, atol=1e-10)
+    np.testing.assert_allclose(np.sort_complex(d.poles), np.sort_complex(E), rtol=1e-7)
+    V = np.diag([ENCODER_RESOLUTION_RAD[n] ** 2 / 12 for n in lm.output_names])
+    W = 0.003**2 * np.eye(3)
+    k = kalman(lm.A, lm.C, lm.G, W, V)
+    L, P, _ = ct.lqe(lm.A, lm.G, lm.C, W, V)
+    np.testing.assert_allclose(k.L, L, rtol=1e-7, atol=1e-10)
+    np.testing.assert_allclose(k.P, P, rtol=1e-7, atol=1e-14)
