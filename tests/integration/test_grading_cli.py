@@ -1,0 +1,157 @@
+"""End to end: handouts, the reference solution through `labsuite grade`, a class through `labsuite grade-all`."""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import tomllib
+import zipfile
+
+import numpy as np
+import pytest
+
+from labsuite.cli import main
+from labsuite.grading.grade import grade_submission
+from labsuite.grading.solution import to_toml, write_reference_submission
+from labsuite.grading.spec import load_assignment, shipped_assignments
+from labsuite.grading.variants import student_parameters
+from labsuite.models import get_plant
+
+SECRET = "integration-secret-0123456789"
+
+
+@pytest.fixture
+def env_secret(monkeypatch):
+    monkeypatch.setenv("LABSUITE_GRADING_SECRET", SECRET)
+    return SECRET.encode()
+
+
+def test_reference_solution_full_marks_via_cli(tmp_path, env_secret, capsys):
+    sub = write_reference_submission(load_assignment("twin-rotor-lqg"), "alice", env_secret, tmp_path / "alice")
+    out = tmp_path / "out"
+    assert main(["grade", str(sub), "--assignment", "twin-rotor-lqg", "--out", str(out)]) == 0
+    assert "total: 20 / 20" in capsys.readouterr().out
+    res = json.loads((out / "results.json").read_text())
+    assert res["score"] == 20.0 and len(res["tests"]) == 8
+    for t in res["tests"]:  # Gradescope's schema
+        assert set(t) == {"name", "score", "max_score", "output", "visibility"} and t["score"] == t["max_score"]
+    html = (out / "feedback.html").read_text()
+    assert "<svg" in html and "alice" in html and "20 / 20" in html
+
+
+def test_helicopter_delay_reference_full_marks(tmp_path, env_secret):
+    spec = load_assignment("helicopter-delay")
+    sub = write_reference_submission(spec, "bob", env_secret, tmp_path / "bob", answers_format="json")
+    r = grade_submission(sub, spec, secret=env_secret, student_id="bob")
+    assert r.score == r.max_score, [t.output for t in r.tests if t.score < t.max_score]
+
+
+def test_handouts_have_parameters_and_fmu_but_no_answers(tmp_path, env_secret):
+    roster = tmp_path / "roster.csv"
+    roster.write_text("student_id,name\nalice,A\nbob,B\n")
+    assert main(["assignment", "make", "twin-rotor-lqg", "--roster", str(roster), "--out", str(tmp_path / "h"),
+                 "--no-fmu"]) == 0
+    spec = load_assignment("twin-rotor-lqg")
+    for sid in ("alice", "bob"):
+        files = sorted(p.name for p in (tmp_path / "h" / sid).iterdir())
+        assert files == ["assignment.toml", "handout.json", "parameters.toml"]
+        plant = get_plant("twin-rotor", parameter_file=tmp_path / "h" / sid / "parameters.toml")
+        # rtol 0: the file carries repr() of every float, a lossless round trip
+        assert plant.parameter_values == student_parameters(spec, sid, env_secret)
+        text = "".join(p.read_text() for p in (tmp_path / "h" / sid).iterdir())
+        assert "[lqr]" not in text and '"K"' not in text
+
+
+def test_handout_fmu_carries_the_students_parameters(tmp_path, env_secret):
+    from fmpy import read_model_description
+
+    from labsuite.grading.handout import make_handouts
+
+    spec = load_assignment("helicopter-delay")
+    (folder,) = make_handouts(spec, ["carol"], secret=env_secret, out_dir=tmp_path)
+    fmu = next(folder.glob("*.fmu"))
+    start = {v.name: v.start for v in read_model_description(fmu).modelVariables}
+    values = student_parameters(spec, "carol", env_secret)
+    for name in spec.spread:
+        # rtol 1e-15: the FMU's start attribute is the decimal repr of the same double
+        np.testing.assert_allclose(float(start[name]), values[name], rtol=1e-15)
+
+
+def _short_spec(tmp_path):
+    raw = tomllib.loads(shipped_assignments()["twin-rotor-lqg"].read_text())
+    raw = copy.deepcopy(raw)
+    loop = next(t for t in raw["tasks"] if t["kind"] == "closed_loop")
+    loop.update(t_final_s=0.5, points=1.0, checks={"stable": {"points": 1.0, "tol": 0.5}})
+    raw["tasks"] = [t for t in raw["tasks"] if t["id"] in ("op", "lqr")] + [loop]
+    lines = []
+    for key in ("assignment", "operating_point", "design"):
+        lines.append(f"[{key}]")
+        for k, v in raw[key].items():
+            lines.append(f"{k} = {json.dumps(v) if not isinstance(v, dict) else _inline(v)}")
+    lines.append("[variants.spread]")
+    lines += [f"{k} = {v}" for k, v in raw["variants"]["spread"].items()]
+    for t in raw["tasks"]:
+        lines.append("[[tasks]]")
+        lines += [f"{k} = {json.dumps(v) if not isinstance(v, dict) else _inline(v)}" for k, v in t.items()]
+    path = tmp_path / "short.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _inline(d):
+    return "{" + ", ".join(f"{k} = {json.dumps(v) if not isinstance(v, dict) else _inline(v)}"
+                           for k, v in d.items()) + "}"
+
+
+def _class(tmp_path, secret):
+    spec_path = _short_spec(tmp_path)
+    spec = load_assignment(spec_path)
+    cls = tmp_path / "class"
+    write_reference_submission(spec, "ann", secret, cls / "ann")
+    wrong = write_reference_submission(spec, "ben", secret, cls / "ben")
+    answers = tomllib.loads((wrong / "answers.toml").read_text())
+    answers["lqr"]["K"] = (-np.array(answers["lqr"]["K"])).tolist()
+    (wrong / "answers.toml").write_text(to_toml(answers))
+    evil = write_reference_submission(spec, "eve", secret, cls / "eve")
+    (evil / "controller.py").write_text("import os\nclass Controller:\n    def __init__(self, info):\n"
+                                        "        os.system('echo pwned')\n")
+    (cls / "zed.zip").write_bytes(b"not a zip")
+    good = write_reference_submission(spec, "dan", secret, tmp_path / "dan-src" / "dan")
+    with zipfile.ZipFile(cls / "dan.zip", "w") as zf:  # a zipped folder, as students usually submit
+        for f in good.iterdir():
+            zf.write(f, f"dan/{f.name}")
+    return spec_path, spec, cls
+
+
+def _check_csv(path, spec):
+    with path.open(newline="") as fh:
+        rows = {r["student_id"]: r for r in csv.DictReader(fh)}
+    assert set(rows) == {"ann", "ben", "dan", "eve", "zed"}
+    full = spec.max_score
+    assert float(rows["ann"]["score"]) == full == float(rows["dan"]["score"])
+    assert float(rows["ben"]["score"]) == full - spec.task("lqr").points
+    assert float(rows["eve"]["score"]) == full - spec.task("lqg").points
+    assert float(rows["zed"]["score"]) == 0.0 and "not a readable zip" in rows["zed"]["problems"]
+
+
+def test_grade_all_local_pool(tmp_path, env_secret, capsys):
+    spec_path, spec, cls = _class(tmp_path, env_secret)
+    out = tmp_path / "out"
+    assert main(["grade-all", str(cls), "--assignment", str(spec_path), "--out", str(out), "--workers", "2"]) == 0
+    assert "[5/5]" in capsys.readouterr().err
+    _check_csv(out / "class_summary.csv", spec)
+    assert (out / "eve" / "results.json").exists() and (out / "eve" / "feedback.html").exists()
+
+
+def test_grade_all_dask_local_cluster(tmp_path, env_secret):
+    distributed = pytest.importorskip("distributed")
+    from labsuite.grading.grade import grade_all
+
+    spec_path, spec, cls = _class(tmp_path, env_secret)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp", host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        rows = grade_all(cls, spec_path, secret=env_secret, out_dir=tmp_path / "out",
+                         scheduler=cluster.scheduler_address)
+    assert len(rows) == 5
+    _check_csv(tmp_path / "out" / "class_summary.csv", spec)
