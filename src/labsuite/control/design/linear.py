@@ -128,6 +128,8 @@ def _resolve_op(model, op, p):
         return model.default_operating_point()
     if isinstance(op, OperatingPoint):
         return op
+    if isinstance(getattr(op, "op", None), OperatingPoint):  # a TrimResult
+        return op.op
     if isinstance(op, Mapping):
         try:
             return model.operating_point(p, **op)
@@ -144,9 +146,10 @@ def linearize(model, op=None, *, parameters: Mapping[str, float] | None = None) 
     ----------
     model : PlantModel
         The plant (``labsuite.models.get_plant(...)``).
-    op : OperatingPoint or mapping, optional
-        The point; a mapping is passed as keywords to ``model.operating_point`` (e.g.
-        ``{"phi0_rad": 0.2, "dtheta0_rad_s": 0.5}``); default ``model.default_operating_point()``.
+    op : OperatingPoint, TrimResult or mapping, optional
+        The point; a mapping is passed as keywords to ``model.operating_point`` (the plant's closed form, e.g.
+        ``{"phi0_rad": 0.2, "dtheta0_rad_s": 0.5}``); a :class:`~labsuite.control.design.trim.TrimResult` (the
+        numerical trim) is used as is; default ``model.default_operating_point()``.
     parameters : mapping, optional
         Parameter overrides in SI units for this linearization.
 

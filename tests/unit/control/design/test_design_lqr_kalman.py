@@ -158,3 +158,28 @@ def test_helicopter_lqr_and_kalman_regression():
     L, P, _ = ct.lqe(lm.A, lm.G, lm.C, W, V)
     np.testing.assert_allclose(k.L, L, rtol=1e-7, atol=1e-10)
     np.testing.assert_allclose(k.P, P, rtol=1e-7, atol=1e-14)
+
+
+def test_lqr_cross_term_matches_python_control():
+    A = np.array([[0.0, 1.0], [-2.0, -0.1]])
+    B = np.array([[0.0], [1.0]])
+    Q = np.diag([3.0, 1.0])
+    R = np.array([[0.5]])
+    N = np.array([[0.2], [0.1]])
+    d = lqr(A, B, Q, R, N=N)
+    K, S, _ = ct.lqr(A, B, Q, R, N)
+    # rtol 1e-9: small well-conditioned problem, same equation.
+    np.testing.assert_allclose(d.K, K, rtol=1e-9)
+    np.testing.assert_allclose(d.P, S, rtol=1e-9)
+    with pytest.raises(InputError, match="must be positive semidefinite"):
+        lqr(A, B, Q, R, N=np.array([[5.0], [0.0]]))
+
+
+def test_linearize_accepts_trim_result():
+    from labsuite.control.design import trim_point
+
+    model = get_plant("twin-rotor")
+    tr = trim_point(model, phi0_rad=0.2)
+    lm = linearize(model, tr)
+    # Same point as the closed form (rtol 1e-9: Newton-converged trim).
+    np.testing.assert_allclose(lm.A, linearize(model, {"phi0_rad": 0.2}).A, rtol=1e-9, atol=1e-9)
