@@ -144,6 +144,15 @@ class Block:
         """JSON-serializable parameters recorded in the result metadata."""
         return {}
 
+    # Optional fast path (used by the built-in blocks; user blocks need not implement it):
+    #
+    #     def kernel(self, u: np.ndarray, y: np.ndarray) -> Callable[[float], None] | None
+    #
+    # called by the master after reset(); ``u`` is kept equal to the block's inputs at every hit
+    # (it may be a view of the signal bus, never write to it), ``y`` is the block's slice of the bus.
+    # The returned ``kernel(t_s)`` must do exactly what ``y[:] = step(t_s, u)`` does, in place.
+    # Returning None falls back to step().
+
     # -- helpers for subclasses ----------------------------------------------------------
     @property
     def input_names(self) -> tuple[str, ...]:

@@ -307,11 +307,21 @@ class Simulation:
             return np.array([index[self._src[(blk.name, s.name)]] for s in blk.inputs
                              if (blk.name, s.name) in self._src], dtype=np.intp)
 
-        plan = []
-        for name in self.order:
+        def entry(name):
             blk = self.blocks[name]
             a, b = slices[name]
-            plan.append((blk.step, src_index(blk), bus[a:b], self._ratio[name], name))
+            idx, view, r = src_index(blk), bus[a:b], self._ratio[name]
+            make = getattr(blk, "kernel", None)
+            if make is not None:  # optional fast path: the block reads u and writes into the bus in place
+                n_in = idx.size
+                contiguous = n_in > 0 and bool(np.all(np.diff(idx) == 1))
+                ubuf = bus[idx[0]:idx[0] + n_in] if contiguous else np.zeros(n_in)
+                kern = make(ubuf, view)
+                if kern is not None:
+                    return (kern, None if (contiguous or n_in == 0) else idx, ubuf, view, r, name, True)
+            return (blk.step, idx, None, view, r, name, False)
+
+        plan: list[tuple] = []
         cplan = []
         meta_blocks: dict[str, Any] = {}
         state = {"k": 0, "phase": "initialization"}
@@ -336,6 +346,7 @@ class Simulation:
                     if init is not None:
                         a, b = slices[blk.name]
                         bus[a:b] = init
+                plan = [entry(name) for name in self.order]
                 k = self._loop(n, bus, rec, bounds, plan, cplan, state)
             except SimulationError as exc:
                 rows = state.get("rows", 0)
@@ -379,9 +390,14 @@ class Simulation:
             for k in range(n + 1):
                 t = t0 + k * dt
                 rows = k
-                for step, idx, view, r, name in plan:  # noqa: B007 - name is read on errors
+                for fn, idx, ubuf, view, r, name, fast in plan:  # noqa: B007 - name is read on errors
                     if r == 1 or k % r == 0:
-                        view[:] = step(t, take(idx))
+                        if fast:
+                            if idx is not None:
+                                take(idx, out=ubuf)
+                            fn(t)
+                        else:
+                            view[:] = fn(t, take(idx))
                 rec[k] = bus
                 rows = k + 1
                 if not isfinite(dot(ones)):

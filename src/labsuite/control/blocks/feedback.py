@@ -156,6 +156,23 @@ class StateFeedback(Block):
         out = self._c - self.K @ x
         return np.minimum(np.maximum(out, self.lo), self.hi)
 
+    def kernel(self, u: np.ndarray, y: np.ndarray):
+        """In-place fast path of :meth:`step` (no references): ``y = clip(c - K x)``."""
+        if self._ref_idx.size:
+            return None
+        K, c, lo, hi, x = np.ascontiguousarray(self.K), self._c, self.lo, self.hi, u[:self._n]
+        dot, sub, mn, mx = np.dot, np.subtract, np.minimum, np.maximum
+        clip = bool(np.any(np.isfinite(lo)) or np.any(np.isfinite(hi)))
+
+        def run(t_s: float) -> None:
+            dot(K, x, out=y)
+            sub(c, y, out=y)
+            if clip:
+                mn(y, hi, out=y)
+                mx(y, lo, out=y)
+
+        return run
+
     def parameters(self) -> dict[str, Any]:
         """Gain, operating point, limits and references."""
         return {"K": self.K.tolist(), "x0": self.x0.tolist(), "u0": self.u0.tolist(), "limits": self.limits,

@@ -192,6 +192,38 @@ class KalmanFilter(Block):
         self.P = ImKC @ self.P @ ImKC.T + K @ self.Rd @ K.T  # Joseph form
         return self._dx + self.x0
 
+    def kernel(self, u: np.ndarray, y: np.ndarray):
+        """In-place fast path of the continuous mode, in absolute coordinates.
+
+        ``z = [xhat, u[k-1], y[k-1], 1]``, ``xhat[k] = [Ad, Bu, By, c] z`` with
+        ``c = (I - Ad) x0 - Bu u0 - By y0`` (the deviation form of :meth:`step`, rearranged).
+        """
+        if self.mode != "continuous":
+            return None
+        n, m, p = self._n, self._m, self._p
+        obs = self.observer
+        c = (np.eye(n) - obs.Ad) @ self.x0 - obs.Bu @ self.u0 - obs.By @ self.y0
+        Mc = np.ascontiguousarray(np.hstack([obs.Ad, obs.Bu, obs.By, c[:, None]]))
+        z = np.zeros(n + m + p + 1)
+        z[:n] = self.xhat0
+        z[-1] = 1.0
+        zx, zu, zy = z[:n], z[n:n + m], z[n + m:n + m + p]
+        uu, uy = u[:m], u[m:]
+        dot = np.dot
+        first = [True]
+
+        def run(t_s: float) -> None:
+            if first[0]:
+                first[0] = False
+                y[:] = zx
+            else:
+                zu[:] = uu
+                dot(Mc, z, out=y)
+                zx[:] = y
+            zy[:] = uy
+
+        return run
+
     def parameters(self) -> dict[str, Any]:
         """Mode, sample time, gains/covariances and the initial estimate."""
         out: dict[str, Any] = {"mode": self.mode, "sample_time_s": self.sample_time_s,

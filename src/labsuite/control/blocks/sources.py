@@ -155,6 +155,15 @@ class WhiteNoise(Block):
         """One new sample."""
         return self._draw()
 
+    def kernel(self, u: np.ndarray, y: np.ndarray):
+        """In-place fast path: copy the next pre-drawn sample (same stream as :meth:`step`)."""
+        draw = self._draw
+
+        def run(t_s: float) -> None:
+            y[:] = draw()
+
+        return run
+
     def parameters(self) -> dict[str, Any]:
         """Covariance, kind, per-sample covariance."""
         return {"kind": self.kind, "covariance": self.covariance.tolist(),
@@ -192,6 +201,15 @@ class MeasurementNoise(WhiteNoise):
     def step(self, t_s: float, u: np.ndarray) -> np.ndarray:
         """``u + v``."""
         return u + self._draw()
+
+    def kernel(self, u: np.ndarray, y: np.ndarray):
+        """In-place fast path: ``y = u + v``."""
+        draw, add = self._draw, np.add
+
+        def run(t_s: float) -> None:
+            add(u, draw(), out=y)
+
+        return run
 
 
 class Quantizer(Block):

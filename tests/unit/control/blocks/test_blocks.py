@@ -184,3 +184,33 @@ def test_quantizer_and_reference_steps():
     assert vals == [0.0, 0.0, 0.2, 0.2, -0.1, -0.1]
     with pytest.raises(InputError, match="expected > 0"):
         Quantizer({"eps": ("rad", 0.0)})
+
+
+def test_fast_kernels_do_exactly_what_step_does(tr, rng):
+    """The in-place kernels used by the master against the reference step() of the same blocks."""
+    m, op, lin = tr
+    kd = kalman(lin.A, lin.C, lin.G, np.diag([1.3e-6, 1.7e-6]), np.diag([8.6e-4, 3.0e-4]))
+    xh0 = op.x0 + 0.01 * rng.normal(size=8)
+
+    K = rng.normal(size=(2, 8))
+
+    def make():
+        return [KalmanFilter.from_model(m, lin, op, sample_time_s=1e-3, L=kd.L, xhat0=xh0),
+                StateFeedback.from_model(m, K, op),
+                WhiteNoise([("a", "N.m"), ("b", "N.m")], np.diag([1e-6, 2e-6]), sample_time_s=1e-3),
+                MeasurementNoise([("phi", "rad"), ("theta", "rad")], [1e-4, 2e-4], sample_time_s=1e-3)]
+
+    ref_blocks, fast_blocks = make(), make()
+    inputs = [10 * rng.normal(size=len(b.inputs)) + (0 if i else 1.0) for i, b in enumerate(ref_blocks)]
+    for i, (a, b) in enumerate(zip(ref_blocks, fast_blocks, strict=True)):
+        a.reset(rng=np.random.default_rng(4), t0_s=0.0)
+        b.reset(rng=np.random.default_rng(4), t0_s=0.0)
+        u = np.empty(len(b.inputs))
+        y = np.empty(len(b.outputs))
+        run = b.kernel(u, y)
+        for k in range(50):
+            uk = inputs[i] * np.cos(0.1 * k)
+            u[:] = uk
+            run(k * 1e-3)
+            # the Kalman kernel works in absolute coordinates (rounding of x0 + dx only); the rest is identical
+            np.testing.assert_allclose(y, a.step(k * 1e-3, uk), rtol=1e-12, atol=1e-12, err_msg=type(a).__name__)
