@@ -24,6 +24,7 @@ LIBRARY_MODULES = (
     "labsuite.experiments.library.twin_sim",
     "labsuite.experiments.library.twin_control",
     "labsuite.experiments.library.twin_concepts",
+    "labsuite.experiments.library.twin_rig",
     "labsuite.experiments.library.heli",
 )
 

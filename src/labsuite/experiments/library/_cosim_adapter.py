@@ -71,9 +71,9 @@ def run_twin_cosim(model, run: TwinRun) -> Traj:
     """Run a Twin Rotor scenario; see :class:`TwinRun`."""
     (StateFeedback,) = require("labsuite.control.blocks.feedback", ["StateFeedback"], purpose="LQR block")
     (KalmanFilter,) = require("labsuite.control.blocks.kalman", ["KalmanFilter"], purpose="Kalman block")
-    Reference, WhiteNoise, MeasurementNoise, Quantizer = require(
-        "labsuite.control.blocks.sources", ["Reference", "WhiteNoise", "MeasurementNoise", "Quantizer"],
-        purpose="signal blocks")
+    Reference, WhiteNoise, MeasurementNoise, Quantizer, Sum, Saturation = require(
+        "labsuite.control.blocks.sources",
+        ["Reference", "WhiteNoise", "MeasurementNoise", "Quantizer", "Sum", "Saturation"], purpose="signal blocks")
     states = model.state_names
     sunits = [v.unit for v in model.states]
     ci = list(model.control_indices)
@@ -112,6 +112,21 @@ def run_twin_cosim(model, run: TwinRun) -> Traj:
             table[c] = (cunits[j], pts)
         blocks.append(Reference(table, name="u_open"))
         u_src = {c: f"u_open.{c}" for c in controls}
+        if run.K is not None:  # open-loop steps plus a feedback term (e.g. a yaw hold during step tests)
+            fb = StateFeedback(np.asarray(run.K, float), state_names=states, state_units=sunits,
+                               control_names=controls, control_units=cunits, x0=np.asarray(run.x_op, float),
+                               u0=np.zeros(len(controls)), name="hold", sample_time_s=run.ctrl_dt_s)
+            blocks.append(fb)
+            wires += [f"plant.{s} -> hold.{s}" for s in states]
+            sig = list(zip(controls, cunits, strict=True))
+            blocks.append(Sum(sig, n_terms=2, name="u_sum"))
+            wires += [f"u_open.{c} -> u_sum.{c}_1" for c in controls] + [f"hold.{c} -> u_sum.{c}_2" for c in controls]
+            u_src = {c: f"u_sum.{c}" for c in controls}
+            if run.saturate:
+                lim = model.input_limits
+                blocks.append(Saturation({c: (u, *lim[c]) for c, u in sig if c in lim}, name="u_sat"))
+                wires += [f"u_sum.{c} -> u_sat.{c}" for c in controls if c in lim]
+                u_src.update({c: f"u_sat.{c}" for c in controls if c in lim})
     else:
         limits = model.input_limits if run.saturate else None
         refs = tuple(sorted({k for _, vals in run.ref_steps for k in vals}))

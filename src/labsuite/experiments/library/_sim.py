@@ -91,7 +91,8 @@ class TwinRun:
     x_init : tuple of float
         Absolute initial plant state (model order).
     controller : {"open", "state_feedback", "lqg"}
-        Open loop (``u_steps``), ``u = u_op - K (x - x_op)`` on the true state, or on the estimate.
+        Open loop (``u_steps``; with ``K`` given, plus the feedback term ``-K (x - x_op)``, e.g. a yaw
+        hold during step tests), ``u = u_op - K (x - x_op)`` on the true state, or on the estimate.
     u_steps : tuple of (t_s, mapping)
         Open loop: from ``t_s`` on, the given controls (absolute, V); before the first step ``u_op``.
     K, x_op, u_op : arrays
