@@ -251,6 +251,15 @@ def state_scaling(lm: LinearModel) -> np.ndarray:
     """Diagonal state scaling ``d`` from scipy's ``matrix_balance`` of ``A`` (powers of 2, no permutation).
 
     The scaled state is ``x / d``; the scaled matrices are ``D^-1 A D``, ``D^-1 B``, ``C D``.
+
+    Parameters
+    ----------
+    lm : LinearModel
+        The linear model whose ``A`` is balanced.
+
+    Returns
+    -------
+    ndarray, shape (n,)
     """
     _, (d, _) = sla.matrix_balance(lm.A, permute=False, separate=True)
     return np.asarray(d, float)

@@ -188,6 +188,17 @@ def trim_point(model, **kwargs: float) -> TrimResult:
     helicopter: ``eps0_rad``, ``phi0_rad``, ``psi0_rad``, ``dpsi0_rad_s`` (steady travel rate). Positions not
     given are 0 for the angles and rates, except that free motor states are solved for.
 
+    Parameters
+    ----------
+    model : PlantModel
+        The plant.
+    **kwargs : float
+        Operating-point keywords (rad, rad/s) from :data:`TRIM_KEYWORDS`.
+
+    Returns
+    -------
+    TrimResult
+
     Raises
     ------
     InputError
