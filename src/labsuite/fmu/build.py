@@ -14,7 +14,6 @@ import platform
 import shutil
 import subprocess
 import tempfile
-import time
 import uuid
 import zipfile
 from collections.abc import Mapping
@@ -276,23 +275,34 @@ def read_manifest(out_dir: str | Path) -> dict:
 
 
 def _update_manifest(out_dir: Path, fmu_name: str, info: BuildInfo) -> None:
-    data = read_manifest(out_dir)
+    try:
+        data = read_manifest(out_dir)
+    except ValueError:  # a damaged manifest is rebuilt from the FMUs present
+        data = {}
     data.setdefault("fmus", {})[fmu_name] = info.to_json()
-    data["fmus"] = dict(sorted(data["fmus"].items()))
-    (out_dir / _MANIFEST).write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    data["fmus"] = {k: v for k, v in sorted(data["fmus"].items()) if (out_dir / k).exists() or k == fmu_name}
+    tmp = out_dir / f".{_MANIFEST}.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, out_dir / _MANIFEST)
 
 
-def default_fmu_dir() -> Path:
+def default_fmu_dir(*, default_model: bool = True) -> Path:
     """Where :func:`ensure_fmu` keeps FMUs by default.
 
-    ``$LABSUITE_FMU_DIR`` if set; else the repository's ``fmus/`` folder when running from a source
-    checkout; else ``~/.cache/labsuite/fmus``.
+    ``$LABSUITE_FMU_DIR`` if set. Otherwise the default models' FMUs live in the repository's
+    ``fmus/`` folder when running from a source checkout (the committed FMUs), and everything else
+    (other variants or parameters, or an installed package) in ``~/.cache/labsuite/fmus``.
+
+    Parameters
+    ----------
+    default_model : bool
+        Whether the FMU is of a plant's default model (variant and parameters).
     """
     env = os.environ.get("LABSUITE_FMU_DIR")
     if env:
         return Path(env)
     repo = Path(__file__).resolve().parents[3]
-    if (repo / "pyproject.toml").exists() and (repo / "fmus").is_dir():
+    if default_model and (repo / "pyproject.toml").exists() and (repo / "fmus").is_dir():
         return repo / "fmus"
     return Path.home() / ".cache" / "labsuite" / "fmus"
 
@@ -318,6 +328,14 @@ def ensure_fmu(plant: str | PlantModel, *, fmi_version: int = 2, variant=None, o
     -------
     Path
         ``<plant>-fmi<v>.fmu`` for the default model, ``<plant>-<hash12>-fmi<v>.fmu`` otherwise.
+
+    Raises
+    ------
+    InputError
+        Bad ``fmi_version``, unknown plant, variant or parameter, or variant/parameters given
+        together with a model.
+    BuildError
+        The build failed (e.g. no C compiler).
     """
     from labsuite.models import get_plant
 
@@ -329,15 +347,17 @@ def ensure_fmu(plant: str | PlantModel, *, fmi_version: int = 2, variant=None, o
     else:
         model = get_plant(plant, variant=variant, parameters=parameters)
     digest = model_hash(model, fmi_version=fmi_version)
-    default = get_plant(model.name) if (variant is not None or parameters or isinstance(plant, PlantModel)) else model
-    is_default = default is model or model_hash(default, fmi_version=fmi_version) == digest
+    if model is not plant and variant is None and not parameters:
+        is_default = True
+    else:
+        try:
+            is_default = model_hash(get_plant(model.name), fmi_version=fmi_version) == digest
+        except InputError:  # not a registered plant
+            is_default = False
     name = f"{model.name}-fmi{fmi_version}.fmu" if is_default else f"{model.name}-{digest[:12]}-fmi{fmi_version}.fmu"
-    out = Path(out_dir) if out_dir is not None else default_fmu_dir()
+    out = Path(out_dir) if out_dir is not None else default_fmu_dir(default_model=is_default)
     path = out / name
     info = fmu_build_info(path) if path.exists() else None
     if info is not None and info.get("model_hash") == digest:
         return path
-    t0 = time.perf_counter()
-    built = build_fmu(model, fmi_version=fmi_version, out_dir=out, file_name=name)
-    del t0
-    return built
+    return build_fmu(model, fmi_version=fmi_version, out_dir=out, file_name=name)

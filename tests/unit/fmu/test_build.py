@@ -150,3 +150,26 @@ def test_shared_library_needs_only_libc_and_libm(fmus, tmp_path):
     out = subprocess.run(["ldd", str(tmp_path / "binaries/x86_64-linux/twin_rotor.so")], capture_output=True,
                          text=True, check=True).stdout
     assert "libm.so" in out and "not found" not in out
+
+
+def test_ensure_fmu_with_a_model_names_non_default_variants(tmp_path):
+    default = ensure_fmu(get_plant("helicopter-3dof"), fmi_version=2, out_dir=tmp_path)
+    assert default.name == "helicopter-3dof-fmi2.fmu"
+    other = ensure_fmu(get_plant("helicopter-3dof", variant={"travel_sign": "eq21"}), fmi_version=2, out_dir=tmp_path)
+    assert other != default and other.name.endswith("-fmi2.fmu")
+    names = set(read_manifest(tmp_path)["fmus"])
+    assert names == {default.name, other.name}
+    with pytest.raises(InputError, match="only be given with a plant name"):
+        ensure_fmu(get_plant("helicopter-3dof"), fmi_version=2, out_dir=tmp_path, variant="paper")
+
+
+def test_cli_build_fmus(tmp_path, capsys):
+    from labsuite.cli import main
+
+    assert main(["build-fmus", "--plant", "helicopter-3dof", "--fmi", "3", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "helicopter-3dof-fmi3.fmu").exists()
+    assert not (tmp_path / "helicopter-3dof-fmi2.fmu").exists()
+    first = capsys.readouterr().out
+    assert "helicopter-3dof-fmi3.fmu" in first
+    assert main(["build-fmus", "--plant", "nope", "--out", str(tmp_path)]) == 2  # unknown plant: user error
+    assert "unknown plant 'nope'" in capsys.readouterr().err
