@@ -175,6 +175,7 @@ class FMUBlock(ContinuousBlock):
 
         self.close()
         self.wired_inputs = tuple(wired_inputs)
+        self._initialized = False
         self._tmpdir = tempfile.mkdtemp(prefix="labsuite-fmu-")
         fmpy.extract(str(self.path), self._tmpdir)
         v3 = self.fmi_version.startswith("3.")
@@ -190,7 +191,8 @@ class FMUBlock(ContinuousBlock):
             else:
                 cls = fmpy.fmi2.FMU2Slave if self.interface == "cs" else fmpy.fmi2.FMU2Model
                 self._fmu = fmu = cls(**kw)
-                fmu.instantiate()
+                self._messages = []
+                fmu.instantiate(callbacks=self._callbacks2())
                 fmu.setupExperiment(startTime=t0_s)
             self._set_named(self.start_values)
             if v3:
@@ -198,6 +200,7 @@ class FMUBlock(ContinuousBlock):
             else:
                 fmu.enterInitializationMode()
             fmu.exitInitializationMode()
+            self._initialized = True
             if self.interface == "me":
                 self._finish_me_init(v3)
         except SimulationError:
@@ -207,6 +210,29 @@ class FMUBlock(ContinuousBlock):
             raise SimulationError(f"FMU '{self.name}' ({self.path.name}) failed to initialize at t = {t0_s:g} s: "
                                   f"{exc}", time_s=t0_s, block=self.name) from exc
         self._setup_fast_calls(v3)
+
+    def _callbacks2(self):
+        """FMI 2 callbacks whose logger keeps the FMU's messages (for the error text) instead of printing."""
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+            fmi2StepFinishedTYPE,
+        )
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(self._log2)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        cb.stepFinished = fmi2StepFinishedTYPE()
+        cb.componentEnvironment = None
+        self._cb2 = cb  # keep alive
+        return cb
+
+    def _log2(self, env, instance, status, category, message):  # pragma: no cover - depends on the FMU
+        self._messages.append(f"[{status}] {message.decode(errors='replace') if message else ''}")
 
     def _log3(self, env, status, category, message):  # pragma: no cover - depends on the FMU
         self._messages.append(f"[{status}] {message.decode(errors='replace') if message else ''}")
@@ -412,10 +438,11 @@ class FMUBlock(ContinuousBlock):
         if fmu is not None:
             try:
                 if getattr(fmu, "component", None):
-                    try:
-                        fmu.terminate()
-                    except Exception:  # noqa: BLE001 - terminate may fail after an FMU error
-                        pass
+                    if getattr(self, "_initialized", False):
+                        try:
+                            fmu.terminate()
+                        except Exception:  # noqa: BLE001 - terminate may fail after an FMU error
+                            pass
                     fmu.freeInstance()
             finally:
                 try:

@@ -107,3 +107,31 @@ def test_fmu_divergence_is_unstable_at_t(labsuite_fmus, twin_rotor):
     r = sim.run(t_final_s=10.0)
     assert r.status == "unstable" and r.message.startswith("unstable at t = ")
     assert "plant.phi" in r.message and abs(r["plant.phi"][-1]) > 1.0 and np.all(np.abs(r["plant.phi"][:-1]) <= 1.0)
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_cs_fmu_error_status_stops_the_run_with_time_and_partial_result(labsuite_fmus, version):
+    class Kick(Block):
+        name = "u"
+        outputs = signals([("v_theta", "V"), ("v_phi", "V")])
+
+        def step(self, t_s, u):  # an absurd voltage from t = 0.05 s makes the FMU's solver fail
+            return np.array([0.0, 1e200 if t_s > 0.05 else 4.7])
+
+    plant = FMUBlock(labsuite_fmus[version], start_values={"J_m_phi": 1e-3})
+    sim = Simulation([plant, Kick()], ["u.v_theta -> plant.v_theta", "u.v_phi -> plant.v_phi"], dt_s=1e-3)
+    with pytest.raises(SimulationError) as info:
+        sim.run(t_final_s=0.1)
+    err = info.value
+    assert err.block == "plant" and f"fmi{version}DoStep returned status 3" in str(err)
+    assert err.time_s == pytest.approx(0.051, abs=1e-9) and "t = 0.051 s" in str(err)
+    assert "FMU log:" in str(err)  # the FMU's own message is kept, not printed
+    assert err.partial.status == "failed" and len(err.partial.time_s) == 52  # rows 0..51 complete
+
+
+def test_fmu_rejecting_a_start_value_fails_at_initialization(labsuite_fmus):
+    plant = FMUBlock(labsuite_fmus[2], start_values={"L_a_phi": 0.0})
+    sim = Simulation([plant], [], dt_s=1e-3)
+    with pytest.raises(SimulationError, match="failed to initialize at t = 0 s") as info:
+        sim.run(t_final_s=0.01)
+    assert info.value.block == "plant" and len(info.value.partial.time_s) == 0
