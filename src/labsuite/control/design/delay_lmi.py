@@ -363,7 +363,8 @@ def augment(A, B, C) -> tuple[np.ndarray, np.ndarray]:
 class _DesignProblem:
     """The LMI (14) compiled once with cvxpy parameters ``2 sigma`` and ``exp(-2 sigma h)``."""
 
-    def __init__(self, Ahat, Bhat, *, eps: float, minimize_kappa: bool, kappa_max: float):
+    def __init__(self, Ahat, Bhat, *, eps: float, minimize_kappa: bool, kappa_max: float,
+                 polish_slack: float = 1e-3):
         import cvxpy as cp
 
         N, m = Bhat.shape
@@ -380,7 +381,14 @@ class _DesignProblem:
         M = cp.bmat([[top_left, Bhat @ Y1], [Y1.T @ Bhat.T, -self.decay * Q1]])
         I = np.eye(N)
         cons = [0.5 * (M + M.T) << -eps * np.eye(2 * N), Q0 >> I, Q1 >> eps * I]
+        self.polish = None
+        self.polish_slack = polish_slack
         if minimize_kappa:
+            # The optimum lies on the boundary of the LMI (max eigenvalue = -eps up to the solver tolerance,
+            # which for kappa ~ 1e4 exceeds eps); a second, pure-feasibility solve with kappa capped at
+            # (1 + polish_slack) kappa* returns an interior point whose certificate holds in numpy.
+            self.kappa_cap = cp.Parameter(nonneg=True)
+            self.polish = cp.Problem(cp.Minimize(0), [*cons, Q0 << self.kappa_cap * I])
             cons += [Q0 << self.kappa * I]
             obj = cp.Minimize(self.kappa)
         else:
@@ -396,7 +404,16 @@ class _DesignProblem:
         self.two_sigma.value = 2.0 * sigma
         self.decay.value = float(np.exp(-2 * sigma * h))
         name, status, t = _solve(self.prob, solver)
-        return name, status, t
+        if self.polish is None or self.kappa.value is None or status not in ("optimal", "optimal_inaccurate"):
+            return name, status, t
+        saved = [v.value for v in (self.Q0, self.Q1, self.Y0, self.Y1)]
+        self.kappa_cap.value = float(self.kappa.value) * (1.0 + self.polish_slack)
+        name2, status2, t2 = _solve(self.polish, solver)
+        if self.Q0.value is None or status2 not in ("optimal", "optimal_inaccurate"):
+            for v, val in zip((self.Q0, self.Q1, self.Y0, self.Y1), saved, strict=True):
+                v.value = val
+            return name, status, t + t2
+        return name2, status2, t + t2
 
     def result(self, sigma, h, name, status, t, what) -> Proposition1Result:
         if self.Q0.value is None:
@@ -472,17 +489,20 @@ def proposition1(A, B, C, h_s: float, sigma: float, *, eps: float = EPS, kappa_m
     return dp.result(sigma, h_s, *dp.solve(sigma, h_s, solver), "proposition1")
 
 
-def minimize_mu(A, B, C, h_s: float, sigma: float, *, eps: float = EPS, solver: str | None = None
-                ) -> Proposition1Result:
+def minimize_mu(A, B, C, h_s: float, sigma: float, *, eps: float = EPS, solver: str | None = None,
+                polish_slack: float = 1e-3) -> Proposition1Result:
     """Proposition 1 with the smallest certified ``mu``: minimize ``kappa`` s.t. ``I <= Q0 <= kappa I``.
 
     ``mu = gamma lam_max(Q0^-1) / (sigma lam_min(Q0^-1)) = gamma cond(Q0) / sigma`` (eq. 16), and the LMI is
-    homogeneous, so fixing the lower bound to ``I`` makes the problem a single convex SDP.
+    homogeneous, so fixing the lower bound to ``I`` makes the problem a single convex SDP. The optimum is then
+    polished by a feasibility solve with ``kappa <= (1 + polish_slack) kappa*`` so that the certificate is an
+    interior point (the reported ``kappa`` is that of the returned ``Q0``, at most ``polish_slack`` above the
+    optimum).
 
-    Parameters and errors as :func:`proposition1`.
+    Parameters and errors as :func:`proposition1`; ``polish_slack`` is the relative slack of the polish.
     """
     Ahat, Bhat = _design_inputs(A, B, C, h_s, sigma)
-    dp = _DesignProblem(Ahat, Bhat, eps=eps, minimize_kappa=True, kappa_max=np.inf)
+    dp = _DesignProblem(Ahat, Bhat, eps=eps, minimize_kappa=True, kappa_max=np.inf, polish_slack=polish_slack)
     return dp.result(sigma, h_s, *dp.solve(sigma, h_s, solver), "minimize_mu")
 
 
@@ -529,7 +549,7 @@ class LMIMap:
 
 
 def lmi_map(A, B, C, *, sigmas: Sequence[float], hs_s: Sequence[float], gamma: float, eps: float = EPS,
-            solver: str | None = None) -> LMIMap:
+            solver: str | None = None, polish_slack: float = 1e-3) -> LMIMap:
     """Minimal-mu design over a grid of ``(sigma, h)``; infeasible points are recorded, not raised.
 
     Parameters
@@ -546,6 +566,8 @@ def lmi_map(A, B, C, *, sigmas: Sequence[float], hs_s: Sequence[float], gamma: f
         Strictness margin.
     solver : str, optional
         cvxpy solver.
+    polish_slack : float
+        As :func:`minimize_mu`.
 
     Returns
     -------
@@ -560,7 +582,7 @@ def lmi_map(A, B, C, *, sigmas: Sequence[float], hs_s: Sequence[float], gamma: f
         problems.append("hs_s: expected a non-empty list of delays >= 0 s")
     raise_if(problems)
     Ahat, Bhat = _design_inputs(A, B, C, float(H[0]), float(S[0]))
-    dp = _DesignProblem(Ahat, Bhat, eps=eps, minimize_kappa=True, kappa_max=np.inf)
+    dp = _DesignProblem(Ahat, Bhat, eps=eps, minimize_kappa=True, kappa_max=np.inf, polish_slack=polish_slack)
     feas = np.zeros((S.size, H.size), bool)
     kap = np.full((S.size, H.size), np.nan)
     stat = np.empty((S.size, H.size), dtype=object)
