@@ -121,29 +121,41 @@ class _PyController:
 
 
 class _FMUController:
-    """A co-simulation FMU with real inputs named like the measurements and outputs named like the controls."""
+    """A co-simulation FMU with real inputs named like the measurements and outputs named like the controls.
 
-    def __init__(self, path, info):
+    Extracted and loaded (``dlopen``) by the runner before the audit hook is installed: native code is not
+    constrained by the hook, only by the OS-level limits (see ``sandbox.py``, which decides whether an FMU
+    may run at all).
+    """
+
+    def __init__(self, path):
         from fmpy import extract, instantiate_fmu, read_model_description
 
         self.md = read_model_description(path)
-        self.unzip = extract(path, unzipdir=os.path.join(os.getcwd(), "fmu"))
-        by_name = {v.name: v for v in self.md.modelVariables}
-        missing = [n for n in list(info["measured"]) + list(info["controls"]) if n not in by_name]
-        if missing:
-            raise KeyError(f"controller.fmu lacks variables {', '.join(missing)}")
-        self.vr_in = [by_name[n].valueReference for n in info["measured"]]
-        self.vr_out = [by_name[n].valueReference for n in info["controls"]]
-        self.info, self.path = info, path
-        self.fmu = instantiate_fmu(self.unzip, self.md, fmi_type="CoSimulation")
-        self.reset()
+        if self.md.coSimulation is None:
+            raise ValueError("controller.fmu has no co-simulation interface")
+        unzip = extract(path, unzipdir=os.path.join(os.path.dirname(path), "fmu"))
+        self.fmu = instantiate_fmu(unzip, self.md, fmi_type="CoSimulation")
+        self.by_name = {v.name: v for v in self.md.modelVariables}
+        self.info = None
 
-    def reset(self):
-        self.fmu.reset() if getattr(self, "_started", False) else None
-        self.fmu.setupExperiment(startTime=0.0) if hasattr(self.fmu, "setupExperiment") else None
+    def configure(self, info):
+        missing = [n for n in list(info["measured"]) + list(info["controls"]) if n not in self.by_name]
+        if missing:
+            raise KeyError(f"controller.fmu lacks the variables {', '.join(missing)}")
+        self.vr_in = [self.by_name[n].valueReference for n in info["measured"]]
+        self.vr_out = [self.by_name[n].valueReference for n in info["controls"]]
+        if self.info is not None:
+            self.fmu.reset()
+        self.info = info
+        if hasattr(self.fmu, "setupExperiment"):
+            self.fmu.setupExperiment(startTime=0.0)
         self.fmu.enterInitializationMode()
         self.fmu.exitInitializationMode()
-        self._started = True
+        return self
+
+    def reset(self):
+        self.configure(self.info)
 
     def step(self, t_s, y):
         self.fmu.setReal(self.vr_in, [float(y[n]) for n in self.info["measured"]])
@@ -170,8 +182,7 @@ def main():
         import numpy  # noqa: F401  (pre-imported: the hook below would otherwise refuse its C libraries)
         import scipy.linalg  # noqa: F401
 
-        if args["kind"] == "fmu":
-            import fmpy  # noqa: F401
+        preloaded = _FMUController(os.path.join(args["workdir"], args["file"])) if args["kind"] == "fmu" else None
         import _posixsubprocess
 
         def _denied(*_a, **_k):
@@ -179,8 +190,8 @@ def main():
 
         _posixsubprocess.fork_exec = _denied  # the one spawn primitive without its own audit event
         _install_hook(args["workdir"])
-    except Exception as exc:  # the runner's own setup
-        send({"error": f"sandbox setup failed: {type(exc).__name__}: {exc}", "where": "setup"})
+    except Exception as exc:  # the runner's own setup, or loading a controller FMU
+        send({"error": f"sandbox setup failed: {type(exc).__name__}: {exc}"[:500], "where": "setup"})
         return 3
     ctrl = None
     for line in proto_in:
@@ -193,9 +204,10 @@ def main():
         try:
             if cmd == "init":
                 where = "loading/initializing the controller"
-                if ctrl is None:
-                    path = os.path.join(args["workdir"], args["file"])
-                    ctrl = (_FMUController if args["kind"] == "fmu" else _PyController)(path, msg["info"])
+                if ctrl is None and preloaded is not None:
+                    ctrl = preloaded.configure(msg["info"])
+                elif ctrl is None:
+                    ctrl = _PyController(os.path.join(args["workdir"], args["file"]), msg["info"])
                 else:
                     ctrl.reset()
                 send({"ok": True})

@@ -51,7 +51,7 @@ def _cmd_grade(args) -> int:
     sub = Path(args.submission)
     sid = args.student or (sub.stem if sub.suffix.lower() == ".zip" else sub.name)
     out = Path(args.out) if args.out else None
-    r = grade_submission(sub, spec, secret=_secret(args, spec), student_id=sid, out_dir=out)
+    r = grade_submission(sub, spec, secret=_secret(args, spec), student_id=sid, out_dir=out, limits=_limits(args))
     for t in r.tests:
         print(f"{t.score:6g} / {t.max_score:<4g} {t.name}")
         if args.verbose:
@@ -70,11 +70,23 @@ def _cmd_grade_all(args) -> int:
 
     spec = load_assignment(args.assignment)
     rows = grade_all(args.directory, spec.source, secret=_secret(args, spec), out_dir=args.out, workers=args.workers,
-                     scheduler=args.scheduler, progress=None if args.quiet else print_progress)
+                     scheduler=args.scheduler, limits=_limits(args), progress=None if args.quiet else print_progress)
     errors = sum(r["status"] != "graded" for r in rows)
     print(f"graded {len(rows)} submissions -> {Path(args.out) / 'class_summary.csv'}"
           + (f" ({errors} grader errors)" if errors else ""), file=sys.stderr)
     return 1 if errors else 0
+
+
+def _limits(args):
+    from labsuite.grading.sandbox import SandboxLimits
+
+    return SandboxLimits(allow_native_same_uid=args.allow_native_fmu)
+
+
+def _sandbox_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--allow-native-fmu", action="store_true",
+                   help="run controller.fmu submissions even when the sandbox cannot drop to an unprivileged uid "
+                        "(native code is not constrained by the Python audit hook)")
 
 
 def _secret_option(p: argparse.ArgumentParser) -> None:
@@ -103,6 +115,7 @@ def register(sub) -> None:
     g.add_argument("--out", default=None, metavar="DIR", help="write results.json and feedback.html here")
     g.add_argument("-v", "--verbose", action="store_true", help="print every feedback line")
     _secret_option(g)
+    _sandbox_options(g)
     g.set_defaults(func=_cmd_grade)
 
     ga = sub.add_parser("grade-all", help="grade a class folder (one sub-folder or zip per student)")
@@ -114,4 +127,5 @@ def register(sub) -> None:
                     help="Dask scheduler address (tcp://host:8786); needs the grading-dask extra")
     ga.add_argument("--quiet", action="store_true", help="no progress lines")
     _secret_option(ga)
+    _sandbox_options(ga)
     ga.set_defaults(func=_cmd_grade_all)

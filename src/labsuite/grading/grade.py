@@ -116,9 +116,10 @@ def find_submissions(directory: str | Path) -> dict[str, Path]:
 
 
 def _grade_one(args) -> dict:
-    path, spec_path, secret, sid, out_dir = args
+    path, spec_path, secret, sid, out_dir, limits = args
     try:
-        r = grade_submission(path, spec_path, secret=secret, student_id=sid, out_dir=Path(out_dir) / sid)
+        r = grade_submission(path, spec_path, secret=secret, student_id=sid, out_dir=Path(out_dir) / sid,
+                             limits=limits)
     except Exception as exc:  # the grader's own failure for this student: recorded, the class run continues
         return {"student_id": sid, "score": 0.0, "max_score": "", "status": "grader-error",
                 "problems": f"{type(exc).__name__}: {exc}"}
@@ -129,7 +130,7 @@ def _grade_one(args) -> dict:
 
 
 def grade_all(directory: str | Path, spec_path: str | Path, *, secret: bytes, out_dir: str | Path,
-              workers: int | None = None, scheduler: str | None = None,
+              workers: int | None = None, scheduler: str | None = None, limits: SandboxLimits | None = None,
               progress: Callable[[int, int, dict], None] | None = None) -> list[dict]:
     """Grade every submission in ``directory``; writes per-student outputs and ``class_summary.csv``.
 
@@ -147,6 +148,8 @@ def grade_all(directory: str | Path, spec_path: str | Path, *, secret: bytes, ou
         Local worker processes (default: the number of cores).
     scheduler : str, optional
         Address of a Dask scheduler (``tcp://host:8786``); requires the ``grading-dask`` extra.
+    limits : SandboxLimits, optional
+        Sandbox limits of every controller process.
     progress : callable, optional
         ``progress(done, total, row)`` after each submission.
 
@@ -157,7 +160,7 @@ def grade_all(directory: str | Path, spec_path: str | Path, *, secret: bytes, ou
     """
     spec = load_assignment(spec_path)
     subs = find_submissions(directory)
-    jobs = [(str(p), str(spec.source), secret, sid, str(out_dir)) for sid, p in subs.items()]
+    jobs = [(str(p), str(spec.source), secret, sid, str(out_dir), limits) for sid, p in subs.items()]
     rows: list[dict] = []
     if scheduler:
         try:

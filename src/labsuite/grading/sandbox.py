@@ -60,6 +60,9 @@ class SandboxLimits:
         ``RLIMIT_NPROC`` (processes + threads of the sandbox uid).
     stderr_bytes : int
         How much of the controller's output is kept for the feedback.
+    allow_native_same_uid : bool
+        Run a ``controller.fmu`` (native code, which the Python audit hook cannot constrain) even when the
+        sandbox cannot drop to an unprivileged uid. Off by default: such an FMU could read the grader's files.
     """
 
     cpu_s: float = 30.0
@@ -70,6 +73,7 @@ class SandboxLimits:
     file_bytes: int = 8 << 20
     nproc: int = 64
     stderr_bytes: int = 4000
+    allow_native_same_uid: bool = False
 
 
 class ControllerFailure(Exception):
@@ -109,6 +113,10 @@ def _world_readable_python() -> bool:
     return True
 
 
+def _can_drop_uid() -> bool:
+    return os.geteuid() == 0 and _world_readable_python()
+
+
 def isolation_summary() -> str:
     """One line describing the isolation this machine provides (printed in the feedback and the report)."""
     uid = ("uid nobody" if os.geteuid() == 0 and _world_readable_python()
@@ -141,12 +149,22 @@ class ControllerSession:
 
     # -- lifecycle ---------------------------------------------------------------------
     def __enter__(self) -> ControllerSession:
+        self.refused = None
+        if self.controller_file.suffix == ".fmu" and not _can_drop_uid() and not self.limits.allow_native_same_uid:
+            self.refused = ("controller.fmu holds native code, which this grader runs only under an unprivileged uid "
+                            "(not available here); submit controller.py, or the instructor can allow it with "
+                            "--allow-native-fmu")
+            self.proc = None
+            self._tmp = tempfile.mkdtemp(prefix="labsuite-grade-")
+            self._stderr_path = Path(self._tmp) / "stderr.txt"
+            self._stderr = open(self._stderr_path, "wb")  # noqa: SIM115 - closed in __exit__
+            return self
         self._tmp = tempfile.mkdtemp(prefix="labsuite-grade-")
         work = Path(self._tmp) / "work"
         work.mkdir()
         shutil.copyfile(self.controller_file, work / self.controller_file.name)
         self._stderr_path = Path(self._tmp) / "stderr.txt"
-        root = os.geteuid() == 0 and _world_readable_python()
+        root = _can_drop_uid()
         if root:
             os.chown(work, NOBODY_UID, NOBODY_UID)
             os.chown(work / self.controller_file.name, NOBODY_UID, NOBODY_UID)
@@ -200,6 +218,8 @@ class ControllerSession:
 
     # -- protocol ----------------------------------------------------------------------
     def _request(self, obj, *, timeout_s: float) -> dict:
+        if self.refused:
+            raise ControllerFailure(self.refused, kind="refused")
         assert self.proc is not None
         left = self.limits.wall_s - (time.monotonic() - self._t_start)
         if left <= 0:

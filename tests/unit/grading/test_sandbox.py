@@ -6,6 +6,7 @@ import os
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from labsuite.grading.grade import grade_submission
@@ -101,3 +102,46 @@ def test_session_kills_the_process_group(tmp_path):
 def test_network_isolation_reported():
     assert network_isolation() in ("namespace", "audit-hook")
     assert Path(__file__).exists()
+
+
+@pytest.fixture(scope="module")
+def plant_fmu_as_controller(tmp_path_factory):
+    """Any co-simulation FMU exercises the FMU path: the helicopter plant FMU, read as a 'controller' whose
+    inputs are the voltages and whose outputs are two angles."""
+    from labsuite.fmu import build_fmu
+    from labsuite.models import get_plant
+
+    path = build_fmu(get_plant("helicopter-3dof"), fmi_version=2, out_dir=tmp_path_factory.mktemp("fmu"))
+    target = path.with_name("controller.fmu")
+    target.write_bytes(path.read_bytes())
+    return target
+
+
+FMU_INFO = {"measured": ["V_f", "V_t", "eta_eps", "eta_phi", "eta_psi"], "controls": ["eps", "psi"],
+            "sample_time_s": 0.01}
+
+
+def test_controller_fmu_runs_in_the_sandbox(plant_fmu_as_controller):
+    limits = SandboxLimits(allow_native_same_uid=True, init_wall_s=8.0)
+    with ControllerSession(plant_fmu_as_controller, controls=["eps", "psi"], limits=limits) as s:
+        s.init(FMU_INFO)
+        y = {"V_f": 5.0, "V_t": 5.0, "eta_eps": 0.0, "eta_phi": 0.0, "eta_psi": 0.0}
+        outs = [s.step(0.01 * k, y) for k in range(3)]
+    from labsuite.models import get_plant
+    from labsuite.models.helicopter import coefficients
+
+    m = get_plant("helicopter-3dof")
+    a, b, _, _ = coefficients(m.parameter_values, m.variant)
+    # eps'' = a (V_f + V_t) + b from rest: eps(t) = (10 a + b) t^2 / 2 (step k reads the outputs before its
+    # doStep: eps at t = 0.01 k); rtol 1e-3 covers the FMU's fixed-step integrator
+    np.testing.assert_allclose(outs[2]["eps"], (10 * a + b) * 0.02**2 / 2, rtol=1e-3)
+
+
+def test_controller_fmu_refused_without_unprivileged_uid(plant_fmu_as_controller, monkeypatch):
+    import labsuite.grading.sandbox as sb
+
+    monkeypatch.setattr(sb, "_can_drop_uid", lambda: False)
+    with ControllerSession(plant_fmu_as_controller, controls=["eps", "psi"], limits=FAST) as s:
+        with pytest.raises(ControllerFailure, match="native code") as exc:
+            s.init(FMU_INFO)
+    assert exc.value.kind == "refused"
