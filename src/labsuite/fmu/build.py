@@ -11,6 +11,7 @@ import hashlib
 import json
 import os
 import platform
+import re
 import shutil
 import subprocess
 import tempfile
@@ -214,7 +215,7 @@ def build_fmu(model: PlantModel, *, fmi_version: int, out_dir: str | Path, model
     Raises
     ------
     InputError
-        Bad ``fmi_version``.
+        Bad ``fmi_version`` or ``model_identifier``.
     BuildError
         Code generation or compilation failed.
     """
@@ -222,6 +223,9 @@ def build_fmu(model: PlantModel, *, fmi_version: int, out_dir: str | Path, model
 
     fmi_version = _check_version(fmi_version)
     ident = model_identifier or default_identifier(model)
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", ident):
+        raise InputError(f"model_identifier = {ident!r}: expected a C identifier (letters, digits, '_', "
+                         f"not starting with a digit)")
     digest = model_hash(model, fmi_version=fmi_version, model_identifier=ident)
     token = "{" + str(uuid.UUID(digest[:32])) + "}"
     table = variable_table(model)
@@ -340,6 +344,8 @@ def ensure_fmu(plant: str | PlantModel, *, fmi_version: int = 2, variant=None, o
     from labsuite.models import get_plant
 
     fmi_version = _check_version(fmi_version)
+    if not isinstance(plant, str | PlantModel):
+        raise InputError(f"ensure_fmu: plant = {plant!r}: expected a plant name or a PlantModel")
     if isinstance(plant, PlantModel):
         if variant is not None or parameters:
             raise InputError("ensure_fmu: variant/parameters can only be given with a plant name")

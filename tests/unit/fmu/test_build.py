@@ -15,7 +15,7 @@ import pytest
 from fmu_cases import CASES
 
 from labsuite.errors import InputError
-from labsuite.fmu import ensure_fmu, fmu_build_info, model_hash, read_manifest, validate
+from labsuite.fmu import build_fmu, ensure_fmu, fmu_build_info, model_hash, read_manifest, validate
 from labsuite.fmu.build import compile_sources
 from labsuite.fmu.codegen import RUNTIME_DIR
 from labsuite.models import get_plant
@@ -173,3 +173,12 @@ def test_cli_build_fmus(tmp_path, capsys):
     assert "helicopter-3dof-fmi3.fmu" in first
     assert main(["build-fmus", "--plant", "nope", "--out", str(tmp_path)]) == 2  # unknown plant: user error
     assert "unknown plant 'nope'" in capsys.readouterr().err
+
+
+def test_bad_identifier_and_plant_are_input_errors(tmp_path):
+    with pytest.raises(InputError, match="expected a C identifier"):
+        build_fmu(get_plant("helicopter-3dof"), fmi_version=2, out_dir=tmp_path, model_identifier="3-dof")
+    with pytest.raises(InputError, match="expected a plant name or a PlantModel"):
+        ensure_fmu(42, fmi_version=2, out_dir=tmp_path)
+    with pytest.raises(InputError, match="unknown plant"):
+        ensure_fmu("twin-rotr", fmi_version=2, out_dir=tmp_path)

@@ -232,3 +232,17 @@ def test_fmi3_event_mode_request_refused(fmus):
         assert "hasEventMode = false" in log[-1]
     finally:
         shutil.rmtree(unzip, ignore_errors=True)
+
+
+def test_debug_logging_categories(raw):
+    L, c = raw.lib, raw.c
+    L.fmi2SetDebugLogging.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_size_t, ctypes.POINTER(ctypes.c_char_p)]
+    cats = (ctypes.c_char_p * 1)(b"logNonsense")
+    assert L.fmi2SetDebugLogging(c, 1, 1, cats) == ERROR
+    assert "unknown log category 'logNonsense'" in _last_error(raw)
+    raw.set({"v_phi": 1.0})
+    assert not [m for s, cat, m in raw.messages if cat == "logCalls"]  # debug logging is off by default
+    cats = (ctypes.c_char_p * 1)(b"logCalls")
+    assert L.fmi2SetDebugLogging(c, 1, 1, cats) == 0
+    raw.set({"v_phi": 2.0})
+    assert any(cat == "logCalls" and "v_phi" in m and "%" not in m for s, cat, m in raw.messages)
