@@ -46,16 +46,29 @@ def default_cache_dir() -> Path:
     return Path(os.environ.get(CACHE_ENV) or ".labsuite-cache")
 
 
+#: Parts of the package that cannot change an experiment's result (presentation and command line).
+CODE_EXCLUDED = ("report", "grading", "cli.py", "commands.py")
+
+
 def code_version() -> str:
-    """``"<version>+<sha256 of the package's .py files>[:16]"`` (computed once per process)."""
+    """``"<version>+<sha256 of the package's .py files and FMU runtime>[:16]"`` (computed once per process).
+
+    The report, grading and command-line modules are excluded (:data:`CODE_EXCLUDED`): they do not
+    change what an experiment computes.
+    """
     global _CODE_VERSION
     if _CODE_VERSION is None:
         import labsuite
 
         root = Path(labsuite.__file__).parent
         h = hashlib.sha256()
-        for path in sorted(root.rglob("*.py")):
-            h.update(str(path.relative_to(root)).encode())
+        files = sorted(p for p in root.rglob("*") if p.is_file() and p.suffix in (".py", ".c", ".h", ".toml")
+                       and "__pycache__" not in p.parts)
+        for path in files:
+            rel = path.relative_to(root)
+            if rel.parts[0] in CODE_EXCLUDED or rel.name in CODE_EXCLUDED:
+                continue
+            h.update(str(rel).encode())
             h.update(path.read_bytes())
         _CODE_VERSION = f"{labsuite.__version__}+{h.hexdigest()[:16]}"
     return _CODE_VERSION
