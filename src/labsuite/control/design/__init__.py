@@ -3,6 +3,25 @@
 Operating points and linearization, controllability/observability analysis, LQR, steady-state Kalman
 filter and its exact discrete equivalent, the performance index J and LQR margins, and the delay LMIs of
 the helicopter paper. Every result is a frozen dataclass.
+
+Modules: :mod:`~labsuite.control.design.trim` (``trim``, ``trim_point``), :mod:`~labsuite.control.design.linear`
+(``linearize``, ``symbolic_linearization``), :mod:`~labsuite.control.design.structure` (``analyze_structure``,
+``sweep_structure``), :mod:`~labsuite.control.design.lqr`, :mod:`~labsuite.control.design.kalman` (``kalman``,
+``discretize_observer``), :mod:`~labsuite.control.design.cost` (``cost_J``, ``theoretical_cost``,
+``lqr_margins``), :mod:`~labsuite.control.design.delay_lmi` (``theorem1``, ``proposition1``, ``minimize_mu``,
+``lmi_map``, ``verify_map``, ``verify_gains``, ``delay_spectrum``, ``sweep_disturbance``, ``disturbance_gamma``).
+CLI: ``labsuite analyze | lqr | kalman | lmi`` (:mod:`~labsuite.control.design.commands`).
+
+Example
+-------
+>>> import numpy as np
+>>> from labsuite.models import get_plant
+>>> from labsuite.control.design import kalman, linearize, lqr
+>>> lm = linearize(get_plant("twin-rotor"), {"dtheta0_rad_s": 0.5})
+>>> K = lqr(lm.A, lm.B, np.diag([10, 1, 10, 1, 0, 0, 0, 0]), np.eye(2)).K
+>>> L = kalman(lm.A, lm.C, lm.G, np.diag([1.3e-6, 1.7e-6]), np.diag([8.6e-4, 3.0e-4])).L
+>>> K.shape, L.shape
+((2, 8), (8, 2))
 """
 
 from __future__ import annotations

@@ -238,9 +238,11 @@ def _solve(prob, solver: str | None):
 
     order = [solver] if solver else ["CLARABEL", "SCS"]
     last = None
+    failed: list[str] = []
     for s in order:
         if s not in cp.installed_solvers():
             last = f"solver {s} not installed"
+            failed.append(f"{s} not installed")
             continue
         t0 = time.perf_counter()
         try:
@@ -251,8 +253,10 @@ def _solve(prob, solver: str | None):
                 prob.solve(solver=s)
         except cp.SolverError as exc:
             last = f"{s}: {exc}"
+            failed.append(f"{s} failed: {str(exc).splitlines()[0]}")
             continue
-        return s, prob.status, time.perf_counter() - t0
+        name = s if not failed else f"{s} (fallback; {'; '.join(failed)})"
+        return name, prob.status, time.perf_counter() - t0
     raise DesignError(f"no SDP solver could solve the LMI ({last}); install clarabel or scs")
 
 
