@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from labsuite.control.blocks import build_loop
+from labsuite.errors import InputError
 from labsuite.models import get_plant
 
 HELPER = Path(__file__).resolve().parents[1] / "unit" / "cosim" / "casadi_fmu.py"
@@ -142,3 +143,19 @@ def test_cli_simulate_writes_a_result(tmp_path, fmus, capsys):
     assert main(["simulate", "twin-rotor", "--controller", "lqr", "--t-final", "0.1", "--initial", "ph=1",
                  "--fmu", str(fmus["tr2"])]) == 2
     assert "did you mean 'phi'" in capsys.readouterr().err
+
+
+def test_lqr_reference_steps_are_wired_and_applied(fmus, twin_rotor):
+    loop = build_loop(twin_rotor, fmus["tr2"], controller="lqr", process_noise=False,
+                      references={"phi": [(0.0, 0.0), (0.5, 0.2)]})
+    assert "ref.phi_ref -> lqr.ref_phi" in [str(c) for c in loop.simulation.connections]
+    r = loop.run(t_final_s=1.0)
+    k = int(round(0.5 / 1e-3))
+    assert r["ref.phi_ref"][k - 1] == 0.0 and r["ref.phi_ref"][k] == 0.2
+    K = loop.designs["lqr"].K
+    # the step enters u = u0 - K (x - x_ref) at exactly that sample: dv_phi = K[v_phi, phi] * 0.2
+    jump = r["plant.v_phi"][k] - r["plant.v_phi"][k - 1]
+    drift = r["plant.v_phi"][k - 1] - r["plant.v_phi"][k - 2]
+    assert jump - drift == pytest.approx(K[1, 0] * 0.2, rel=1e-2)  # 1 %: the state moves a little in 1 ms
+    with pytest.raises(InputError, match="unknown state 'ph'"):
+        build_loop(twin_rotor, fmus["tr2"], controller="lqr", references={"ph": [(0.0, 1.0)]})

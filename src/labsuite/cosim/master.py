@@ -288,13 +288,14 @@ class Simulation:
 
         layout: list[tuple[str, str, str, str]] = []  # (block, signal, unit, description)
         slices: dict[str, tuple[int, int]] = {}
-        bus_order = [b.name for b in self.continuous] + self.order
+        bus_order = [b.name for b in self.continuous] + self._bus_layout()
         for name in bus_order:
             blk = self.blocks[name]
             a = len(layout)
             layout += [(name, s.name, s.unit, s.description) for s in blk.outputs]
             slices[name] = (a, len(layout))
         index = {(b, s): i for i, (b, s, _, _) in enumerate(layout)}
+        self._layout_cur = layout
         nbus = len(layout)
         bus = np.zeros(nbus)
         rec = np.empty((n + 1, nbus))
@@ -331,15 +332,18 @@ class Simulation:
         try:
             try:
                 for blk in self.continuous:
-                    wired = [s.name for s in blk.inputs if (blk.name, s.name) in self._src]
+                    wired = sorted((s.name for s in blk.inputs if (blk.name, s.name) in self._src),
+                                   key=lambda nm, b=blk: index[self._src[(b.name, nm)]])  # bus order
                     state["block"] = blk.name
                     blk.open(t0_s=self.t0_s, t_final_s=t_final, wired_inputs=wired)
                     opened.append(blk)
                     a, b = slices[blk.name]
-                    ubuf = np.zeros(len(wired))
+                    idx = np.array([index[self._src[(blk.name, nm)]] for nm in wired], dtype=np.intp)
+                    contiguous = idx.size > 0 and bool(np.all(np.diff(idx) == 1))
+                    ubuf = bus[idx[0]:idx[0] + idx.size] if contiguous else np.zeros(idx.size)
                     blk.bind(ubuf, bus[a:b])
                     blk.read_outputs(self.t0_s)
-                    cplan.append((blk.advance, src_index(blk), ubuf, blk.name))
+                    cplan.append((blk.advance, None if contiguous else idx, ubuf, blk.name))
                 for blk in self.discrete:
                     state["block"] = blk.name
                     init = blk.reset(rng=rngs[blk.name], t0_s=self.t0_s)
@@ -371,6 +375,54 @@ class Simulation:
                    f"bound {bounds[col]:.6g} {unit}")
             return self._result(rec[:krow + 1], layout, krow, n, seed, ss, meta_blocks, "unstable", msg, wall0)
         return self._result(rec, layout, n, n, seed, ss, meta_blocks, "ok", "", wall0)
+
+    def _bus_layout(self) -> list[str]:
+        """Order of the discrete blocks' outputs on the bus (not the execution order).
+
+        Chosen so that as many consumers as possible find their inputs contiguous on the bus and
+        can read them as a view (no gather per step): a discrete block needs its sources in its
+        input order, an FMU only as a contiguous set (its wired inputs are sorted by bus position).
+        All layouts are tried for up to 6 discrete blocks; otherwise the execution order is used.
+        """
+        import itertools
+
+        names = list(self.order)
+        if len(names) > 6 or not names:
+            return names
+        widths = {n: len(self.blocks[n].outputs) for n in names}
+        offset0 = sum(len(b.outputs) for b in self.continuous)
+        cont_pos = {}
+        pos = 0
+        for b in self.continuous:
+            for s in b.outputs:
+                cont_pos[(b.name, s.name)] = pos
+                pos += 1
+        consumers = []
+        for blk in self.blocks.values():
+            srcs = [self._src[(blk.name, s.name)] for s in blk.inputs if (blk.name, s.name) in self._src]
+            if srcs:
+                consumers.append((isinstance(blk, ContinuousBlock), srcs))
+        out_index = {n: {s.name: i for i, s in enumerate(self.blocks[n].outputs)} for n in names}
+
+        def score(perm) -> int:
+            start, off = {}, offset0
+            for n in perm:
+                start[n] = off
+                off += widths[n]
+            total = 0
+            for unordered, srcs in consumers:
+                idx = [cont_pos[s] if s in cont_pos else start[s[0]] + out_index[s[0]][s[1]] for s in srcs]
+                if unordered:
+                    idx = sorted(idx)
+                total += all(b - a == 1 for a, b in zip(idx, idx[1:], strict=False))
+            return total
+
+        best, best_score = names, score(names)
+        for perm in itertools.permutations(names):
+            sc = score(perm)
+            if sc > best_score:
+                best, best_score = list(perm), sc
+        return best
 
     def _loop(self, n, bus, rec, bounds, plan, cplan, state) -> int:
         """The hot loop; returns ``n`` when complete, ``-1`` when a divergence bound was exceeded.
@@ -413,7 +465,8 @@ class Simulation:
                 if k == n:
                     break
                 for adv, idx, ubuf, name in cplan:  # noqa: B007 - name is read on errors
-                    take(idx, out=ubuf)
+                    if idx is not None:
+                        take(idx, out=ubuf)
                     adv(t, dt)
         except BaseException:
             state.update(k=k, block=name, rows=rows)
@@ -422,12 +475,14 @@ class Simulation:
         return n
 
     def _raise_nonfinite(self, bus, t):
-        col = int(np.nonzero(~np.isfinite(bus))[0][0]) if not np.all(np.isfinite(bus)) else -1
-        if col < 0:  # finite but the sum overflowed: leave it to the divergence check
+        bad = np.nonzero(~np.isfinite(bus))[0]
+        if bad.size == 0:  # finite but the sum overflowed: leave it to the divergence check
             return
-        names = [(b.name, s.name) for b in [*self.continuous, *(self.blocks[n] for n in self.order)]
-                 for s in b.outputs]
-        b, s = names[col]
+        # blame the most upstream block: FMUs first, then the execution order
+        rank = {b.name: i for i, b in enumerate(self.continuous)}
+        rank.update({n: len(rank) + i for i, n in enumerate(self.order)})
+        col = min(bad, key=lambda c: (rank[self._layout_cur[c][0]], c))
+        b, s = self._layout_cur[col][:2]
         raise SimulationError(f"non-finite value at t = {t:.6g} s: block '{b}' output '{s}' = {bus[col]}",
                               time_s=t, block=b, signal=s)
 

@@ -89,7 +89,8 @@ def build_loop(model, fmu_path: str | Path, *, controller: str = "lqg", dt_s: fl
                quantize: bool = False, xhat0: Mapping[str, float] | None = None, kalman_mode: str = "continuous",
                K0=None, K1=None, delay_s: float | None = None, sweep: Mapping[str, Any] | None = None,
                saturate: bool = True, interface: str = "auto", divergence_bounds: Mapping[str, float] | None = None,
-               fmu_start_values: Mapping[str, float] | None = None) -> Loop:
+               fmu_start_values: Mapping[str, float] | None = None,
+               references: Mapping[str, Sequence[tuple[float, float]]] | None = None) -> Loop:
     """Assemble a standard closed loop around a plant FMU.
 
     Parameters
@@ -132,6 +133,9 @@ def build_loop(model, fmu_path: str | Path, *, controller: str = "lqg", dt_s: fl
         Per-signal bounds for the instability verdict (default: 2 rad on every plant angle output).
     fmu_start_values : mapping, optional
         Extra FMU start values (parameters).
+    references : mapping of str to sequence of (float, float), optional
+        LQR/LQG state references, ``{"phi": [(0.0, 0.0), (5.0, 0.1)]}`` (absolute values from each
+        time on); the other states keep ``x0`` as reference.
 
     Returns
     -------
@@ -157,6 +161,13 @@ def build_loop(model, fmu_path: str | Path, *, controller: str = "lqg", dt_s: fl
             from labsuite.errors import suggest
 
             problems.append(f"xhat0: unknown state '{key}'{suggest(key, model.state_names)}")
+    for key in (references or {}):
+        if key not in model.state_names:
+            from labsuite.errors import suggest
+
+            problems.append(f"references: unknown state '{key}'{suggest(key, model.state_names)}")
+    if references and controller not in ("lqr", "lqg"):
+        problems.append(f"references are used by the lqr and lqg controllers, not '{controller}'")
     if controller == "delayed-pi" and K0 is None and model.name != "helicopter-3dof":
         problems.append(f"controller 'delayed-pi': the paper's gains K0, K1 are for helicopter-3dof; pass K0 and "
                         f"K1 for {model.name}")
@@ -227,8 +238,16 @@ def build_loop(model, fmu_path: str | Path, *, controller: str = "lqg", dt_s: fl
     elif controller in ("lqr", "lqg"):
         design = lqr(lin.A, lin.B, Q, R)
         designs["lqr"] = design
-        fb = StateFeedback.from_model(model, design.K, op, name="lqr", sample_time_s=Ts, saturate=saturate)
+        refs = dict(references or {})
+        fb = StateFeedback.from_model(model, design.K, op, name="lqr", sample_time_s=Ts, saturate=saturate,
+                                      reference_states=tuple(refs))
         blocks.append(fb)
+        if refs:
+            from labsuite.control.blocks.sources import Reference
+
+            units = {v.name: v.unit for v in model.states}
+            blocks.append(Reference({f"{k}_ref": (units[k], list(v)) for k, v in refs.items()}, name="ref"))
+            wires += [f"ref.{k}_ref -> lqr.ref_{k}" for k in refs]
         wires += [f"lqr.{c.name} -> plant.{c.name}" for c in controls]
         if controller == "lqr":
             wires += [f"plant.{s} -> lqr.{s}" for s in model.state_names]
