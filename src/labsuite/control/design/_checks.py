@@ -129,3 +129,45 @@ def pbh_defects(A: np.ndarray, B: np.ndarray, *, rtol: float = 1e-9, only_unstab
         if smin <= rtol:
             out.append((complex(lam), smin))
     return out
+
+
+def imaginary_axis_defects(A: np.ndarray, M: np.ndarray, *, rtol: float = 1e-9,
+                           axis_rtol: float = 1e-9) -> list[tuple[complex, np.ndarray]]:
+    """Eigenvalues of ``A`` on the imaginary axis that the rows of ``M`` do not see (PBH on ``[A - lambda I; M]``).
+
+    Used for the Riccati existence conditions: LQR needs ``(Q^1/2, A)`` and the Kalman filter ``(A, G W^1/2)``
+    (dual) without such modes. Returns ``(eigenvalue, |null direction|)`` pairs (the direction names the states).
+    """
+    n = A.shape[0]
+    out = []
+    if n == 0:
+        return out
+    scale = max(np.linalg.norm(np.vstack([A, M]), 2), 1e-300)
+    seen: list[complex] = []
+    for lam in np.linalg.eigvals(A):
+        if abs(lam.real) > axis_rtol * max(1.0, abs(lam)):
+            continue
+        if any(abs(lam - z) <= 1e-8 * max(1.0, abs(lam)) for z in seen):
+            continue
+        seen.append(complex(lam))
+        Mo = np.vstack([A - lam * np.eye(n), M.astype(complex)])
+        _, s, vh = np.linalg.svd(Mo)
+        if s[-1] / scale <= rtol:
+            out.append((complex(lam), np.abs(vh[-1])))
+    return out
+
+
+def psd_sqrt(M: np.ndarray) -> np.ndarray:
+    """Symmetric square root of a positive semidefinite matrix (negative round-off eigenvalues clipped)."""
+    w, V = np.linalg.eigh(0.5 * (M + M.T))
+    return (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T
+
+
+def describe_modes(defects: list[tuple[complex, np.ndarray]], state_names=None) -> str:
+    """``"0+0j (x1), ..."``: eigenvalues with the states carrying >= 30 % of the largest null-direction entry."""
+    parts = []
+    for z, v in defects:
+        names = state_names if state_names is not None else [f"x[{i}]" for i in range(v.size)]
+        big = [names[i] for i in np.argsort(-v) if v[i] >= 0.3 * v.max()]
+        parts.append(f"{z.real:.4g}{z.imag:+.4g}j (states {', '.join(big)})")
+    return ", ".join(parts)

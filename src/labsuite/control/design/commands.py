@@ -179,7 +179,7 @@ def _cmd_lqr(args) -> int:
     model, tr, lm = _plant_and_point(args)
     Q = _named_diag(args.q, lm.state_names, _default_Q(lm), "--q")
     R = _named_diag(args.r, lm.control_names, 1.0, "--r")
-    d = lqr(lm.A, lm.B, Q, R)
+    d = lqr(lm.A, lm.B, Q, R, state_names=lm.state_names)
     mg = lqr_margins(lm.A, lm.B, d.K, input_names=lm.control_names)
     x0 = np.zeros(lm.n_states)
     first = lm.output_names[0]
@@ -225,7 +225,7 @@ def _cmd_kalman(args) -> int:
     W0, V0 = _default_noise(model, lm)
     W = _named_diag(args.w, lm.disturbance_names, W0, "--w")
     V = _named_diag(args.v, lm.output_names, V0, "--v")
-    d = kalman(lm.A, lm.C, lm.G, W, V, H=lm.H)
+    d = kalman(lm.A, lm.C, lm.G, W, V, H=lm.H, state_names=lm.state_names)
     obs = discretize_observer(lm.A, lm.B, lm.C, lm.D, d.L, args.dt) if args.dt else None
     if args.json:
         out = {"plant": model.name, "operating_point": tr.to_dict(model),

@@ -10,7 +10,10 @@ import scipy.linalg as sla
 from labsuite.control.design._checks import (
     as_matrix,
     check_symmetric_definite,
+    describe_modes,
+    imaginary_axis_defects,
     pbh_defects,
+    psd_sqrt,
     raise_if,
 )
 from labsuite.errors import DesignError
@@ -54,7 +57,7 @@ class KalmanDesign:
                 "are_residual": self.are_residual}
 
 
-def kalman(A, C, G, W, V, *, H=None, N=None) -> KalmanDesign:
+def kalman(A, C, G, W, V, *, H=None, N=None, state_names=None) -> KalmanDesign:
     """Steady-state continuous-time Kalman filter.
 
     Plant ``x' = A x + B u + G w``, ``y = C x + D u + H w + v`` with white noises of intensities
@@ -79,6 +82,8 @@ def kalman(A, C, G, W, V, *, H=None, N=None) -> KalmanDesign:
         Feedthrough of the process noise to the outputs (default zero).
     N : array_like, shape (q, p), optional
         Cross covariance of ``w`` and ``v`` (default zero).
+    state_names : sequence of str, optional
+        State names used in error messages.
 
     Returns
     -------
@@ -128,6 +133,12 @@ def kalman(A, C, G, W, V, *, H=None, N=None) -> KalmanDesign:
         eigs = ", ".join(f"{z.real:.4g}{z.imag:+.4g}j (sigma_min = {s:.1e})" for z, s in bad)
         raise DesignError(f"kalman: (A, C) is not detectable: the eigenvalue(s) {eigs} of A with real part "
                           ">= 0 are not observable from the measured outputs (PBH test, rtol 1e-9)")
+    Rinv_NbT = np.linalg.solve(Rb, Nb.T)
+    defects = imaginary_axis_defects((A - Nb @ np.linalg.solve(Rb, C)).T, psd_sqrt(Qb - Nb @ Rinv_NbT).T)
+    if defects:
+        eigs = describe_modes(defects, state_names)
+        raise DesignError(f"kalman: no stabilizing filter: the mode(s) {eigs} on the imaginary axis are not "
+                          "excited by the process noise G W G' (check G and W)")
     try:
         P = sla.solve_continuous_are(A.T, C.T, Qb, Rb, s=Nb)
     except (np.linalg.LinAlgError, ValueError) as exc:

@@ -10,7 +10,10 @@ import scipy.linalg as sla
 from labsuite.control.design._checks import (
     as_matrix,
     check_symmetric_definite,
+    describe_modes,
+    imaginary_axis_defects,
     pbh_defects,
+    psd_sqrt,
     raise_if,
 )
 from labsuite.errors import DesignError
@@ -54,7 +57,7 @@ class LQRDesign:
                 "are_residual": self.are_residual}
 
 
-def lqr(A, B, Q, R, *, N=None) -> LQRDesign:
+def lqr(A, B, Q, R, *, N=None, state_names=None) -> LQRDesign:
     """Infinite-horizon continuous-time LQR.
 
     Minimizes ``J = int (x'Qx + u'Ru + 2 x'N u) dt`` subject to ``x' = Ax + Bu`` (guide eq. 20-23);
@@ -72,6 +75,8 @@ def lqr(A, B, Q, R, *, N=None) -> LQRDesign:
         Input weight, symmetric, ``R > 0``.
     N : array_like, shape (n, m), optional
         Cross weight; ``[[Q, N], [N', R]] >= 0`` is required.
+    state_names : sequence of str, optional
+        State names used in error messages (e.g. :attr:`LinearModel.state_names`).
 
     Returns
     -------
@@ -118,6 +123,14 @@ def lqr(A, B, Q, R, *, N=None) -> LQRDesign:
         eigs = ", ".join(f"{z.real:.4g}{z.imag:+.4g}j (sigma_min/||[A B]|| = {s:.1e})" for z, s in bad)
         raise DesignError(f"lqr: (A, B) is not stabilizable: the eigenvalue(s) {eigs} of A with real part "
                           ">= 0 are not controllable (PBH test on the balanced pair, rtol 1e-9)")
+    # Existence of the stabilizing solution: no mode on the imaginary axis unseen by the (cross-term
+    # corrected) state weight Q - N R^-1 N' of the system A - B R^-1 N'.
+    Rinv_Nt = np.linalg.solve(R, Nm.T)
+    defects = imaginary_axis_defects(A - B @ Rinv_Nt, psd_sqrt(Q - Nm @ Rinv_Nt))
+    if defects:
+        eigs = describe_modes(defects, state_names)
+        raise DesignError(f"lqr: no stabilizing Riccati solution: the mode(s) {eigs} on the imaginary axis are "
+                          "not weighted by Q (unobservable from Q^1/2); give them a positive weight")
     try:
         P = sla.solve_continuous_are(A, B, Q, R, s=Nm)
     except (np.linalg.LinAlgError, ValueError) as exc:

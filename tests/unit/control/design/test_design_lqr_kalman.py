@@ -183,3 +183,12 @@ def test_linearize_accepts_trim_result():
     lm = linearize(model, tr)
     # Same point as the closed form (rtol 1e-9: Newton-converged trim).
     np.testing.assert_allclose(lm.A, linearize(model, {"phi0_rad": 0.2}).A, rtol=1e-9, atol=1e-9)
+
+
+def test_riccati_existence_conditions_name_the_mode():
+    # Double integrator with the position unweighted: the integrator mode is unobservable from Q^1/2.
+    with pytest.raises(DesignError, match=r"0\+0j \(states pos\).*not weighted by Q"):
+        lqr([[0, 1], [0, 0]], [[0], [1]], np.diag([0.0, 1.0]), [[1.0]], state_names=["pos", "vel"])
+    # Noise only on the position equation: the velocity integrator is never excited.
+    with pytest.raises(DesignError, match=r"states vel\).*not excited by the process noise"):
+        kalman([[0, 1], [0, 0]], [[1, 0]], [[1], [0]], [[1.0]], [[1.0]], state_names=["pos", "vel"])
