@@ -30,7 +30,7 @@ def _jsonable(obj):
 
 
 def _print_json(data) -> None:
-    print(json.dumps(_jsonable(data), indent=2))
+    print(json.dumps(_jsonable(data), indent=2, allow_nan=False))
 
 
 def _matrix_text(M, rows, cols, *, fmt="{: .4g}") -> str:
