@@ -1,8 +1,11 @@
 """Closed-loop tasks: the grader steps the plant, the sandboxed controller only sees sampled measurements.
 
-The plant is the student's own parameter variant of the CasADi model, integrated exactly over each sample
-interval by CVODES (``casadi.integrator``) with the controls held (zero-order hold), so the stiff motor
-dynamics of the twin rotor are resolved; this is the same model the plant FMU is generated from. Two
+The plant is the student's own parameter variant: by default the plant FMU (``labsuite.fmu.ensure_fmu`` of the
+assignment's plant and variant, co-simulation, its stiff Radau IIA solver; every parameter set to the student's
+value before initialization, the start state set to the test's initial state), stepped with fmpy's
+``FMU2Slave`` once per sample with the controls held. With ``plant = "model"`` in the task the CasADi model
+is integrated by CVODES instead (``casadi.integrator``, same equations; the two agree to ~1e-6, see the
+tests). Two
 episodes are run with the same initial deviation ``[design] x0_offset`` from the operating point: a
 nominal one without noise (cost J, settling time, overshoot) and a noisy one (stability under process
 noise on the disturbance inputs and measurement noise, seeded), both checked against the input limits.
@@ -47,10 +50,78 @@ class Trace:
     failure_kind: str | None = None
 
 
-def _integrator(model, dt_s: float):
-    p = ca.DM(model.p_nominal)
-    return ca.integrator("plant", "cvodes", {"x": model.x, "p": model.u, "ode": model.f(model.x, model.u, p)},
-                         0.0, dt_s, {"abstol": 1e-9, "reltol": 1e-8})
+class _ModelPlant:
+    """The CasADi model integrated by CVODES over one sample with the inputs held."""
+
+    def __init__(self, model, x0: np.ndarray, dt_s: float):
+        p = ca.DM(model.p_nominal)
+        self.F = ca.integrator("plant", "cvodes", {"x": model.x, "p": model.u, "ode": model.f(model.x, model.u, p)},
+                               0.0, dt_s, {"abstol": 1e-9, "reltol": 1e-8})
+        self.x = np.asarray(x0, dtype=float)
+
+    def advance(self, t_s: float, u_all: np.ndarray) -> np.ndarray:
+        self.x = np.asarray(self.F(x0=self.x, p=u_all)["xf"], dtype=float).ravel()
+        return self.x
+
+    def close(self) -> None:
+        pass
+
+
+class _FMUPlant:
+    """The plant FMU (FMI 2 co-simulation) with the student's parameters and the test's initial state."""
+
+    def __init__(self, model, spec, x0: np.ndarray, dt_s: float):
+        import shutil
+        import tempfile
+
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+
+        from labsuite.fmu import ensure_fmu
+
+        path = ensure_fmu(spec.plant, fmi_version=2, variant=spec.variant)
+        md = read_model_description(str(path))
+        self._dir = tempfile.mkdtemp(prefix="labsuite-plant-")
+        self._rm = shutil.rmtree
+        extract(str(path), self._dir)
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        missing = [n for n in (*model.state_names, *model.input_names, *model.parameter_names) if n not in vr]
+        if missing:
+            from labsuite.errors import GradingError
+
+            raise GradingError(f"plant FMU {path.name} lacks {', '.join(missing)}")
+        self.vr_x = [vr[n] for n in model.state_names]
+        self.vr_u = [vr[n] for n in model.input_names]
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._dir, modelIdentifier=md.coSimulation.modelIdentifier,
+                             instanceName="plant")
+        self.fmu.instantiate()
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.setReal([vr[n] for n in model.parameter_names], [float(v) for v in model.p_nominal])
+        self.fmu.setReal(self.vr_x, [float(v) for v in x0])
+        self.fmu.enterInitializationMode()
+        self.fmu.exitInitializationMode()
+        self.dt_s = dt_s
+
+    def advance(self, t_s: float, u_all: np.ndarray) -> np.ndarray:
+        self.fmu.setReal(self.vr_u, [float(v) for v in u_all])
+        status = self.fmu.doStep(currentCommunicationPoint=t_s, communicationStepSize=self.dt_s)
+        if status not in (0, None):
+            raise RuntimeError(f"fmi2DoStep returned status {status}")
+        return np.array(self.fmu.getReal(self.vr_x), dtype=float)
+
+    def close(self) -> None:
+        try:
+            self.fmu.terminate()
+            self.fmu.freeInstance()
+        finally:
+            self._rm(self._dir, ignore_errors=True)
+
+
+def make_plant(model, spec, task, x0: np.ndarray, dt_s: float):
+    """The plant of a closed-loop task: ``_FMUPlant`` (default) or ``_ModelPlant`` (``plant = "model"``)."""
+    if task.option("plant", "fmu") == "model":
+        return _ModelPlant(model, x0, dt_s)
+    return _FMUPlant(model, spec, x0, dt_s)
 
 
 def run_closed_loop(session: ControllerSession, ref, spec, task, *, noisy: bool, rng: np.random.Generator,
@@ -65,7 +136,7 @@ def run_closed_loop(session: ControllerSession, ref, spec, task, *, noisy: bool,
     x0 = ref["x0"] + ref["dx0"]
     u_op = ref["u0_all"].copy()
     meas_std, dist_std = _noise(m, spec, task, dt) if noisy else ({}, np.zeros(len(di)))
-    F = _integrator(m, dt)
+    plant = make_plant(m, spec, task, x0, dt)
     lim = m.input_limits
     xs, us = [x0], []
     x = x0.copy()
@@ -86,7 +157,7 @@ def run_closed_loop(session: ControllerSession, ref, spec, task, *, noisy: bool,
             u_full[ci] = [np.clip(v, *lim.get(c, (-np.inf, np.inf))) for c, v in zip(controls, u_vec, strict=True)]
             u_full[di] = rng.normal(0.0, 1.0, len(di)) * dist_std
             try:
-                x = np.asarray(F(x0=x, p=u_full)["xf"], dtype=float).ravel()
+                x = plant.advance(t, u_full)
             except RuntimeError:
                 failure, kind = f"the plant integration failed at t = {t + dt:.3g} s (diverging state)", "diverged"
                 break
@@ -96,6 +167,8 @@ def run_closed_loop(session: ControllerSession, ref, spec, task, *, noisy: bool,
                 break
     except ControllerFailure as exc:
         failure, kind = str(exc), exc.kind
+    finally:
+        plant.close()
     t_s = dt * np.arange(len(xs))
     return Trace(t_s, np.array(xs), np.array(us).reshape(-1, len(controls)), m.state_names, tuple(controls),
                  failure, kind)
@@ -160,11 +233,13 @@ def grade_closed_loop(task, ref, spec, submission_controller, *, limits: Sandbox
             ok = complete and tr.failure is None
             if ok:
                 tail = tr.x[int(0.8 * len(tr.x)):] - ref["x0"]
-                angles = [m.state_names.index(s) for s in c.get("signals", [s for s in ref["x0_offset_names"]])]
-                worst = float(np.max(np.abs(tail[:, angles])))
-                ok = worst <= tol
-                lines.append(f"stable: last 20% of the noisy episode within {tol:g} of the operating point "
-                             f"(max deviation {worst:.3g}): {'yes' if ok else 'no'}")
+                signals = list(c.get("signals", ref["x0_offset_names"]))
+                rms = {s: float(np.sqrt(np.mean(tail[:, m.state_names.index(s)] ** 2))) for s in signals}
+                worst = max(rms, key=rms.get)
+                ok = rms[worst] <= tol
+                lines.append(f"stable: RMS deviation over the last 20% of the noisy episode "
+                             f"{', '.join(f'{s} {v:.3g}' for s, v in rms.items())} "
+                             f"({'<=' if ok else '>'} {tol:g}): {'yes' if ok else 'no'}")
             else:
                 lines.append("stable: no (an episode did not complete)")
         elif key == "settling_time":
@@ -180,8 +255,11 @@ def grade_closed_loop(task, ref, spec, submission_controller, *, limits: Sandbox
             i = m.state_names.index(s)
             d0 = ref["dx0"][i]
             ov = float(max(0.0, np.max(-np.sign(d0) * dx[:, i])) / abs(d0) * 100) if complete and d0 else float("inf")
-            ok = ov <= float(c["max_pct"])
-            lines.append(f"overshoot of {s}: {ov:.3g} % ({'<=' if ok else '>'} {c['max_pct']:g} %)")
+            settles = complete and _settling_time(nominal.t_s, dx[:, i], 0.05 * abs(d0)) < float("inf")
+            ok = settles and ov <= float(c["max_pct"])
+            lines.append(f"overshoot of {s}: {ov:.3g} % ({'<=' if ov <= float(c['max_pct']) else '>'} "
+                         f"{c['max_pct']:g} %)" + ("" if settles else f", but {s} does not return to the operating "
+                                                                    "point: no"))
         elif key == "cost":
             Q, R = spec.design["Q"], spec.design["R"]
             if complete:

@@ -37,7 +37,8 @@ TASK_KINDS: dict[str, tuple[str, ...]] = {
     "kalman": ("rtol", "eig_rtol"),
     "cost": ("rtol",),
     "delay_lmi": ("eig_tol", "mu_rtol"),
-    "closed_loop": ("measured", "sample_time_s", "t_final_s", "checks", "seed", "measurement_psd", "process_psd"),
+    "closed_loop": ("measured", "sample_time_s", "t_final_s", "checks", "seed", "measurement_psd", "process_psd",
+                    "plant"),
 }
 #: Quantities of a ``matrix`` task.
 MATRIX_QUANTITIES = ("A", "B", "C")
@@ -304,6 +305,8 @@ def _parse_tasks(problems: list[str], name: str, raw, design, model=None) -> lis
             problems.append(f"{where}: 'quantity' = {options.get('quantity')!r} must be one of "
                             f"{', '.join(MATRIX_QUANTITIES)}")
         if kind == "closed_loop":
+            if options.get("plant", "fmu") not in ("fmu", "model"):
+                problems.append(f"{where}: 'plant' = {options['plant']!r} must be 'fmu' or 'model'")
             _check_closed_loop(problems, where, options)
             _check_noise(problems, where, options, model)
             if "cost" in options.get("checks", {}) and not {"Q", "R"} <= set(design):
