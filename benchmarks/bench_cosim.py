@@ -125,21 +125,27 @@ def main(argv=None) -> int:
                / max(1.0, float(np.max(np.abs(b_q["x"][:, i])))) for i, s in enumerate(model.state_names))
     print(f"like-for-like check (no noise, 2 s): max relative state difference = {diff:.2e}")
 
-    t_lab, t_base = [], []
+    wall = {"lab": [], "base": []}
+    cpu = {"lab": [], "base": []}
     for rep in range(args.repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         res = loop.run(t_final_s=args.t_final, seed=rep)
-        t_lab.append(time.perf_counter() - t)
+        wall["lab"].append(time.perf_counter() - t)
+        cpu["lab"].append(time.process_time() - c)
         assert res.ok, res.message
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         baseline_loop(fmu_path, model, K, kd.L, lin, op, dt_s=args.dt, t_final_s=args.t_final, W=GUIDE_W, V=GUIDE_V,
                       seed=rep)
-        t_base.append(time.perf_counter() - t)
-    best_lab, best_base = min(t_lab), min(t_base)
-    print(f"closed-loop LQG Twin Rotor, {args.t_final:g} s at {1 / args.dt:g} Hz ({n} steps), best of {args.repeat}:")
-    for label, tt in (("labsuite master", best_lab), ("fmpy FMU2Slave + numpy", best_base)):
-        print(f"  {label:24s} {1e6 * tt / n:8.2f} us/step   real-time factor {args.t_final / tt:8.1f}x")
-    print(f"  speed-up labsuite / baseline: {best_base / best_lab:.2f}x")
+        wall["base"].append(time.perf_counter() - t)
+        cpu["base"].append(time.process_time() - c)
+    print(f"closed-loop LQG Twin Rotor, {args.t_final:g} s at {1 / args.dt:g} Hz ({n} steps), best of {args.repeat} "
+          "(wall clock; CPU time of this process in brackets, less sensitive to a loaded machine):")
+    for key, label in (("lab", "labsuite master"), ("base", "fmpy FMU2Slave + numpy")):
+        tw, tc = min(wall[key]), min(cpu[key])
+        print(f"  {label:24s} {1e6 * tw / n:8.2f} us/step [{1e6 * tc / n:6.2f}]   real-time factor "
+              f"{args.t_final / tw:7.1f}x [{args.t_final / tc:6.1f}x]")
+    print(f"  speed-up labsuite / baseline: {min(wall['base']) / min(wall['lab']):.2f}x wall, "
+          f"{min(cpu['base']) / min(cpu['lab']):.2f}x CPU")
     if args.profile:
         import cProfile
         import pstats

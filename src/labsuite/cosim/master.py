@@ -427,52 +427,79 @@ class Simulation:
     def _loop(self, n, bus, rec, bounds, plan, cplan, state) -> int:
         """The hot loop; returns ``n`` when complete, ``-1`` when a divergence bound was exceeded.
 
-        On an exception ``state`` records the step ``k``, the block, and how many rows are complete.
+        The loop is generated as Python source specialized to this simulation (blocks unrolled, no
+        per-step tuple unpacking or branching on block kinds), then executed. On an exception
+        ``state`` records the step ``k``, the block, and how many rows are complete.
         """
-        t0, dt = self.t0_s, self.dt_s
-        isfinite = math.isfinite
-        ones = np.ones(bus.shape[0])
-        dot = bus.dot
-        take = bus.take
-        check = DIVERGENCE_CHECK_STEPS
-        last_checked = 0
+        def check_rows(first: int, last: int) -> bool:
+            bad = np.abs(rec[first:last + 1]) > bounds
+            if bad.any():
+                rws, cols = np.nonzero(bad)
+                state["unstable"] = (first + int(rws[0]), int(cols[0]))
+                return True
+            return False
+
+        run, names = self._compile(plan, cplan)
         state["phase"] = "step"
-        k, name, rows = 0, "", 0
         try:
-            for k in range(n + 1):
-                t = t0 + k * dt
-                rows = k
-                for fn, idx, ubuf, view, r, name, fast in plan:  # noqa: B007 - name is read on errors
-                    if r == 1 or k % r == 0:
-                        if fast:
-                            if idx is not None:
-                                take(idx, out=ubuf)
-                            fn(t)
-                        else:
-                            view[:] = fn(t, take(idx))
-                rec[k] = bus
-                rows = k + 1
-                if not isfinite(dot(ones)):
-                    self._raise_nonfinite(bus, t)
-                if k - last_checked >= check or k == n:
-                    bad = np.abs(rec[last_checked:k + 1]) > bounds
-                    if bad.any():
-                        rws, cols = np.nonzero(bad)
-                        state["unstable"] = (last_checked + int(rws[0]), int(cols[0]))
-                        state["k"] = k
-                        return -1
-                    last_checked = k + 1
-                if k == n:
-                    break
-                for adv, idx, ubuf, name in cplan:  # noqa: B007 - name is read on errors
-                    if idx is not None:
-                        take(idx, out=ubuf)
-                    adv(t, dt)
+            return run(n, self.t0_s, self.dt_s, bus, rec, state, check_rows, self._raise_nonfinite)
         except BaseException:
-            state.update(k=k, block=name, rows=rows)
+            k, cur = state.get("k", 0), state.get("cur", 0)
+            state["block"] = names[cur]
+            state["rows"] = k if cur < len(plan) else k + 1
             raise
-        state["k"] = n
-        return n
+
+    @staticmethod
+    def _compile(plan, cplan):
+        """Generate the specialized step loop (see :meth:`_loop`)."""
+        env: dict[str, Any] = {"isfinite": math.isfinite, "CHECK": DIVERGENCE_CHECK_STEPS}
+        ind = " " * 12
+        body: list[str] = []
+        names: list[str] = []
+        for j, (fn, idx, ubuf, view, r, name, fast) in enumerate(plan):
+            env.update({f"f{j}": fn, f"i{j}": idx, f"u{j}": ubuf, f"v{j}": view})
+            names.append(name)
+            if fast:
+                stmts = ([f"take(i{j}, out=u{j})"] if idx is not None else []) + [f"f{j}(t)"]
+            else:
+                stmts = [f"v{j}[:] = f{j}(t, take(i{j}))"]
+            body.append(f"cur = {j}")
+            if r == 1:
+                body += stmts
+            else:
+                body.append(f"if k % {int(r)} == 0:")
+                body += ["    " + x for x in stmts]
+        D = len(plan)
+        names.append("(record)")
+        body += [f"cur = {D}", "rec[k] = bus", "if not isfinite(dot(ones)):", "    nonfinite(bus, t)",
+                 "if k - last >= CHECK or k == n:", "    if check_rows(last, k):", "        state['k'] = k",
+                 "        return -1", "    last = k + 1", "if k == n:", "    break"]
+        for j, (adv, idx, ubuf, name) in enumerate(cplan):
+            env.update({f"a{j}": adv, f"ci{j}": idx, f"cu{j}": ubuf})
+            names.append(name)
+            body.append(f"cur = {D + 1 + j}")
+            if idx is not None:
+                body.append(f"take(ci{j}, out=cu{j})")
+            body.append(f"a{j}(t, dt)")
+        src = "\n".join([
+            "def run(n, t0, dt, bus, rec, state, check_rows, nonfinite):",
+            "    take, dot = bus.take, bus.dot",
+            "    ones = bus.copy()",
+            "    ones[:] = 1.0",
+            "    k = cur = last = 0",
+            "    try:",
+            "        for k in range(n + 1):",
+            "            t = t0 + k * dt",
+            *[ind + line for line in body],
+            "    except BaseException:",
+            "        state['k'] = k",
+            "        state['cur'] = cur",
+            "        raise",
+            "    state['k'] = n",
+            "    return n",
+        ])
+        exec(compile(src, "<labsuite.cosim step loop>", "exec"), env)  # noqa: S102 - generated from the plan
+        return env["run"], names
 
     def _raise_nonfinite(self, bus, t):
         bad = np.nonzero(~np.isfinite(bus))[0]
