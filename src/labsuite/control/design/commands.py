@@ -106,9 +106,11 @@ def _cmd_sweep(args) -> int:
     print(f"  {sw.position_name:>14s} {sw.rate_name:>14s} {'score':>10s} {'ctrb':>10s} {'obsv':>10s} "
           + " ".join(f"{k[7:]:>10s}" for k in sw.indicators if k.startswith("effect_")))
     for r in sw.ranking:
-        eff = " ".join(f"{r[k]:10.3g}" for k in sw.indicators if k.startswith("effect_"))
-        print(f"  {r[sw.position_name]:14.4g} {r[sw.rate_name]:14.4g} {r['score']:10.3g} "
-              f"{r['band_modal_ctrb']:10.3g} {r['band_modal_obsv']:10.3g} {eff}")
+        def g(v):
+            return f"{v:10.3g}" if v is not None else f"{'-':>10s}"
+        eff = " ".join(g(r[k]) for k in sw.indicators if k.startswith("effect_"))
+        print(f"  {r[sw.position_name]:14.4g} {r[sw.rate_name]:14.4g} {g(r['score'])} "
+              f"{g(r['band_modal_ctrb'])} {g(r['band_modal_obsv'])} {eff}")
     for f in sw.failures:
         print(f"  no equilibrium: {f}")
     return 0

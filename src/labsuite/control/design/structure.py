@@ -641,10 +641,11 @@ def sweep_structure(model, *, positions: Sequence[float], rates: Sequence[float]
             vals |= {f"effect_{k}": v for k, v in rep.input_effect.items()}
             for k, v in vals.items():
                 ind[k][i, j] = v
-            score = np.nanmin([vals["band_modal_ctrb"], vals["band_modal_obsv"]])
-            rows.append({position_name: float(pv), rate_name: float(rv), "score": float(score)} | {
+            finite = [v for v in (vals["band_modal_ctrb"], vals["band_modal_obsv"]) if np.isfinite(v)]
+            score = float(min(finite)) if finite else None
+            rows.append({position_name: float(pv), rate_name: float(rv), "score": score} | {
                 k: (float(v) if np.isfinite(v) else None) for k, v in vals.items()})
-    rows.sort(key=lambda r: (-(r["score"] if np.isfinite(r["score"]) else -1.0),
+    rows.sort(key=lambda r: (-(r["score"] if r["score"] is not None else -1.0),
                              r["gramian_ctrb_cond"] or np.inf))
     return SweepResult(position_name=position_name, rate_name=rate_name, positions=P, rates=R, indicators=ind,
                        ranking=tuple(rows), failures=tuple(failures),
