@@ -16,11 +16,13 @@ Order within a master step ``k`` (time ``t_k = t0_s + k * dt_s``, computed from 
    ``sample_time_s / dt_s``) and holds its outputs in between (sample-and-hold). A non-feedthrough
    input wired from a block later in the order sees that block's value from step ``k - 1`` (the
    estimator's ``u`` is the control applied over ``[t_{k-1}, t_k)``).
-3. All signals at ``t_k`` are recorded and checked: a non-finite value stops the run with a
-   :class:`~labsuite.errors.SimulationError` naming the time, block and signal, keeping the partial
-   result; a value beyond its divergence bound ends the run as ``status = "unstable"``, with the
-   message ``"unstable at t = ... s: ..."`` (checked every :data:`DIVERGENCE_CHECK_STEPS` steps on the
-   recorded rows, the first offending sample is reported and the result is cut there).
+3. All signals at ``t_k`` are recorded. Every :data:`DIVERGENCE_CHECK_STEPS` steps (and at the end)
+   the new rows are checked in one vectorized pass: the first row with a non-finite value stops the
+   run with a :class:`~labsuite.errors.SimulationError` naming its time, block and signal (the most
+   upstream block in the execution order), keeping the partial result up to that row; a value beyond
+   its divergence bound ends the run as ``status = "unstable"`` with the message
+   ``"unstable at t = ... s: ..."``, the result cut at the first offending sample. If an FMU or a
+   block fails in between, a non-finite value recorded before the failure is reported as its cause.
 4. The continuous blocks get their wired inputs (held over ``[t_k, t_{k+1})``) and advance by ``dt_s``.
 """
 
@@ -40,7 +42,7 @@ from labsuite.errors import InputError, SimulationError, suggest
 
 __all__ = ["Connection", "Simulation", "parse_connection", "DIVERGENCE_CHECK_STEPS", "DEFAULT_DIVERGENCE_BOUND"]
 
-#: Steps between two divergence checks on the recorded rows (non-finite values are checked every step).
+#: Steps between two checks (non-finite values and divergence bounds) of the recorded rows.
 DIVERGENCE_CHECK_STEPS = 50
 #: Default bound on |signal| (in the signal's unit) beyond which the run is declared unstable.
 DEFAULT_DIVERGENCE_BOUND = 1e6
@@ -431,28 +433,46 @@ class Simulation:
         per-step tuple unpacking or branching on block kinds), then executed. On an exception
         ``state`` records the step ``k``, the block, and how many rows are complete.
         """
+        t0, dt = self.t0_s, self.dt_s
+
         def check_rows(first: int, last: int) -> bool:
-            bad = np.abs(rec[first:last + 1]) > bounds
-            if bad.any():
-                rws, cols = np.nonzero(bad)
-                state["unstable"] = (first + int(rws[0]), int(cols[0]))
-                return True
-            return False
+            """Rows first..last: non-finite -> SimulationError, beyond a bound -> unstable (True)."""
+            seg = rec[first:last + 1]
+            bad = ~(np.abs(seg) <= bounds)  # NaN compares False: caught here too
+            if not bad.any():
+                return False
+            row = int(np.nonzero(bad.any(axis=1))[0][0])
+            if not np.all(np.isfinite(seg[row])):
+                state["rows_fixed"] = first + row + 1
+                self._raise_nonfinite(seg[row], t0 + (first + row) * dt)
+            state["unstable"] = (first + row, int(np.nonzero(bad[row])[0][0]))
+            return True
 
         run, names = self._compile(plan, cplan)
         state["phase"] = "step"
         try:
-            return run(n, self.t0_s, self.dt_s, bus, rec, state, check_rows, self._raise_nonfinite)
-        except BaseException:
+            return run(n, t0, dt, bus, rec, state, check_rows)
+        except BaseException as exc:
             k, cur = state.get("k", 0), state.get("cur", 0)
             state["block"] = names[cur]
-            state["rows"] = k if cur < len(plan) else k + 1
+            rows = state.get("rows_fixed", k if cur < len(plan) else k + 1)
+            state["rows"] = rows
+            if "rows_fixed" not in state and isinstance(exc, Exception):
+                # a non-finite value recorded before the failure is its root cause: blame it instead
+                finite = np.isfinite(rec[:rows]).all(axis=1)
+                if not finite.all():
+                    row = int(np.nonzero(~finite)[0][0])
+                    state["rows"] = row + 1
+                    try:
+                        self._raise_nonfinite(rec[row], t0 + row * dt)
+                    except SimulationError as err:
+                        raise err from exc
             raise
 
     @staticmethod
     def _compile(plan, cplan):
         """Generate the specialized step loop (see :meth:`_loop`)."""
-        env: dict[str, Any] = {"isfinite": math.isfinite, "CHECK": DIVERGENCE_CHECK_STEPS}
+        env: dict[str, Any] = {"CHECK": DIVERGENCE_CHECK_STEPS}
         ind = " " * 12
         body: list[str] = []
         names: list[str] = []
@@ -471,7 +491,7 @@ class Simulation:
                 body += ["    " + x for x in stmts]
         D = len(plan)
         names.append("(record)")
-        body += [f"cur = {D}", "rec[k] = bus", "if not isfinite(dot(ones)):", "    nonfinite(bus, t)",
+        body += [f"cur = {D}", "rec[k] = bus",
                  "if k - last >= CHECK or k == n:", "    if check_rows(last, k):", "        state['k'] = k",
                  "        return -1", "    last = k + 1", "if k == n:", "    break"]
         for j, (adv, idx, ubuf, name) in enumerate(cplan):
@@ -482,10 +502,8 @@ class Simulation:
                 body.append(f"take(ci{j}, out=cu{j})")
             body.append(f"a{j}(t, dt)")
         src = "\n".join([
-            "def run(n, t0, dt, bus, rec, state, check_rows, nonfinite):",
-            "    take, dot = bus.take, bus.dot",
-            "    ones = bus.copy()",
-            "    ones[:] = 1.0",
+            "def run(n, t0, dt, bus, rec, state, check_rows):",
+            "    take = bus.take",
             "    k = cur = last = 0",
             "    try:",
             "        for k in range(n + 1):",

@@ -135,3 +135,22 @@ def test_fmu_rejecting_a_start_value_fails_at_initialization(labsuite_fmus):
     with pytest.raises(SimulationError, match="failed to initialize at t = 0 s") as info:
         sim.run(t_final_s=0.01)
     assert info.value.block == "plant" and len(info.value.partial.time_s) == 0
+
+
+def test_nan_fed_into_an_fmu_is_blamed_on_its_source(labsuite_fmus):
+    class Bad(Block):
+        name = "u"
+        outputs = signals([("v_theta", "V"), ("v_phi", "V")])
+
+        def step(self, t_s, u):
+            return np.array([0.0, np.nan if t_s >= 0.02 - 1e-12 else 4.7])
+
+    plant = FMUBlock(labsuite_fmus[2])
+    sim = Simulation([plant, Bad()], ["u.v_theta -> plant.v_theta", "u.v_phi -> plant.v_phi"], dt_s=1e-3)
+    with pytest.raises(SimulationError) as info:
+        sim.run(t_final_s=1.0)
+    err = info.value
+    # the FMU rejects the NaN input (its own error), but the root cause recorded before it is reported
+    assert (err.block, err.signal) == ("u", "v_phi")
+    assert err.time_s == pytest.approx(0.02, abs=1e-12) and "non-finite value at t = 0.02 s" in str(err)
+    assert len(err.partial.time_s) == 21 and np.isnan(err.partial["u.v_phi"][-1])

@@ -155,12 +155,21 @@ class WhiteNoise(Block):
         """One new sample."""
         return self._draw()
 
+    def _rows(self):
+        """Iterator over the pre-drawn samples, chunk after chunk (the same stream as :meth:`_draw`)."""
+        while True:
+            if self._i >= _CHUNK:
+                self._buf = self._rng.standard_normal((_CHUNK, self._S.shape[1])) @ self._S.T
+                self._i = 0
+            i0, self._i = self._i, _CHUNK
+            yield from self._buf[i0:]
+
     def kernel(self, u: np.ndarray, y: np.ndarray):
         """In-place fast path: copy the next pre-drawn sample (same stream as :meth:`step`)."""
-        draw = self._draw
+        nxt = self._rows().__next__
 
         def run(t_s: float) -> None:
-            y[:] = draw()
+            y[:] = nxt()
 
         return run
 
@@ -204,10 +213,10 @@ class MeasurementNoise(WhiteNoise):
 
     def kernel(self, u: np.ndarray, y: np.ndarray):
         """In-place fast path: ``y = u + v``."""
-        draw, add = self._draw, np.add
+        nxt, add = self._rows().__next__, np.add
 
         def run(t_s: float) -> None:
-            add(u, draw(), out=y)
+            add(u, nxt(), out=y)
 
         return run
 

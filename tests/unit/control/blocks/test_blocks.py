@@ -208,7 +208,7 @@ def test_fast_kernels_do_exactly_what_step_does(tr, rng):
         u = np.empty(len(b.inputs))
         y = np.empty(len(b.outputs))
         run = b.kernel(u, y)
-        for k in range(50):
+        for k in range(2100):  # > 2 noise chunks of 1024 samples
             uk = inputs[i] * np.cos(0.1 * k)
             u[:] = uk
             run(k * 1e-3)
