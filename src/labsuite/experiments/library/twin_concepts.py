@@ -90,7 +90,7 @@ def structure(ctx: Context) -> None:
 
 
 @kind("twin.concepts", plant="twin-rotor",
-      defaults=CL_DEFAULTS | KF_DEFAULTS | {"ltr_q": [0.0, 1e2, 1e4, 1e6, 1e8], "ltr_band_rad_s": 10.0,
+      defaults=CL_DEFAULTS | KF_DEFAULTS | {"ltr_q": [0.0, 1e1, 1e2, 1e3, 1e4], "ltr_band_rad_s": 10.0,
                                             "n_omega": 400})
 def concepts(ctx: Context) -> None:
     """Guide §3.1 on this lab's model: stabilizability, detectability, Kalman decomposition, separation
@@ -98,6 +98,7 @@ def concepts(ctx: Context) -> None:
     from labsuite.control.design import kalman, linearize, lqr
     from labsuite.control.design.cost import lqr_margins
     from labsuite.control.design.structure import analyze_structure
+    from labsuite.errors import DesignError
 
     P = ctx.params
     model = ctx.plant()
@@ -168,7 +169,13 @@ def concepts(ctx: Context) -> None:
     for q in P["ltr_q"]:
         Wx = np.block([[W, np.zeros((W.shape[0], lm.B.shape[1]))],
                        [np.zeros((lm.B.shape[1], W.shape[0])), (q ** 2) * np.eye(lm.B.shape[1])]])
-        kq = kalman(lm.A, lm.C, Gx, Wx, V)
+        try:
+            kq = kf if q == 0 else kalman(lm.A, lm.C, Gx, Wx, V)
+        except DesignError as exc:
+            # q^2 B B' so large that G W G' vanishes below round-off: the design layer refuses it
+            ctx.number(f"ltr.q{q:g}.design_failed", True)
+            ctx.finding("concepts.ltr_limit", q=q, error=str(exc))
+            continue
         Ac = lm.A - lm.B @ d.K - kq.L @ lm.C
         err, sig = [], []
         for wk, Ml in zip(w, L_lqr, strict=True):

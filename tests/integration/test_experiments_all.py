@@ -1,0 +1,151 @@
+"""Every shipped experiment in a reduced smoke configuration on the real FMUs, key numbers against
+independent computations and the papers' values, and the result keys against the documentation."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from labsuite.experiments.registry import get_spec, shipped_specs
+from labsuite.experiments.runner import run_many
+
+ROOT = Path(__file__).resolve().parents[2]
+
+#: Reduced configurations (short runs, small sweeps); every other parameter is the shipped one.
+SMOKE = {
+    "guide-3.2.2-open-loop": {"t_final_s": 3.0},
+    "guide-3.2.6-linear-vs-nonlinear": {"t_final_s": 3.0},
+    "guide-3.2.7-lqr-sweep": {"t_final_s": 10.0},
+    "guide-3.2.8-kalman": {"t_final_s": 8.0, "transient_s": 4.0},
+    "guide-3.2.9-lqg": {"t_final_s": 8.0},
+    "guide-3.1-concepts": {"n_omega": 120},
+    "guide-3.3.1-rig-step": {"v_levels_V": [4.6, 5.1], "level_s": 12.0},
+    "guide-3.3.2-rig-kalman": {"t_final_s": 5.0},
+    "guide-3.3.3-rig-observers": {"t_final_s": 5.0},
+    "guide-3.3.4-rig-lqg": {"t_final_s": 5.0, "q_scales": [1.0, 10.0]},
+    "guide-3.3.5-rig-qr": {"t_final_s": 5.0},
+    "guide-3.3.6-rig-reference": {"t_final_s": 8.0, "ref_steps": [[2.0, 0.3, 0.0], [5.0, 0.3, 0.3]]},
+    "guide-3.3.7-rig-effects": {"t_final_s": 5.0, "factors": [2.0]},
+    "guide-3.3.8-rig-reaction-torque": {"t_final_s": 5.0},
+    "paper-4.2-lmi": {"map_sigmas": [0.3, 1.2], "map_hs_s": [0.01, 0.5]},
+    "paper-4.3-simulation": {"t_final_s": 20.0, "intervals_s": [[5.0, 10.0], [12.0, 1e9]], "sweep_T_rec_s": 20.0},
+}
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    specs = [get_spec(n).with_params(**SMOKE.get(n, {})) for n in shipped_specs()]
+    reps = run_many(specs, cache_dir=tmp_path_factory.mktemp("cache"), workers=2)
+    return {r.result.name: r.result for r in reps}
+
+
+def test_all_ok(results):
+    failed = {n: r.error for n, r in results.items() if r.status != "ok"}
+    assert not failed
+    assert len(results) == 21
+
+
+def _patterns(path: Path) -> dict[str, list[re.Pattern]]:
+    """``### name`` sections of docs/experiments.md -> regexes of the documented keys."""
+    out: dict[str, list[re.Pattern]] = {}
+    current = None
+    for ln in path.read_text(encoding="utf-8").splitlines():
+        if ln.startswith("### "):
+            current = ln[4:].strip()
+            out[current] = []
+        elif current and ln.startswith("- "):
+            for key in re.findall(r"`([^`]+)`", ln.split(" — ")[0]):
+                rx = re.escape(key)
+                rx = re.sub(r"\\\{[a-zA-Z_]+\\\}", ".+?", rx)
+                out[current].append(re.compile(rx + r"$"))
+    return out
+
+
+def test_every_number_key_is_documented(results):
+    pats = _patterns(ROOT / "docs" / "experiments.md")
+    rig = pats["Rig metrics"]
+    missing = []
+    for name, res in results.items():
+        allowed = pats.get(name, []) + (rig if "rig" in name else [])
+        for key in res.numbers:
+            if not any(p.match(key) for p in allowed):
+                missing.append(f"{name}: {key}")
+    assert not missing
+
+
+def test_every_message_key_is_documented(results):
+    text = (ROOT / "docs" / "findings_keys.md").read_text(encoding="utf-8")
+    documented = set(re.findall(r"^- `([^`]+)`", text, flags=re.M))
+    emitted = set()
+    for res in results.values():
+        emitted.add(res.title_key)
+        emitted |= {f.key for f in res.findings}
+        emitted |= {t.caption_key for t in res.tables}
+        emitted |= {f.caption_key for f in res.figures}
+    assert emitted - documented == set()
+
+
+def test_rig_results_are_labelled_virtual(results):
+    for name, res in results.items():
+        if "rig" in name:
+            assert res.numbers["rig.virtual"] is True
+            assert any(f.key == "rig.virtual_label" for f in res.findings)
+
+
+def test_model_numbers(results):
+    from labsuite.control.design.trim import trim_point
+    from labsuite.models import get_plant
+
+    r = results["guide-3.2.1-state-space"].numbers
+    assert r["lagrange_vs_matrix_max_abs_diff_rad_s2"] < 1e-9  # two derivations agree to round-off
+    op = results["guide-3.2.3-operating-point"].numbers
+    tr = trim_point(get_plant("twin-rotor"), phi0_rad=0.0)  # numerical trim: the second way
+    np.testing.assert_allclose(op["u0.v_phi_V"], tr.op.u0[1], rtol=1e-6)  # trim solver tolerance 1e-9
+    lin = results["guide-3.2.4-linearization"].numbers
+    assert lin["symbolic_vs_numeric_max_abs_diff"] < 1e-12
+    np.testing.assert_allclose(lin["A.i_phi.i_phi"], -8.0 / 0.86e-3, rtol=1e-12)  # -R_a / L_a by hand
+    h = results["paper-4.1-model"].numbers
+    np.testing.assert_allclose(h["coef.a_rad_s2_V"], 0.1118 * 0.66 / 0.914, rtol=1e-12)  # Table 1
+    assert h["jacobian_vs_eq26_max_abs_diff"] < 1e-12 and h["rank_ctrb_Ahat_Bhat"] == 8
+
+
+def test_lqr_and_lqg_numbers(results):
+    s = results["guide-3.2.7-lqr-sweep"].numbers
+    # the nonlinear FMU's J within 15 % of the linear prediction x0'Px0 (10 s run, 0.2 rad offset)
+    assert s["J_own_vs_linear_pred_max_rel_diff"] < 0.15
+    assert all(v for k, v in s.items() if k.endswith(".stable"))
+    g = results["guide-3.2.9-lqg"].numbers
+    assert g["lqg_nominal.J"] > g["lqr.J"]  # estimation costs performance
+    assert max(v for k, v in g.items() if k.startswith("lqg_VW")) < 1e-8  # L depends on W/V only
+    c = results["guide-3.1-concepts"].numbers
+    assert c["separation.max_rel_eig_diff"] < 1e-10
+    assert c["margins.min_return_difference"] > 1 - 1e-6  # Kalman's inequality for R = I
+    assert c["margins.v_phi.phase_deg"] >= 60.0 - 1e-6 and c["margins.v_theta.phase_deg"] >= 60.0 - 1e-6
+    errs = [c[f"ltr.q{q:g}.max_rel_loop_error"] for q in (0.0, 1e1, 1e2, 1e3, 1e4)]
+    # recovery: from ~1 (q = 0) the loop error falls, monotonically from q = 1e2 on, to ~0.25 at q = 1e4
+    assert errs[-1] < 0.3 < errs[0]
+    assert errs[4] < errs[3] < errs[2]
+
+
+def test_rig_K_phi_estimate(results):
+    r = results["guide-3.3.1-rig-step"].numbers
+    assert abs(r["estimate.error_pct"]) < 3.0  # recovered through noise, quantization, yaw motion
+    assert r["sim_updated_vs_rig.phi_rms_diff_rad"] < r["sim_vs_rig.phi_rms_diff_rad"]
+
+
+def test_paper_numbers(results):
+    from labsuite.models.helicopter import PAPER_RESULTS
+
+    m = results["paper-4.2-lmi"].numbers
+    np.testing.assert_allclose(m["gamma_applied"], np.sqrt(3) * 0.003, rtol=1e-4)  # sampled sup of the sweep
+    # the mu-minimizing design reproduces the paper's mu = 0.49 (printed with 2 digits) within 2 %
+    np.testing.assert_allclose(m["min_mu.mu_paper_gamma"], PAPER_RESULTS["mu"], rtol=0.02)
+    assert m["min_mu.feasible"] and m["feasibility.feasible"] and m["paper_gains.lmi_certified"]
+    assert m["paper_gains.spectral_abscissa_1_s"] < 0
+    s = results["paper-4.3-simulation"].numbers
+    for g in ("designed", "paper"):
+        for c in ("nominal", "sweep"):
+            assert s[f"{g}.{c}.stable"] and s[f"{g}.{c}.bound_held"]

@@ -1,0 +1,88 @@
+"""Runner: cache hits and misses, failures isolated and never cached, parallel runs, progress."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from labsuite.errors import InputError
+from labsuite.experiments.context import line, panel
+from labsuite.experiments.registry import kind
+from labsuite.experiments.runner import cache_key, code_version, run_experiment, run_many
+from labsuite.experiments.spec import parse_spec
+
+
+@kind("test.ok", plant="twin-rotor", defaults={"value": 1.0})
+def _ok(ctx):
+    """A test kind that records a number, a figure and a seeded draw."""
+    ctx.number("value", ctx.params["value"])
+    ctx.number("draw", float(ctx.rng.normal()))
+    ctx.figure("f", "fig.test", [panel([line([0, 1], [0, ctx.params["value"]], "v")])])
+    ctx.finding("test.found", value=ctx.params["value"])
+
+
+@kind("test.fail", plant="twin-rotor", defaults={"value": 1.0})
+def _fail(ctx):
+    """A test kind that fails after computing something."""
+    ctx.number("before_failure", 42.0)
+    raise RuntimeError("boom")
+
+
+def _spec(name, kind_name="test.ok", **params):
+    return parse_spec({"name": name, "kind": kind_name, "section": "test", "title_key": "t", "seed": 5,
+                       "plant": "twin-rotor", "params": params})
+
+
+def test_cache_hit_miss_and_no_cache(tmp_path):
+    spec = _spec("a", value=2.0)
+    r1 = run_experiment(spec, cache_dir=tmp_path / "c", out_dir=tmp_path / "o", workers=1)
+    assert r1.result.status == "ok" and not r1.cached
+    r2 = run_experiment(spec, cache_dir=tmp_path / "c", out_dir=tmp_path / "o", workers=1)
+    assert r2.cached
+    assert r2.result.numbers == r1.result.numbers  # same seed, same draw
+    np.testing.assert_array_equal(r2.result.figures[0].panels[0].lines[0].y, [0.0, 2.0])
+    r3 = run_experiment(spec, cache_dir=tmp_path / "c", use_cache=False, workers=1)
+    assert not r3.cached and r3.result.numbers["draw"] == r1.result.numbers["draw"]
+    r4 = run_experiment(spec.with_params(value=3.0), cache_dir=tmp_path / "c", workers=1)
+    assert not r4.cached and r4.result.numbers["value"] == 3.0
+    assert (tmp_path / "o" / "a" / "result.json").exists()
+    assert r1.result.meta["cache_key"] == cache_key(spec)[0]
+    assert r1.result.meta["code_version"] == code_version()
+
+
+def test_failure_is_recorded_with_partial_results_and_not_cached(tmp_path):
+    spec = _spec("b", "test.fail")
+    rep = run_experiment(spec, cache_dir=tmp_path / "c", out_dir=tmp_path / "o", workers=1)
+    assert rep.result.status == "failed"
+    assert rep.result.error == "RuntimeError: boom"
+    assert rep.result.numbers == {"before_failure": 42.0}
+    assert "Traceback" in rep.result.meta["traceback"]
+    assert not list((tmp_path / "c").glob("b-*"))  # never cached
+    assert (tmp_path / "o" / "b" / "result.json").exists()  # but reported
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_run_many_isolates_failures_and_keeps_order(tmp_path, workers):
+    specs = [_spec("x1", value=1.0), _spec("x2", "test.fail"), _spec("x3", value=3.0)]
+    seen = []
+    reps = run_many(specs, cache_dir=tmp_path / "c", out_dir=tmp_path / "o", workers=workers,
+                    progress=lambda done, total, rep: seen.append((done, total, rep.result.name)))
+    assert [r.result.name for r in reps] == ["x1", "x2", "x3"]
+    assert [r.result.status for r in reps] == ["ok", "failed", "ok"]
+    assert sorted(s[2] for s in seen) == ["x1", "x2", "x3"] and seen[-1][:2] == (3, 3)
+    again = run_many(specs, cache_dir=tmp_path / "c", workers=workers)
+    assert [r.cached for r in again] == [True, False, True]
+
+
+def test_duplicate_names_rejected(tmp_path):
+    with pytest.raises(InputError, match="more than once"):
+        run_many([_spec("d"), _spec("d")], cache_dir=tmp_path)
+
+
+def test_missing_layer_api_fails_cleanly(tmp_path):
+    from labsuite.experiments.library._common import MissingAPIError, require
+
+    with pytest.raises(MissingAPIError, match="not available"):
+        require("labsuite.cosim", ["NoSuchThing"], purpose="test")
+    with pytest.raises(MissingAPIError, match="no_such_module"):
+        require("labsuite.no_such_module", ["x"], purpose="test")

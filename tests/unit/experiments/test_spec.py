@@ -1,0 +1,91 @@
+"""Spec loading and validation: every problem listed, nearest keys suggested, defaults filled in."""
+
+from __future__ import annotations
+
+import pytest
+
+from labsuite.errors import InputError
+from labsuite.experiments.registry import KINDS, get_spec, load_kinds, shipped_specs
+from labsuite.experiments.spec import load_spec, parse_spec
+
+BASE = {"name": "t", "kind": "twin.operating_point", "section": "s", "title_key": "k", "seed": 1,
+        "plant": "twin-rotor"}
+
+
+def test_every_shipped_spec_loads_and_names_are_unique():
+    specs = shipped_specs()
+    # guide 3.1, 3.2.1-9, 3.3.1-8, paper 4.1-3
+    assert len(specs) == 1 + 9 + 8 + 3
+    for name, path in specs.items():
+        spec = load_spec(path)
+        assert spec.name == name
+        assert spec.kind in KINDS
+        assert set(spec.params) == set(KINDS[spec.kind].defaults), name
+
+
+def test_defaults_filled_and_types_normalized():
+    spec = parse_spec(BASE | {"params": {"phi0_rad": 0}})
+    assert isinstance(spec.params["phi0_rad"], float)
+    assert spec.params["n_sweep"] == KINDS["twin.operating_point"].defaults["n_sweep"]
+
+
+def test_unknown_keys_are_all_listed_with_suggestions():
+    data = BASE | {"seeed": 3, "params": {"phi0_ra": 0.1, "n_sweep": "many"}}
+    with pytest.raises(InputError) as exc:
+        parse_spec(data, source="x.toml")
+    text = str(exc.value)
+    assert len(exc.value.problems) == 3
+    assert "did you mean 'seed'" in text
+    assert "did you mean 'phi0_rad'" in text
+    assert "params.n_sweep" in text and "expected a number" in text
+
+
+def test_missing_keys_unknown_kind_and_plant():
+    with pytest.raises(InputError) as exc:
+        parse_spec({"name": "t", "kind": "twin.lqr_swep", "plant": "twin-rotr"})
+    text = str(exc.value)
+    assert "missing key 'section'" in text and "missing key 'seed'" in text
+    assert "did you mean 'twin.lqr_sweep'" in text
+    assert "did you mean 'twin-rotor'" in text
+
+
+def test_wrong_plant_for_kind_and_bad_parameter_override():
+    with pytest.raises(InputError) as exc:
+        parse_spec(BASE | {"plant": "helicopter-3dof", "parameters": {"K_f": -1.0}})
+    text = str(exc.value)
+    assert "needs plant 'twin-rotor'" in text
+    assert "K_f" in text
+
+
+def test_negative_seed_and_bool_for_number():
+    with pytest.raises(InputError) as exc:
+        parse_spec(BASE | {"seed": -1, "params": {"phi0_rad": True}})
+    assert len(exc.value.problems) == 2
+
+
+def test_toml_errors(tmp_path):
+    with pytest.raises(InputError, match="does not exist"):
+        load_spec(tmp_path / "none.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = [", encoding="utf-8")
+    with pytest.raises(InputError, match="invalid TOML"):
+        load_spec(bad)
+
+
+def test_digest_stable_and_sensitive():
+    a = get_spec("guide-3.2.3-operating-point")
+    b = get_spec("guide-3.2.3-operating-point")
+    assert a.digest() == b.digest()
+    c = a.with_params(phi0_rad=0.1)
+    assert c.digest() != a.digest()
+    assert c.params["phi0_rad"] == 0.1
+
+
+def test_unknown_experiment_name_suggests():
+    with pytest.raises(InputError, match="did you mean 'guide-3.2.7-lqr-sweep'"):
+        get_spec("guide-3.2.7-lqr-swep")
+
+
+def test_kinds_all_registered():
+    kinds = load_kinds()
+    assert {"twin.lqr_sweep", "twin.kalman", "twin.lqg", "heli.lmi", "heli.sim", "twin.rig_step"} <= set(kinds)
