@@ -25,10 +25,16 @@ DT_S = 1e-3
 
 
 @pytest.fixture(scope="module")
-def twin_fmus(tmp_path_factory):
+def all_fmus(tmp_path_factory):
+    """``{(plant, fmi_version): Path}``, built once for this module."""
     out = tmp_path_factory.mktemp("fmus")
-    m = get_plant("twin-rotor")
-    return m, {v: build_fmu(m, fmi_version=v, out_dir=out) for v in (2, 3)}
+    return {(p, v): build_fmu(get_plant(p), fmi_version=v, out_dir=out)
+            for p in ("twin-rotor", "helicopter-3dof") for v in (2, 3)}
+
+
+@pytest.fixture(scope="module")
+def twin_fmus(all_fmus):
+    return get_plant("twin-rotor"), {v: all_fmus["twin-rotor", v] for v in (2, 3)}
 
 
 def _inputs(m) -> dict[str, float]:
@@ -91,12 +97,12 @@ def test_libcosimpy_matches_fmpy(twin_fmus):
 
 @pytest.mark.parametrize("version", [2, 3])
 @pytest.mark.parametrize("plant", ["twin-rotor", "helicopter-3dof"])
-def test_fmutool_check_passes(tmp_path, plant, version):
+def test_fmutool_check_passes(all_fmus, plant, version):
     pytest.importorskip("fmu_manipulation_toolbox")
     exe = shutil.which("fmutool") or str(Path(sys.executable).with_name("fmutool"))
     if not Path(exe).exists():
         pytest.skip("fmutool not on PATH")
-    path = build_fmu(get_plant(plant), fmi_version=version, out_dir=tmp_path)
+    path = all_fmus[plant, version]
     proc = subprocess.run([exe, "-input", str(path), "-check"], capture_output=True, text=True, check=False)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out

@@ -324,20 +324,22 @@ static int lu_factor(double *M, int *piv) {
     return 0;
 }
 
-static void lu_solve(const double *M, const int *piv, double *b) {
+/* Solve with the column-major factors MT (column-oriented substitution: independent updates that
+ * vectorize, instead of one dependent dot-product chain per row). */
+static void lu_solve(const double *MT, const double *dinv, const int *piv, double *b) {
     int i, j, n = LS_NZ;
     for (i = 0; i < n; i++) {
         if (piv[i] != i) { double t = b[i]; b[i] = b[piv[i]]; b[piv[i]] = t; }
     }
-    for (i = 1; i < n; i++) {
-        double s = b[i];
-        for (j = 0; j < i; j++) s -= M[i * n + j] * b[j];
-        b[i] = s;
+    for (j = 0; j < n - 1; j++) {
+        const double bj = b[j], *col = MT + j * n;
+        for (i = j + 1; i < n; i++) b[i] -= col[i] * bj;
     }
-    for (i = n - 1; i >= 0; i--) {
-        double s = b[i];
-        for (j = i + 1; j < n; j++) s -= M[i * n + j] * b[j];
-        b[i] = s / M[i * n + i];
+    for (j = n - 1; j >= 0; j--) {
+        const double *col = MT + j * n;
+        const double bj = b[j] * dinv[j];
+        b[j] = bj;
+        for (i = 0; i < j; i++) b[i] -= col[i] * bj;
     }
 }
 
@@ -355,6 +357,10 @@ static int prepare_newton_matrix(ls_instance *inst, const double *x, double h) {
                     inst->M[(a * n + i) * LS_NZ + (b * n + j)] = v;
                 }
     if (lu_factor(inst->M, inst->piv) != 0) return -1;
+    for (i = 0; i < LS_NZ; i++) {
+        for (j = 0; j < LS_NZ; j++) inst->MT[j * LS_NZ + i] = inst->M[i * LS_NZ + j];
+        inst->dinv[i] = 1.0 / inst->M[i * LS_NZ + i];
+    }
     inst->M_h = h;
     inst->M_valid = 1;
     return 0;
@@ -365,9 +371,10 @@ static int prepare_newton_matrix(ls_instance *inst, const double *x, double h) {
  * previous step as initial guess; attempt 1: a fresh Jacobian, same guess; attempt 2: a fresh
  * Jacobian and a zero guess. Redundant attempts are skipped. */
 static int radau_step(ls_instance *inst, double h) {
-    double Z[LS_NZ], R[LS_NZ], F[LS_NZ], xs[LS_NX];
+    double Z[LS_NZ], R[LS_NZ], F[LS_NZ], xs[LS_NX], winv[LS_NX];
     int it, i, a, attempt, n = LS_NX;
     int have_guess = inst->Z_valid && inst->Z_h == h, was_fresh = 0;
+    for (i = 0; i < n; i++) winv[i] = 1.0 / (LS_NEWTON_TOL * (1.0 + fabs(inst->x[i])));
     for (attempt = 0; attempt < 3; attempt++) {
         double prev = 0.0;
         int converged = 0;
@@ -397,11 +404,10 @@ static int radau_step(ls_instance *inst, double h) {
             for (a = 0; a < 2; a++)
                 for (i = 0; i < n; i++)
                     R[a * n + i] = -(Z[a * n + i] - h * (RADAU_A[a][0] * F[i] + RADAU_A[a][1] * F[n + i]));
-            lu_solve(inst->M, inst->piv, R);
+            lu_solve(inst->MT, inst->dinv, inst->piv, R);
             for (a = 0; a < 2; a++)
                 for (i = 0; i < n; i++) {
-                    double w = LS_NEWTON_TOL * (1.0 + fabs(inst->x[i]));
-                    double e = fabs(R[a * n + i]) / w;
+                    double e = fabs(R[a * n + i]) * winv[i];
                     Z[a * n + i] += R[a * n + i];
                     if (!(e <= nrm)) nrm = e; /* also catches NaN */
                 }

@@ -62,7 +62,9 @@ struct ls_instance {
     /* integrator workspace (not part of the FMU state) */
     double J[LS_NX * LS_NX];
     double Bu[LS_NX * LS_NU];
-    double M[LS_NZ * LS_NZ];
+    double M[LS_NZ * LS_NZ];  /* LU factors, row-major (factorization workspace) */
+    double MT[LS_NZ * LS_NZ]; /* the same factors column-major, for contiguous solves */
+    double dinv[LS_NZ];       /* 1 / diagonal of U */
     int piv[LS_NZ];
     double M_h;
     int M_valid;
