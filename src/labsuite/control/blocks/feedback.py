@@ -21,6 +21,23 @@ from labsuite.errors import InputError
 __all__ = ["StateFeedback", "DelayedPI", "saturation_arrays"]
 
 
+def _clip_ufunc():
+    """numpy's ``clip`` ufunc (about half the call overhead of ``np.clip``), or an equivalent."""
+    try:
+        from numpy._core import umath
+    except ImportError:  # pragma: no cover - numpy < 2
+        from numpy.core import umath
+    clip = getattr(umath, "clip", None)
+    if isinstance(clip, np.ufunc):
+        return clip
+
+    def fallback(y, lo, hi, out):  # pragma: no cover
+        np.minimum(y, hi, out=out)
+        return np.maximum(out, lo, out=out)
+
+    return fallback
+
+
 def saturation_arrays(names: Sequence[str], limits: Mapping[str, tuple[float, float]] | None,
                       problems: list[str], *, what: str) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper bound arrays for ``names`` (``-inf``/``+inf`` where no limit is given)."""
@@ -161,15 +178,17 @@ class StateFeedback(Block):
         if self._ref_idx.size:
             return None
         K, c, lo, hi, x = np.ascontiguousarray(self.K), self._c, self.lo, self.hi, u[:self._n]
-        dot, sub, mn, mx = np.dot, np.subtract, np.minimum, np.maximum
-        clip = bool(np.any(np.isfinite(lo)) or np.any(np.isfinite(hi)))
-
-        def run(t_s: float) -> None:
-            dot(K, x, out=y)
-            sub(c, y, out=y)
-            if clip:
-                mn(y, hi, out=y)
-                mx(y, lo, out=y)
+        dot, sub = np.dot, np.subtract
+        clip = _clip_ufunc()
+        if not (np.any(np.isfinite(lo)) or np.any(np.isfinite(hi))):
+            def run(t_s: float) -> None:
+                dot(K, x, out=y)
+                sub(c, y, out=y)
+        else:
+            def run(t_s: float) -> None:
+                dot(K, x, out=y)
+                sub(c, y, out=y)
+                clip(y, lo, hi, out=y)
 
         return run
 
