@@ -13,6 +13,9 @@ from fmu_cases import PLANTS, STOP_TIME_S, VERSIONS, step_inputs
 
 #: The issue's bound on the angle error of co-simulation at 1 ms and 10 ms communication steps (rad).
 CS_ANGLE_ATOL_RAD = 1e-6
+#: Regression guard on the same error: measured 2.1e-10 (twin rotor) and 4.5e-10 rad (helicopter) with
+#: h <= 1 ms; 1e-8 catches a degraded integrator or Newton test long before the issue's bound does.
+CS_ANGLE_REGRESSION_RAD = 1e-8
 
 
 def _angle_error(result, model, ref) -> float:
@@ -22,15 +25,16 @@ def _angle_error(result, model, ref) -> float:
 
 @pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize("plant", PLANTS)
-@pytest.mark.parametrize("dt_s", [1e-3, 1e-2, 2e-2])
+@pytest.mark.parametrize("dt_s", [1e-3, 2.5e-3, 1e-2, 2e-2])
 def test_cosimulation_matches_reference(fmus, models, references, plant, version, dt_s):
     m = models[plant]
     res = fmpy.simulate_fmu(str(fmus[plant, version]), fmi_type="CoSimulation", stop_time=STOP_TIME_S,
                             step_size=dt_s, output_interval=dt_s, start_values=step_inputs(m))
     assert res["time"][-1] == pytest.approx(STOP_TIME_S, rel=0, abs=1e-9)
     err = _angle_error(res, m, references[plant])
-    # measured ~2e-10 rad (twin rotor): Radau IIA order 3 at h <= 1 ms; the bound is the issue's
+    # Radau IIA order 3 at h <= 1 ms (2.5 ms: 3 internal steps of 0.83 ms); the bound is the issue's
     assert err <= CS_ANGLE_ATOL_RAD
+    assert err <= CS_ANGLE_REGRESSION_RAD
     moved = max(float(np.ptp(res[n])) for n in m.output_names)
     assert moved > 1e-2  # the step really moves the angles (the comparison is not trivial)
 

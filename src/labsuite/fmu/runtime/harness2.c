@@ -2,7 +2,8 @@
  * harness2.c - a plain C FMI 2 CoSimulation importer (dlopen, no Python), used by the tests and the
  * benchmark: harness2 <lib.so> <guid> <steps> <dt_s> [name=value ...]
  * Sets inputs/parameters given as value-reference=value pairs, runs <steps> doSteps and prints
- * "t_s <t> vr<k> <value> ..." for every real value reference 1..8 and "ns_per_step <x>".
+ * "t_s <t> vr<k> <value> ..." for every real value reference 1..8, "ns_per_step <x>" (wall clock) and
+ * "cpu_ns_per_step <x>" (this process's CPU time, insensitive to other load on the machine).
  */
 #define _POSIX_C_SOURCE 200809L
 #include <dlfcn.h>
@@ -36,7 +37,7 @@ int main(int argc, char **argv) {
     double dt, t = 0.0, v;
     unsigned vr;
     int i, nvr = 0;
-    struct timespec t0, t1;
+    struct timespec t0, t1, c0, c1;
     if (argc < 5) { fprintf(stderr, "usage: harness2 lib.so guid steps dt_s [vr=value ...]\n"); return 2; }
     lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
     if (!lib) { fprintf(stderr, "dlopen: %s\n", dlerror()); return 2; }
@@ -62,9 +63,11 @@ int main(int argc, char **argv) {
         }
         if (fmi2ExitInitializationMode(c) != fmi2OK) return 4;
         clock_gettime(CLOCK_MONOTONIC, &t0);
+        clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &c0);
         for (k = 0; k < steps; k++) {
             if (fmi2DoStep(c, (double)k * dt, dt, fmi2True) != fmi2OK) { fprintf(stderr, "doStep failed\n"); return 6; }
         }
+        clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &c1);
         clock_gettime(CLOCK_MONOTONIC, &t1);
         t = (double)steps * dt;
         printf("t_s %.17g\n", t);
@@ -72,6 +75,8 @@ int main(int argc, char **argv) {
             if (fmi2GetReal(c, &vr, 1, &v) == fmi2OK) printf("vr%u %.17g\n", vr, v);
         }
         printf("ns_per_step %.1f\n", ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / (double)(steps > 0 ? steps : 1));
+        printf("cpu_ns_per_step %.1f\n",
+               ((c1.tv_sec - c0.tv_sec) * 1e9 + (c1.tv_nsec - c0.tv_nsec)) / (double)(steps > 0 ? steps : 1));
         fmi2Terminate(c);
         fmi2FreeInstance(c);
     }
