@@ -200,19 +200,39 @@ def _ranks(task, ans, ref, spec):
     modes = read_modes(ans, "unobservable_modes")
     part = task.points / 3.0
     score, lines = 0.0, []
-    for what, s, r in (("ctrb_rank", rc, ref["ctrb_rank"]), ("obsv_rank", ro, ref["obsv_rank"])):
-        if s == r:
+    scale = float(np.max(np.abs(np.linalg.eigvals(ref["A"]))))
+    amb_o, amb_c = ref["ambiguous_unobservable_modes"], ref["ambiguous_uncontrollable_modes"]
+    for what, s, r, amb in (("ctrb_rank", rc, ref["ctrb_rank"], amb_c), ("obsv_rank", ro, ref["obsv_rank"], amb_o)):
+        if r - len(amb) <= s <= r:
             score += part
-            lines.append(f"{what} = {s}: correct")
+            extra = (f" (accepted: {r - s} of the numerically ambiguous modes {', '.join(map(_fmt_c, amb))} "
+                     f"counted as lost; the exact rank is {r})") if s != r else ""
+            lines.append(f"{what} = {s}: correct{extra}")
         else:
             lines.append(f"{what} = {s}: expected {r} (use a numerically sound rank: balance the model first; "
                          "the Krylov matrix of this stiff model is badly scaled)")
-    scale = float(np.max(np.abs(np.linalg.eigvals(ref["A"]))))
     ok, line = match_modes(modes, ref["unobservable_modes"], rtol=rtol, scale=scale)
+    if not ok and len(amb_o) and len(modes) > len(ref["unobservable_modes"]):
+        # the certain modes plus some of the ambiguous ones
+        for k in range(1, len(amb_o) + 1):
+            for combo in _combinations(amb_o, k):
+                ok2, line2 = match_modes(modes, np.concatenate([ref["unobservable_modes"], combo]), rtol=rtol,
+                                         scale=scale)
+                if ok2:
+                    ok, line = True, line2 + " (includes a numerically ambiguous, very weakly observable mode)"
+                    break
+            if ok:
+                break
     lines.append(f"unobservable_modes: {line}")
     if ok:
         score += part
     return score, lines
+
+
+def _combinations(values, k):
+    import itertools
+
+    return (np.array(c) for c in itertools.combinations(list(values), k))
 
 
 def _lqr(task, ans, ref, spec):

@@ -16,7 +16,7 @@ import scipy.linalg as sla
 
 from labsuite.errors import GradingError
 
-__all__ = ["Reference", "compute_reference", "subspace_dimension", "care_gain", "lyap_cost"]
+__all__ = ["Reference", "compute_reference", "subspace_dimension", "ambiguous_modes", "care_gain", "lyap_cost"]
 
 #: Relative tolerance of the balanced Krylov rank decision (structural zeros are ~1e-16, real couplings
 #: of the stiff twin-rotor model after balancing are >= 1e-6).
@@ -85,6 +85,31 @@ def subspace_dimension(A: np.ndarray, B: np.ndarray, *, rtol: float = RANK_RTOL)
     return rank, np.sort_complex(np.linalg.eigvals(perp.T @ Ab @ perp))
 
 
+#: Modal visibility band in which a mode's observability (controllability) is numerically ambiguous: below
+#: the lower bound it is invisible up to roundoff, above the upper bound clearly visible.
+AMBIGUOUS_BAND = (1e-13, 1e-6)
+
+
+def ambiguous_modes(A: np.ndarray, C: np.ndarray, *, band: tuple[float, float] = AMBIGUOUS_BAND) -> np.ndarray:
+    """Eigenvalues whose visibility ``||C v|| / (||C|| ||v||)`` (balanced coordinates) lies inside ``band``.
+
+    Such a mode is observable in exact arithmetic but so weakly (e.g. the twin rotor's stiff main-motor
+    current mode at hover, ~1e-11) that a rank test with a common tolerance, or a PBH test confused by a
+    nearly repeated eigenvalue, calls it unobservable; the grader accepts both answers for it. Empty when
+    the eigenvector matrix is too ill-conditioned for the modal test (defective ``A``).
+    """
+    n = A.shape[0]
+    _, (d, _) = sla.matrix_balance(A, permute=False, separate=True)
+    Ab = A * d[None, :] / d[:, None]
+    Cb = C * d[None, :]
+    lam, V = np.linalg.eig(Ab)
+    if np.linalg.cond(V) > 1e8:
+        return np.zeros(0, dtype=complex)
+    norm_c = np.linalg.norm(Cb, 2) or 1.0
+    vis = np.array([np.linalg.norm(Cb @ V[:, k]) / (norm_c * np.linalg.norm(V[:, k])) for k in range(n)])
+    return np.sort_complex(lam[(vis > band[0]) & (vis < band[1])])
+
+
 def care_gain(A, B, Q, R):
     """LQR ``(K, P, poles)``: design layer's ``lqr`` when available, else scipy with the same checks."""
     try:
@@ -145,6 +170,8 @@ def compute_reference(spec, parameters: Mapping[str, float]) -> Reference:
     ci = list(model.control_indices)
     v: dict[str, Any] = {"x0": op.x0, "u0": op.u0[ci], "u0_all": op.u0, "A": A, "B": B, "C": C, "G": G,
                          "ctrb_rank": rc, "obsv_rank": ro, "uncontrollable_modes": unc, "unobservable_modes": uno,
+                         "ambiguous_unobservable_modes": ambiguous_modes(A, C),
+                         "ambiguous_uncontrollable_modes": ambiguous_modes(A.T, B.T),
                          "op_residual": op.residual}
     d = spec.design
     if "Q" in d and "R" in d:

@@ -116,3 +116,20 @@ def test_delay_certificate_reverified(secret):
     lam = np.linalg.eigvalsh(P)
     mu_bound = d["gamma"] * lam[-1] / (d["sigma"] * lam[0])
     assert 0.4 < mu_bound < 0.6
+
+
+def test_numerically_ambiguous_mode_accepted_either_way(twin):
+    """At hover the main-motor current mode is visible in phi only at ~1e-11 (balanced): counting it as
+    unobservable (rank 5, three modes) is accepted, one more lost mode (rank 4) is not."""
+    spec, ref, ans = twin
+    amb = ref["ambiguous_unobservable_modes"]
+    assert len(amb) == 1 and amb[0].real < -8000
+    a = copy.deepcopy(ans)
+    a["ranks"]["obsv_rank"] = 5
+    a["ranks"]["unobservable_modes"] = a["ranks"]["unobservable_modes"] + [float(amb[0].real)]
+    score, lines = grade_numeric(spec.task("ranks"), a["ranks"], ref, spec)
+    assert score == spec.task("ranks").points
+    assert "ambiguous" in lines[1] and "ambiguous" in lines[2]
+    a["ranks"]["obsv_rank"] = 4
+    score, _ = grade_numeric(spec.task("ranks"), a["ranks"], ref, spec)
+    assert score == pytest.approx(2 * spec.task("ranks").points / 3, abs=1e-12)
