@@ -252,7 +252,16 @@ def _lqr(task, ans, ref, spec):
     lines = [f"closed-loop eigenvalues of A - B K: {line_e}",
              f"excess cost of your K over the optimum: tr X(K) / tr P - 1 = {excess:.2e} "
              f"({'<=' if ok_j else '>'} {rtol:g})"]
-    return (task.points if ok_e and ok_j else 0.0), lines
+    ok_p = True
+    if "P" in ans:  # optional: the Riccati solution, checked by its residual and its consistency with K
+        P = read_matrix(ans, "P", A.shape)
+        res = A.T @ P + P @ A - P @ B @ np.linalg.solve(R, B.T @ P) + Q
+        rel = float(np.linalg.norm(res) / max(1.0, np.linalg.norm(Q), np.linalg.norm(A.T @ P)))
+        gap = float(np.linalg.norm(K - np.linalg.solve(R, B.T @ P)) / max(np.linalg.norm(K), 1e-300))
+        ok_p = rel <= rtol and gap <= rtol
+        lines.append(f"your P: relative Riccati residual {rel:.2e}, ||K - R^-1 B' P|| / ||K|| = {gap:.2e} "
+                     f"({'both <=' if ok_p else 'must be <='} {rtol:g})")
+    return (task.points if ok_e and ok_j and ok_p else 0.0), lines
 
 
 def _kalman(task, ans, ref, spec):

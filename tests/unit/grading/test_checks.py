@@ -133,3 +133,14 @@ def test_numerically_ambiguous_mode_accepted_either_way(twin):
     a["ranks"]["obsv_rank"] = 4
     score, _ = grade_numeric(spec.task("ranks"), a["ranks"], ref, spec)
     assert score == pytest.approx(2 * spec.task("ranks").points / 3, abs=1e-12)
+
+
+def test_optional_riccati_solution_checked_by_residual(twin):
+    spec, ref, ans = twin
+    a = copy.deepcopy(ans)
+    a["lqr"]["P"] = ref["P"].tolist()
+    score, lines = grade_numeric(spec.task("lqr"), a["lqr"], ref, spec)
+    assert score == spec.task("lqr").points and "Riccati residual" in lines[-1]
+    a["lqr"]["P"] = (1.05 * ref["P"]).tolist()
+    score, lines = grade_numeric(spec.task("lqr"), a["lqr"], ref, spec)
+    assert score == 0.0 and "must be <=" in lines[-1]
