@@ -246,3 +246,39 @@ def test_debug_logging_categories(raw):
     assert L.fmi2SetDebugLogging(c, 1, 1, cats) == 0
     raw.set({"v_phi": 2.0})
     assert any(cat == "logCalls" and "v_phi" in m and "%" not in m for s, cat, m in raw.messages)
+
+
+def test_instances_are_independent_and_reset_restarts(fmus):
+    # two instances of one loaded binary keep separate states; Reset gives the same run again
+    from fmpy.fmi2 import FMU2Slave
+
+    path = str(fmus["twin-rotor", 2])
+    md = read_model_description(path)
+    unzip = extract(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    slaves = [FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                        instanceName=f"s{i}") for i in range(2)]
+
+    def run(s, v_phi):
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.setReal([vr["v_phi"]], [v_phi])
+        s.exitInitializationMode()
+        for k in range(500):
+            s.doStep(currentCommunicationPoint=k * 1e-3, communicationStepSize=1e-3)
+        return s.getReal([vr["phi"]])[0]
+
+    try:
+        for s in slaves:
+            s.instantiate()
+        # interleave: both instances alive in the same library
+        a = run(slaves[0], 5.2)
+        b = run(slaves[1], 4.3)
+        assert a > 0.0 > b  # more voltage lifts, less lets the beam fall (hover is 4.725 V)
+        slaves[0].reset()
+        assert run(slaves[0], 5.2) == pytest.approx(a, rel=1e-9, abs=1e-12)  # Newton tolerance, see above
+    finally:
+        for s in slaves:
+            s.terminate()
+            s.freeInstance()
+        shutil.rmtree(unzip, ignore_errors=True)
