@@ -180,7 +180,7 @@ def compile_sources(source_dir: Path, output: Path, *, fmi_version: int, compile
 
 
 def _write_zip(path: Path, files: Mapping[str, bytes]) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # unique per process: concurrent builds are safe
     with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
         for name in sorted(files):
             info = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
