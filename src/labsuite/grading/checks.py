@@ -340,13 +340,22 @@ def _delay_lmi(task, ans, ref, spec):
     bound = d["gamma"] * lam[-1] / (d["sigma"] * lam[0])
     mu_rtol = float(task.option("mu_rtol", 1e-3))
     mu_max = d.get("mu_max", math.inf)
+    limit, why = mu_max, f"mu_max = {mu_max:g}"
+    if task.option("mu_margin") is not None:
+        from labsuite.grading.solution import reference_delay_design
+
+        kappa = reference_delay_design(spec, ref)["kappa"]
+        mu_opt = d["gamma"] * kappa / d["sigma"]
+        margin = float(task.option("mu_margin"))
+        if (1 + margin) * mu_opt < limit:
+            limit, why = (1 + margin) * mu_opt, f"(1 + {margin:g}) x the smallest certifiable mu* = {mu_opt:.4g}"
     if mu < bound * (1 - mu_rtol):
         lines.append(f"mu = {mu:.6g} is below the bound gamma lmax(P) / (sigma lmin(P)) = {bound:.6g} of (16)")
-    elif mu > mu_max:
-        lines.append(f"mu = {mu:.6g} is valid (bound {bound:.6g}) but exceeds the required mu_max = {mu_max:g}")
+    elif mu > limit:
+        lines.append(f"mu = {mu:.6g} is valid (bound {bound:.6g}) but exceeds {why}")
     else:
         score = task.points
-        lines.append(f"mu = {mu:.6g} >= bound {bound:.6g} of (16) and <= mu_max = {mu_max:g}: correct")
+        lines.append(f"mu = {mu:.6g} >= bound {bound:.6g} of (16) and <= {why}: correct")
     return score, lines
 
 

@@ -18,17 +18,17 @@ from labsuite.errors import DesignError
 from labsuite.grading.reference import Reference, compute_reference
 from labsuite.grading.variants import student_parameters
 
-__all__ = ["reference_answers", "write_reference_submission", "solve_delay_lmi"]
+__all__ = ["reference_answers", "write_reference_submission", "solve_delay_lmi", "reference_delay_design"]
 
 
 def solve_delay_lmi(A_hat: np.ndarray, B_hat: np.ndarray, *, sigma: float, h_s: float, eps: float = 1e-4) -> dict:
-    """Proposition 1 of the paper: find ``K0, K1`` and the Theorem-1 certificate ``P, Q`` with cvxpy.
+    """Proposition 1 of the paper with the smallest certified mu, on the augmented plant ``(A^, B^)``.
 
     Minimizes the condition-number bound ``kappa`` (``I <= Q0 <= kappa I``), hence ``mu = gamma kappa / sigma``
-    of (16), with strictness margins ``eps``. For the paper's data (sigma = 0.3, h = 0.01 s, gamma = 0.003)
-    this gives kappa = 49.6, i.e. mu = 0.496, against the paper's reported mu = 0.49, and gains close to the
-    printed K0. Temporary until the design layer's ``proposition1`` lands; the grader re-verifies the
-    certificate in any case.
+    of (16), with strictness margins ``eps``; the Theorem-1 certificate is ``P = Q0^-1``, ``Q = P Q1 P``. For
+    the paper's data (sigma = 0.3, h = 0.01 s, gamma = 0.003) this gives kappa = 49.6, i.e. mu = 0.496,
+    against the paper's reported mu = 0.49, and gains close to the printed K0. (The design layer's
+    ``minimize_mu`` solves the same SDP from ``(A, B, C)``; :func:`reference_delay_design` uses it.)
 
     Returns
     -------
@@ -50,11 +50,27 @@ def solve_delay_lmi(A_hat: np.ndarray, B_hat: np.ndarray, *, sigma: float, h_s: 
     prob.solve(solver=cp.CLARABEL)
     if prob.status not in (cp.OPTIMAL,):
         raise DesignError(f"delay LMI (Proposition 1): solver status '{prob.status}'")
-    Q0v = 0.5 * (Q0.value + Q0.value.T)
-    P = np.linalg.inv(Q0v)
+    return _certificate_from(Q0.value, Q1.value, Y0.value, Y1.value, float(kappa.value))
+
+
+def _certificate_from(Q0, Q1, Y0, Y1, kappa: float) -> dict:
+    Q0 = 0.5 * (Q0 + Q0.T)
+    P = np.linalg.inv(Q0)
     P = 0.5 * (P + P.T)
-    Qc = P @ Q1.value @ P
-    return {"K0": Y0.value @ P, "K1": Y1.value @ P, "P": P, "Q": 0.5 * (Qc + Qc.T), "kappa": float(kappa.value)}
+    Qc = P @ Q1 @ P
+    return {"K0": Y0 @ P, "K1": Y1 @ P, "P": P, "Q": 0.5 * (Qc + Qc.T), "kappa": kappa}
+
+
+def reference_delay_design(spec, ref) -> dict:
+    """The smallest-mu design for a student: ``labsuite.control.design.minimize_mu`` when available (the
+    design layer), else :func:`solve_delay_lmi`. Returns ``K0``, ``K1``, ``P``, ``Q``, ``kappa``."""
+    d = spec.design
+    try:
+        from labsuite.control.design.delay_lmi import minimize_mu
+    except ImportError:  # pragma: no cover - design layer not installed
+        return solve_delay_lmi(ref["A_hat"], ref["B_hat"], sigma=d["sigma"], h_s=d["h_s"])
+    r = minimize_mu(ref["A"], ref["B"], ref["C"], d["h_s"], d["sigma"])
+    return _certificate_from(r.Q0, r.Q1, r.Y0, r.Y1, float(r.kappa))
 
 
 def _modes(z: np.ndarray) -> list:
@@ -93,8 +109,7 @@ _DELAY_CACHE: dict = {}
 def _delay(spec, ref):
     key = (spec.name, tuple(sorted(ref.parameters.items())))
     if key not in _DELAY_CACHE:
-        _DELAY_CACHE[key] = solve_delay_lmi(ref["A_hat"], ref["B_hat"], sigma=spec.design["sigma"],
-                                            h_s=spec.design["h_s"])
+        _DELAY_CACHE[key] = reference_delay_design(spec, ref)
     return _DELAY_CACHE[key]
 
 

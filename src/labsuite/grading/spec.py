@@ -36,7 +36,7 @@ TASK_KINDS: dict[str, tuple[str, ...]] = {
     "lqr": ("rtol", "eig_rtol"),
     "kalman": ("rtol", "eig_rtol"),
     "cost": ("rtol",),
-    "delay_lmi": ("eig_tol", "mu_rtol"),
+    "delay_lmi": ("eig_tol", "mu_rtol", "mu_margin"),
     "closed_loop": ("measured", "sample_time_s", "t_final_s", "checks", "seed", "measurement_psd", "process_psd",
                     "plant"),
 }
@@ -297,7 +297,7 @@ def _parse_tasks(problems: list[str], name: str, raw, design, model=None) -> lis
         for key in needs.get(kind, ()):
             if key not in design:
                 problems.append(f"{where}: kind '{kind}' needs [design] {key}")
-        for key in ("rtol", "eig_rtol", "eig_tol", "mu_rtol", "sample_time_s", "t_final_s"):
+        for key in ("rtol", "eig_rtol", "eig_tol", "mu_rtol", "mu_margin", "sample_time_s", "t_final_s"):
             if key in options and (isinstance(options[key], bool) or not isinstance(options[key], int | float)
                                    or not options[key] > 0):
                 problems.append(f"{where}: '{key}' = {options[key]!r} must be a positive number")

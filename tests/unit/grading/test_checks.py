@@ -108,6 +108,9 @@ def test_delay_certificate_reverified(secret):
     score, lines = grade_numeric(task, wrong, ref, spec)
     assert score == pytest.approx(0.75 * task.points, abs=1e-12)
     assert "below the bound" in lines[-1]
+    # a valid but needlessly large mu: loses the mu quarter
+    score, lines = grade_numeric(task, dict(ans, mu=1.2), ref, spec)
+    assert score == pytest.approx(0.75 * task.points, abs=1e-12) and "exceeds" in lines[-1]
     # an indefinite P: zero, with the reason
     bad = dict(ans, P=(-P).tolist())
     score, lines = grade_numeric(task, bad, ref, spec)
