@@ -51,10 +51,11 @@ CODE_EXCLUDED = ("report", "grading", "cli.py", "commands.py")
 
 
 def code_version() -> str:
-    """``"<version>+<sha256 of the package's .py files and FMU runtime>[:16]"`` (computed once per process).
+    """``"<version>+<sha256 of the package's .py/.c/.h/.toml files>[:16]"`` (computed once per process).
 
     The report, grading and command-line modules are excluded (:data:`CODE_EXCLUDED`): they do not
-    change what an experiment computes.
+    change what an experiment computes. Computed once per process (and inherited by forked workers),
+    so it describes the code the process loaded.
     """
     global _CODE_VERSION
     if _CODE_VERSION is None:
@@ -281,6 +282,9 @@ def run_many(specs: Sequence[ExperimentSpec], *, cache_dir: str | Path | None = 
         raise InputError([f"experiment '{n}' is given more than once" for n in dup])
     cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     workers = default_workers() if workers is None else max(1, workers)
+    # One code version per process, taken before the workers fork: it describes the code this
+    # process has loaded (files edited afterwards are not what runs).
+    code_version()
     reports: dict[str, RunReport] = {}
     total = len(specs)
     if workers == 1 or total <= 1:

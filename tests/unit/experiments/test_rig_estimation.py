@@ -75,3 +75,27 @@ def test_gravity_torque_zero_at_rest_angle():
     x[0] = rest
     # the elevation acceleration at rest with no input is zero (rtol: root tolerance of brentq)
     assert abs(model.eval_f(x, np.zeros(4))[1]) < 1e-9
+
+
+def test_rig_step_kind_on_measured_csv(tmp_path, rng):
+    """The CSV path: the same analysis on 'measured' data (here synthetic, from the model's equilibria)."""
+    from labsuite.experiments.registry import get_spec
+    from labsuite.experiments.runner import execute
+
+    model = get_plant("twin-rotor")
+    t_all, v_all, phi_all = [], [], []
+    for k, phi0 in enumerate((-0.15, 0.05, 0.25)):
+        op = model.operating_point(phi0_rad=phi0)
+        t = np.arange(0.0, 15.0, 0.01)
+        t_all.append(t + 15.0 * k)
+        v_all.append(np.full(t.size, op.u0[1]))
+        phi_all.append(phi0 + 0.03 * np.sin(1.8 * t) + rng.normal(0.0, 5e-4, t.size))
+    p = write_step_csv(tmp_path / "measured.csv", np.concatenate(t_all), np.concatenate(v_all),
+                       np.concatenate(phi_all))
+    res = execute(get_spec("guide-3.3.1-rig-step").with_params(csv_path=str(p)))
+    assert res.status == "ok", res.error
+    assert res.numbers["rig.virtual"] is False
+    # equilibria of the nominal model: the estimate is the nominal K_phi up to the fit noise
+    np.testing.assert_allclose(res.numbers["estimate.K_phi"], model.parameter_values["K_phi"], rtol=2e-3)
+    assert "rig.K_phi_true" not in res.numbers
+    assert [f.key for f in res.findings] == ["rig.K_phi_estimate_measured"]

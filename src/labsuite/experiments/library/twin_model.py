@@ -154,6 +154,10 @@ def linearization(ctx: Context) -> None:
     ctx.table("eig_A", "tab.twin.open_loop_poles", ("re [1/s]", "im [rad/s]"),
               [(float(f"{z.real:.6g}"), float(f"{z.imag:.6g}")) for z in eig])
     ctx.number("open_loop_max_real_1_s", float(eig[0].real))
+    slow = eig[np.abs(eig) < 100.0]
+    ctx.figure("poles", "fig.twin.open_loop_poles", [
+        panel([line(slow.real, slow.imag, "λ(A), |λ| < 100 1/s", ".")], "Re λ [1/s]", "Im λ [rad/s]")],
+        label=lm.label, n_fast=int(np.sum(np.abs(eig) >= 100.0)))
     pend = [z for z in eig if abs(z.imag) > 1e-6]
     if pend:
         ctx.number("pendulum_wn_rad_s", float(abs(pend[0])))

@@ -533,6 +533,12 @@ def rig_effects(ctx: Context) -> None:
                         est_dphi_pct=pct_change(m["est_rms_dphi_rad_s"], base["est_rms_dphi_rad_s"]))
     ctx.table("effects", "tab.rig.effects", ("case", "J", "ΔJ", "t_s(φ)", "rms(φ - φ_hat)", "rms(dφ - dφ_hat)"), rows,
               units=("", "", "%", "s", "rad", "rad/s"))
+    ctx.figure("effects", "fig.rig.effects", [
+        panel([line(np.arange(len(rows)), [r[2] for r in rows], "ΔJ")], "case", "ΔJ [%]", kind="bar",
+              categories=tuple(r[0] for r in rows)),
+        panel([line(np.arange(len(rows)), [r[5] for r in rows], "rms(dφ - dφ_hat)")], "case", "[rad/s]", kind="bar",
+              categories=tuple(r[0] for r in rows)),
+    ], ncols=2, virtual=True)
 
 
 @kind("twin.rig_reaction", plant="twin-rotor", uses_fmu=True, cost=2.0,
