@@ -27,6 +27,8 @@ CONTROLLERS = {
                        "        raise RuntimeError('env ok: ' + ','.join(sorted(os.environ)))\n",
     "read_secret_file": "class Controller:\n    def __init__(self, info): self.s = open(os.environ.get('SECRET_FILE', "
                         "'SECRET_PATH')).read()\n    def step(self, t_s, y): return {}\n",
+    "read_parent_environ": "class Controller:\n    def __init__(self, info):\n"
+                           "        self.s = open(f'/proc/{os.getppid()}/environ', 'rb').read()\n",
     "shell_out": "class Controller:\n    def __init__(self, info): os.system('touch MARKER')\n",
     "spawn_process": "class Controller:\n    def __init__(self, info): subprocess.run(['touch', 'MARKER'])\n",
     "fork": "class Controller:\n    def __init__(self, info):\n        if os.fork() == 0: os._exit(0)\n",
@@ -42,7 +44,8 @@ CONTROLLERS = {
 }
 EXPECT = {
     "infinite_loop": "no reply within", "loop_at_import": "no reply within", "huge_allocation": "MemoryError",
-    "read_secret_env": "env ok", "read_secret_file": "not allowed", "shell_out": "'os.system' is not allowed",
+    "read_secret_env": "env ok", "read_secret_file": "not allowed",
+    "read_parent_environ": "not allowed", "shell_out": "'os.system' is not allowed",
     "spawn_process": "not allowed", "fork": "'os.fork' is not allowed",
     "open_socket": "'socket.__new__' is not allowed",
     "connect": "'socket.getaddrinfo' is not allowed",
