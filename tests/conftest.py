@@ -3,8 +3,14 @@
 from __future__ import annotations
 
 import os
+import tempfile
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# Tests never write into the repository: FMUs built by ensure_fmu and experiment caches go to a temporary
+# folder, so tests/unit/fmu's staleness check of the committed fmus/ cannot be masked by a rebuild.
+_SCRATCH = tempfile.mkdtemp(prefix="labsuite-tests-")
+os.environ["LABSUITE_FMU_DIR"] = os.path.join(_SCRATCH, "fmus")
+os.environ["LABSUITE_CACHE_DIR"] = os.path.join(_SCRATCH, "cache")
 
 import pytest  # noqa: E402
 
