@@ -55,11 +55,13 @@ def observer_of(lm, L: np.ndarray) -> dict[str, Any]:
 
 
 def closed_loop_run(lm, P: Mapping[str, Any], *, K, controller: str = "state_feedback", L=None,
-                    W=None, V=None, seed: int = 0, **kw) -> TwinRun:
-    """A closed-loop :class:`TwinRun` from the spec's timing and initial condition."""
+                    W=None, V=None, seed: int = 0, xhat_init=None, **kw) -> TwinRun:
+    """A closed-loop :class:`TwinRun` from the spec's timing and initial condition (estimate starts at x0
+    unless ``xhat_init`` is given)."""
+    xh = tuple(lm.x0) if xhat_init is None else tuple(float(v) for v in xhat_init)
     return TwinRun(t_final_s=float(P["t_final_s"]), dt_s=float(P["dt_s"]), x_init=tuple(initial_state(lm, P)),
                    controller=controller, K=np.asarray(K), x_op=tuple(lm.x0), u_op=tuple(u_op_of(lm)),
-                   observer=observer_of(lm, L) if L is not None else None, xhat_init=tuple(lm.x0),
+                   observer=observer_of(lm, L) if L is not None else None, xhat_init=xh,
                    ctrl_dt_s=float(P["ctrl_dt_s"]), W=W, V=V, seed=seed, **kw)
 
 
@@ -196,14 +198,18 @@ def kalman_filter(ctx: Context) -> None:
     ctx.number("observer_slowest_pole_1_s", float(kf.poles[-1].real))
     seeds = ctx.point_seeds(16)
     runs: list[tuple[str, TwinRun]] = []
-    # (a) estimation on the LQR loop (feedback on the true state), noise at the design intensities,
-    # (b) the same filter under stronger noise, (c) W adjusted for the strong noise.
+    # (a) estimation on the LQR loop (feedback on the true state) from a wrong initial estimate (x0),
+    # (b) robustness: the filter started at the true state (only the noise acts) under the design noise
+    # and stronger noise, (c) W adjusted for the strong noise.
+    x_true0 = initial_state(lm, P)
+    runs.append(("est_transient", closed_loop_run(lm, P, K=K, L=kf.L, W=W, V=V, seed=seeds[0])))
     for s in P["noise_scales"]:
-        runs.append((f"est_noise{s:g}", closed_loop_run(lm, P, K=K, L=kf.L, W=s * W, V=s * V, seed=seeds[0])))
+        runs.append((f"est_noise{s:g}", closed_loop_run(lm, P, K=K, L=kf.L, W=s * W, V=s * V, seed=seeds[0],
+                                                        xhat_init=x_true0)))
     s_max = float(max(P["noise_scales"]))
     kf_adj = kalman(lm.A, lm.C, lm.G, float(P["W_adjust_scale"]) * W, V)
     runs.append(("est_adjusted", closed_loop_run(lm, P, K=K, L=kf_adj.L, W=s_max * W, V=s_max * V,
-                                                 seed=seeds[0])))
+                                                 seed=seeds[0], xhat_init=x_true0)))
     # (d) LQG with V or W of the design scaled: the effect on J.
     designs = {"nominal": kf}
     for s in P["design_scales"]:
@@ -217,12 +223,12 @@ def kalman_filter(ctx: Context) -> None:
     t_tr = float(P["transient_s"])
     for label, tr in trajs.items():
         if label.startswith("est"):
-            for n, v in _est_rms(tr, lm, t_from_s=t_tr).items():
+            for n, v in _est_rms(tr, lm, t_from_s=t_tr if label == "est_transient" else 0.0).items():
                 ctx.number(f"{label}.rms_err_{n}", v)
         else:
             ctx.number(f"{label}.J", J_of(tr, lm, Q, R))
         ctx.number(f"{label}.stable", tr.status == "ok")
-    tr = trajs[f"est_noise{P['noise_scales'][0]:g}"]
+    tr = trajs["est_transient"]
     ctx.figure("estimate", "fig.kalman.estimate", [
         panel([line(tr.t_s, tr.state(n), n), line(tr.t_s, tr.est(n), n + "_hat", "--")], "t [s]",
               f"{n} [{model.states[model.index('states', n)].unit}]")
