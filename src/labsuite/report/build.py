@@ -102,7 +102,7 @@ def results_json(doc: Document) -> dict[str, Any]:
 def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *, lang: str = "es",
                  command: str = "labsuite report", pdf: bool = True, png: bool = False,
                  models: Sequence[Any] | None = None, figure_cache: str | Path | None = None,
-                 generated_utc: str | None = None) -> ReportFiles:
+                 workers: int | None = None, generated_utc: str | None = None) -> ReportFiles:
     """Render and write a report directory atomically.
 
     Parameters
@@ -123,6 +123,8 @@ def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *
         Plants of the model chapter (default: every registered plant).
     figure_cache : path, optional
         Rendered-figure cache directory (None: no cache).
+    workers : int, optional
+        Processes for rendering uncached figures (default: the local cores, at most 4).
     generated_utc : str, optional
         Timestamp for the title page.
 
@@ -130,16 +132,18 @@ def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *
     -------
     ReportFiles
     """
-    from labsuite.report.figures import render_figure
-    from labsuite.report.pdf import html_to_pdf
+    from labsuite.report import pdf as pdf_engine
 
     target = Path(out_dir).resolve()
     target.parent.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     catalog = load_catalog(lang)
+    if workers is None:
+        workers = min(4, len(os.sched_getaffinity(0))) if hasattr(os, "sched_getaffinity") else 1
     doc = build_document(results, lang=lang, command=command, models=models, catalog=catalog,
-                         figure_cache=figure_cache, generated_utc=generated_utc)
+                         figure_cache=figure_cache, print_png=pdf or png, workers=workers,
+                         generated_utc=generated_utc)
     timings["document"] = time.perf_counter() - t0
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
     try:
@@ -155,16 +159,14 @@ def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *
             p.write_bytes(f.svg)
             fig_files.append(target / f.file)
         if png:
-            specs = {(r.name, s.key): s for r in results.values() for s in r.figures}
             for f in doc.figures:
-                p = (tmp / f.file).with_suffix(".png")
-                p.write_bytes(render_figure(specs[(f.experiment, f.key)], fmt="png"))
+                (tmp / f.file).with_suffix(".png").write_bytes(f.png or b"")
                 fig_files.append(target / Path(f.file).with_suffix(".png"))
         timings["files"] = time.perf_counter() - t0
         pdf_path = None
         if pdf:
             t0 = time.perf_counter()
-            html_to_pdf(html_text, tmp / "report.pdf")
+            pdf_engine.html_to_pdf(render_html(doc, media="print"), tmp / "report.pdf")
             pdf_path = target / "report.pdf"
             timings["pdf"] = time.perf_counter() - t0
         # results.json last: it records the missing keys found while rendering everything else.

@@ -24,7 +24,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from labsuite.errors import InputError  # noqa: E402
 from labsuite.experiments.results import FigureSpec, Panel  # noqa: E402
 
-__all__ = ["STYLE", "PALETTE", "figure_to_matplotlib", "render_figure", "check_figure_spec"]
+__all__ = ["STYLE", "PALETTE", "figure_to_matplotlib", "render_figure", "render_formats", "check_figure_spec"]
 
 #: Okabe-Ito colour-blind-safe palette (black last: it is used for references).
 PALETTE = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442", "#000000")
@@ -202,10 +202,34 @@ def render_figure(spec: FigureSpec, *, fmt: str = "svg") -> bytes:
     bytes
         The encoded image (SVG text as UTF-8, with glyphs as paths so it looks the same everywhere).
     """
-    if fmt not in ("svg", "png"):
-        raise InputError(f"figure format {fmt!r}: expected 'svg' or 'png'")
+    return render_formats(spec, formats=(fmt,))[fmt]
+
+
+def render_formats(spec: FigureSpec, *, formats=("svg", "png")) -> dict[str, bytes]:
+    """Render ``spec`` once in several formats (the constrained layout is computed only once).
+
+    Parameters
+    ----------
+    spec : FigureSpec
+        The declarative figure.
+    formats : sequence of {"svg", "png"}
+        Output formats.
+
+    Returns
+    -------
+    dict of str to bytes
+    """
+    bad = [f for f in formats if f not in ("svg", "png")]
+    if bad:
+        raise InputError([f"figure format {f!r}: expected 'svg' or 'png'" for f in bad])
     fig = figure_to_matplotlib(spec)
-    buf = io.BytesIO()
+    out = {}
     with plt.rc_context(dict(STYLE)):
-        fig.savefig(buf, format=fmt, metadata={"Date": None} if fmt == "svg" else None)
-    return buf.getvalue()
+        for i, fmt in enumerate(formats):
+            buf = io.BytesIO()
+            fig.savefig(buf, format=fmt, metadata={"Date": None} if fmt == "svg" else None)
+            out[fmt] = buf.getvalue()
+            if i == 0:
+                # The first save ran the constrained layout; freeze it for the other formats.
+                fig.set_layout_engine("none")
+    return out

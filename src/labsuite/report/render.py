@@ -17,6 +17,7 @@ import importlib.metadata
 import json
 import logging
 import math
+import os
 import platform
 import re
 from collections.abc import Callable, Mapping, Sequence
@@ -141,11 +142,19 @@ class FigureView:
     caption: Markup
     svg: bytes
     file: str
+    png: bytes | None = None
 
     @property
     def data_uri(self) -> str:
         """The SVG as a ``data:`` URI (self-contained HTML)."""
         return "data:image/svg+xml;base64," + base64.b64encode(self.svg).decode("ascii")
+
+    @property
+    def print_data_uri(self) -> str:
+        """The image for the PDF: the PNG when rendered (WeasyPrint draws it much faster), else the SVG."""
+        if self.png is None:
+            return self.data_uri
+        return "data:image/png;base64," + base64.b64encode(self.png).decode("ascii")
 
 
 @dataclass
@@ -255,20 +264,50 @@ def figure_digest(spec: FigureSpec) -> str:
     return h.hexdigest()
 
 
-def _render_svg(spec: FigureSpec, cache_dir: Path | None) -> bytes:
-    from labsuite.report.figures import render_figure
+def _render_cached(spec: FigureSpec, formats: Sequence[str], cache_dir: Path | None) -> dict[str, bytes]:
+    """Render one figure in ``formats``, through the content-addressed cache when ``cache_dir`` is given."""
+    from labsuite.report.figures import render_formats
 
     if cache_dir is None:
-        return render_figure(spec, fmt="svg")
-    path = cache_dir / f"{figure_digest(spec)}.svg"
-    if path.exists():
-        return path.read_bytes()
-    svg = render_figure(spec, fmt="svg")
+        return render_formats(spec, formats=tuple(formats))
+    digest = figure_digest(spec)
+    paths = {fmt: cache_dir / f"{digest}.{fmt}" for fmt in formats}
+    if all(p.exists() for p in paths.values()):
+        return {fmt: p.read_bytes() for fmt, p in paths.items()}
+    data = render_formats(spec, formats=tuple(formats))
     cache_dir.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".tmp{id(svg)}")
-    tmp.write_bytes(svg)
-    tmp.replace(path)
-    return svg
+    for fmt, path in paths.items():
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_bytes(data[fmt])
+        tmp.replace(path)
+    return data
+
+
+def _render_job(args: tuple[FigureSpec, tuple[str, ...], Path | None]) -> dict[str, bytes] | str:
+    spec, formats, cache_dir = args
+    try:
+        return _render_cached(spec, formats, cache_dir)
+    except Exception as exc:  # noqa: BLE001 - reported per figure by the caller
+        return f"{type(exc).__name__}: {exc}"
+
+
+def render_figures(specs: Sequence[FigureSpec], *, formats: Sequence[str] = ("svg",),
+                   cache_dir: str | Path | None = None, workers: int = 1) -> list[dict[str, bytes] | str]:
+    """Render many figures (in ``workers`` processes when more than one is not cached).
+
+    Returns, per spec, ``{fmt: bytes}`` or the error message of a figure that could not be drawn.
+    """
+    cache = Path(cache_dir) if cache_dir is not None else None
+    jobs = [(spec, tuple(formats), cache) for spec in specs]
+    todo = [j for j in jobs if cache is None or not all((cache / f"{figure_digest(j[0])}.{f}").exists()
+                                                         for f in formats)]
+    if workers > 1 and len(todo) > 2:
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        with cf.ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp.get_context("fork")) as pool:
+            return list(pool.map(_render_job, jobs, chunksize=1))
+    return [_render_job(j) for j in jobs]
 
 
 def _caption(cat: Catalog, key: str, params: Mapping[str, Any]) -> Markup:
@@ -480,8 +519,7 @@ def _appendix_tables(cat: Catalog, model_views: Sequence[dict[str, Any]], experi
 # -- the document --------------------------------------------------------------------------------
 def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es", command: str = "labsuite report",
                    models: Sequence[Any] | None = None, catalog: Catalog | None = None,
-                   figure_cache: str | Path | None = None,
-                   render_svg: Callable[[FigureSpec], bytes] | None = None,
+                   figure_cache: str | Path | None = None, print_png: bool = False, workers: int = 1,
                    generated_utc: str | None = None) -> Document:
     """Build the numbered, translated, cross-referenced document of a report.
 
@@ -498,9 +536,11 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
     catalog : Catalog, optional
         Message catalog (default: the shipped one of ``lang``).
     figure_cache : path, optional
-        Directory of rendered SVGs keyed by figure content (None: render every figure).
-    render_svg : callable, optional
-        ``FigureSpec -> SVG bytes`` (default: :func:`labsuite.report.figures.render_figure`).
+        Directory of rendered figures keyed by figure content (None: render every figure).
+    print_png : bool
+        Also render every figure as PNG for the PDF (WeasyPrint draws a PNG ~10x faster than an SVG).
+    workers : int
+        Processes for rendering the figures that are not cached.
     generated_utc : str, optional
         Timestamp printed on the title page (default: now, ISO 8601, UTC).
 
@@ -509,8 +549,10 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
     Document
     """
     cat = catalog if catalog is not None else load_catalog(lang)
-    cache_dir = Path(figure_cache) if figure_cache is not None else None
-    draw = render_svg or (lambda spec: _render_svg(spec, cache_dir))
+    formats = ("svg", "png") if print_png else ("svg",)
+    rendered = iter(render_figures([s for r in results.values() for s in r.figures], formats=formats,
+                                   cache_dir=figure_cache, workers=workers))
+    images = {(r.name, s.key): next(rendered) for r in results.values() for s in r.figures}
     models = list(models) if models is not None else _default_models()
     stamp = generated_utc or _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat().replace("+00:00", "Z")
 
@@ -558,15 +600,14 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
                 ev.error = "(no error message)"
             for spec in r.figures:
                 fid = f"fig-{_slug(r.name)}-{_slug(spec.key)}"
-                try:
-                    svg = draw(spec)
-                except Exception as exc:  # noqa: BLE001 - one bad figure must not lose the report
-                    log.warning("experiment %s: figure %s could not be drawn: %s", r.name, spec.key, exc)
-                    ev.findings.append(Markup('<span class="figure-error">{}: {}</span>').format(spec.key, exc))
+                img = images[(r.name, spec.key)]
+                if isinstance(img, str):
+                    log.warning("experiment %s: figure %s could not be drawn: %s", r.name, spec.key, img)
+                    ev.findings.append(Markup('<span class="figure-error">{}: {}</span>').format(spec.key, img))
                     continue
                 fv = FigureView(id=fid, number=len(figures) + 1, key=spec.key, experiment=r.name,
-                                caption=_caption(cat, spec.caption_key, spec.caption_params), svg=svg,
-                                file=f"figures/{_slug(r.name)}/{_slug(spec.key)}.svg")
+                                caption=_caption(cat, spec.caption_key, spec.caption_params), svg=img["svg"],
+                                png=img.get("png"), file=f"figures/{_slug(r.name)}/{_slug(spec.key)}.svg")
                 figures.append(fv)
                 ev.figures.append(fv)
             for t in r.tables:
@@ -612,13 +653,15 @@ def _environment() -> jinja2.Environment:
 _ENV: jinja2.Environment | None = None
 
 
-def render_html(doc: Document) -> str:
+def render_html(doc: Document, *, media: str = "screen") -> str:
     """Render the document to one self-contained HTML page (CSS inline, figures as ``data:`` URIs).
 
     Parameters
     ----------
     doc : Document
         From :func:`build_document`.
+    media : {"screen", "print"}
+        ``"print"`` embeds the PNG renderings of the figures (for WeasyPrint) where available.
 
     Returns
     -------
@@ -639,7 +682,7 @@ def render_html(doc: Document) -> str:
     css = (template_dir() / "report.css").read_text(encoding="utf-8")
     return _ENV.get_template("report.html.j2").render(
         doc=doc, t=t, tt=tt, css=Markup(css), concepts=CONCEPTS, fig_ref=_ref(doc, "figure"),
-        tab_ref=_ref(doc, "table"))
+        tab_ref=_ref(doc, "table"), media=media)
 
 
 def _flatten(obj: Any, prefix: str = "") -> dict[str, Any]:

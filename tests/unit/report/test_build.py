@@ -70,7 +70,7 @@ def test_figure_cache_is_used(tmp_path, results, with_test_keys, monkeypatch):
     def no_render(*args, **kwargs):
         raise AssertionError("figure re-rendered although cached")
 
-    monkeypatch.setattr("labsuite.report.figures.render_figure", no_render)
+    monkeypatch.setattr("labsuite.report.figures.render_formats", no_render)
     files = write_report(results, tmp_path / "b", lang="en", pdf=False, figure_cache=cache)
     assert (files.directory / "figures/rig-steps/map.svg").read_bytes() == (
         tmp_path / "a/figures/rig-steps/map.svg").read_bytes()
