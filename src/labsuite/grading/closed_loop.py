@@ -13,6 +13,7 @@ noise on the disturbance inputs and measurement noise, seeded), both checked aga
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import casadi as ca
@@ -207,7 +208,8 @@ def grade_closed_loop(task, ref, spec, submission_controller, *, limits: Sandbox
     m = ref.model
     checks = task.option("checks")
     seed = int(task.option("seed", 0))
-    rng = np.random.default_rng([seed, int.from_bytes(student_id.encode()[:8].ljust(8, b"\0"), "little")])
+    # the noise realization depends on the task's seed and the student (not on the secret)
+    rng = np.random.default_rng([seed, int.from_bytes(hashlib.sha256(student_id.encode()).digest()[:8], "little")])
     controls = [m.input_names[i] for i in m.control_indices]
     with ControllerSession(submission_controller, controls=controls, limits=limits) as session:
         nominal = run_closed_loop(session, ref, spec, task, noisy=False, rng=rng, info=info)
