@@ -4,7 +4,9 @@ Both loops run the same closed loop on the same FMI 2.0 co-simulation FMU (labsu
 process noise (guide W, PSD) on the torque disturbances, measurement noise (guide V), the
 continuous Kalman filter discretized exactly at 1 kHz, LQR on the estimate with saturation.
 
-* "labsuite": :func:`labsuite.control.blocks.build_loop` + :class:`labsuite.cosim.Simulation`.
+* "labsuite": :func:`labsuite.control.blocks.build_loop` + :class:`labsuite.cosim.Simulation`, with the
+  default engine (the compiled step loop when every block has a compiled form) and, for reference,
+  ``engine="python"`` (the generated Python loop).
 * "baseline": the loop as usually written, ``fmpy.fmi2.FMU2Slave`` with ``setReal`` / ``doStep`` /
   ``getReal`` and numpy for the filter and the controller.
 
@@ -97,7 +99,7 @@ def main(argv=None) -> int:
     ap.add_argument("--t-final", type=float, default=20.0)
     ap.add_argument("--dt", type=float, default=1e-3)
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--profile", action="store_true", help="cProfile one labsuite run")
+    ap.add_argument("--profile", action="store_true", help="cProfile one labsuite run (python engine)")
     args = ap.parse_args(argv)
 
     from labsuite.control.blocks import GUIDE_V, GUIDE_W, build_loop
@@ -125,14 +127,17 @@ def main(argv=None) -> int:
                / max(1.0, float(np.max(np.abs(b_q["x"][:, i])))) for i, s in enumerate(model.state_names))
     print(f"like-for-like check (no noise, 2 s): max relative state difference = {diff:.2e}")
 
-    wall = {"lab": [], "base": []}
-    cpu = {"lab": [], "base": []}
+    wall = {"lab": [], "py": [], "base": []}
+    cpu = {"lab": [], "py": [], "base": []}
     for rep in range(args.repeat):
-        t, c = time.perf_counter(), time.process_time()
-        res = loop.run(t_final_s=args.t_final, seed=rep)
-        wall["lab"].append(time.perf_counter() - t)
-        cpu["lab"].append(time.process_time() - c)
-        assert res.ok, res.message
+        for key, engine in (("lab", "auto"), ("py", "python")):
+            t, c = time.perf_counter(), time.process_time()
+            res = loop.simulation.run(t_final_s=args.t_final, seed=rep, engine=engine)
+            wall[key].append(time.perf_counter() - t)
+            cpu[key].append(time.process_time() - c)
+            assert res.ok, res.message
+            if key == "lab":
+                used = res.metadata["engine"]
         t, c = time.perf_counter(), time.process_time()
         baseline_loop(fmu_path, model, K, kd.L, lin, op, dt_s=args.dt, t_final_s=args.t_final, W=GUIDE_W, V=GUIDE_V,
                       seed=rep)
@@ -140,19 +145,21 @@ def main(argv=None) -> int:
         cpu["base"].append(time.process_time() - c)
     print(f"closed-loop LQG Twin Rotor, {args.t_final:g} s at {1 / args.dt:g} Hz ({n} steps), best of {args.repeat} "
           "(wall clock; CPU time of this process in brackets, less sensitive to a loaded machine):")
-    for key, label in (("lab", "labsuite master"), ("base", "fmpy FMU2Slave + numpy")):
+    for key, label in (("lab", f"labsuite master ({used})"), ("py", "labsuite, engine=python"),
+                       ("base", "fmpy FMU2Slave + numpy")):
         tw, tc = min(wall[key]), min(cpu[key])
-        print(f"  {label:24s} {1e6 * tw / n:8.2f} us/step [{1e6 * tc / n:6.2f}]   real-time factor "
+        print(f"  {label:26s} {1e6 * tw / n:8.2f} us/step [{1e6 * tc / n:6.2f}]   real-time factor "
               f"{args.t_final / tw:7.1f}x [{args.t_final / tc:6.1f}x]")
     print(f"  speed-up labsuite / baseline: {min(wall['base']) / min(wall['lab']):.2f}x wall, "
-          f"{min(cpu['base']) / min(cpu['lab']):.2f}x CPU")
+          f"{min(cpu['base']) / min(cpu['lab']):.2f}x CPU (python engine: "
+          f"{min(wall['base']) / min(wall['py']):.2f}x wall, {min(cpu['base']) / min(cpu['py']):.2f}x CPU)")
     if args.profile:
         import cProfile
         import pstats
 
         prof = cProfile.Profile()
         prof.enable()
-        loop.run(t_final_s=args.t_final, seed=0)
+        loop.simulation.run(t_final_s=args.t_final, seed=0, engine="python")
         prof.disable()
         pstats.Stats(prof).sort_stats("tottime").print_stats(12)
     return 0

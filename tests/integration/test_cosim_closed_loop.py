@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from labsuite.control.blocks import build_loop
-from labsuite.errors import InputError
+from labsuite.errors import InputError, SimulationError
 from labsuite.models import get_plant
 
 HELPER = Path(__file__).resolve().parents[1] / "unit" / "cosim" / "casadi_fmu.py"
@@ -159,3 +159,34 @@ def test_lqr_reference_steps_are_wired_and_applied(fmus, twin_rotor):
     assert jump - drift == pytest.approx(K[1, 0] * 0.2, rel=1e-2)  # 1 %: the state moves a little in 1 ms
     with pytest.raises(InputError, match="unknown state 'ph'"):
         build_loop(twin_rotor, fmus["tr2"], controller="lqr", references={"ph": [(0.0, 1.0)]})
+
+
+def test_compiled_engine_matches_the_python_loop(fmus, twin_rotor):
+    loop = build_loop(twin_rotor, fmus["tr2"], controller="lqg", dt_s=1e-3, initial_state={"phi": 0.3})
+    rc = loop.simulation.run(t_final_s=3.0, seed=9, engine="c")
+    rp = loop.simulation.run(t_final_s=3.0, seed=9, engine="python")
+    assert (rc.metadata["engine"], rp.metadata["engine"]) == ("c", "python")
+    np.testing.assert_array_equal(rc["pnoise.tau_d_phi"], rp["pnoise.tau_d_phi"])  # same noise stream
+    for key in rp.names:
+        # C dot products vs. numpy's: rounding-level differences, amplified a little by the loop
+        scale = max(1.0, float(np.max(np.abs(rp[key]))))
+        np.testing.assert_allclose(rc[key], rp[key], rtol=0, atol=1e-10 * scale, err_msg=key)
+    with pytest.raises(InputError, match="engine='c' is not possible: block 'ref'"):
+        build_loop(twin_rotor, fmus["tr2"], controller="lqr",
+                   references={"phi": [(0.0, 0.1)]}).simulation.run(t_final_s=0.1, engine="c")
+
+
+@pytest.mark.parametrize("engine", ["c", "python"])
+def test_faults_are_reported_the_same_by_both_engines(fmus, twin_rotor, engine):
+    loop = build_loop(twin_rotor, fmus["tr3"], controller="lqr", dt_s=1e-3, initial_state={"phi": 0.3},
+                      process_noise=False, divergence_bounds={"plant.phi": 0.2})
+    r = loop.simulation.run(t_final_s=2.0, engine=engine)
+    assert r.status == "unstable" and r.message.startswith("unstable at t = 0 s: plant.phi = 0.3 rad")
+    assert r.metadata["engine"] == engine
+    bad = build_loop(twin_rotor, fmus["tr3"], controller="lqr", dt_s=1e-3, initial_state={"i_phi": 1e150},
+                     process_noise=False)
+    with pytest.raises(SimulationError) as info:
+        bad.simulation.run(t_final_s=1.0, engine=engine)
+    err = info.value
+    assert err.block == "plant" and err.time_s is not None and err.partial.status == "failed"
+    assert len(err.partial.time_s) >= 1 and ("fmi3" in str(err) or "non-finite" in str(err))

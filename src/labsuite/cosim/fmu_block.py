@@ -327,6 +327,27 @@ class FMUBlock(ContinuousBlock):
         self._u, self._y = u, y
         self._u_p, self._y_p = u.ctypes.data, y.ctypes.data
 
+    @property
+    def c_compatible(self) -> bool:
+        """Whether the compiled engine can drive this FMU (co-simulation)."""
+        return self.interface == "cs"
+
+    def c_ops(self) -> list[dict] | None:
+        """Compiled-engine description (co-simulation only): set inputs, do step, get outputs."""
+        if self.interface != "cs" or self._fmu is None:
+            return None
+        v3 = self.fmi_version.startswith("3.")
+        dll = self._fmu.dll
+
+        def addr(name):
+            return ctypes.cast(getattr(dll, name), c_void_p).value
+
+        names = ("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64") if v3 else ("fmi2SetReal", "fmi2DoStep",
+                                                                               "fmi2GetReal")
+        return [{"kind": 11 if v3 else 10, "inst": self._comp, "f_set": addr(names[0]), "f_do": addr(names[1]),
+                 "f_get": addr(names[2]), "vr_in": self._vr_in, "vr_out": self._vr_out, "n_in": self._n_in,
+                 "n_out": self._n_out, "a": self._u, "c": self._y, "names": names}]
+
     def read_outputs(self, t_s: float) -> np.ndarray:
         """Read the outputs at the current time into the bound output buffer and return it."""
         if self.fmi_version.startswith("3."):

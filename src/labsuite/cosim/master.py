@@ -252,7 +252,7 @@ class Simulation:
             node = nxt
 
     # -- run -----------------------------------------------------------------------------
-    def run(self, *, t_final_s: float, seed: int | None = None) -> SimResult:
+    def run(self, *, t_final_s: float, seed: int | None = None, engine: str = "auto") -> SimResult:
         """Run from ``t0_s`` to ``t_final_s``.
 
         Parameters
@@ -263,6 +263,11 @@ class Simulation:
             Seed of the run; each discrete block gets its own generator spawned from it (in the
             order the blocks were given), so adding a block does not change the others' noise.
             ``None`` draws fresh entropy (recorded in the metadata).
+        engine : {"auto", "python", "c"}
+            ``"c"``: the compiled step loop (:mod:`labsuite.cosim.cengine`; every block must have
+            a compiled form and every FMU must be co-simulation); ``"python"``: the generated
+            Python loop; ``"auto"`` (default): ``"c"`` when possible. The engine used is recorded
+            in the metadata.
 
         Returns
         -------
@@ -282,6 +287,8 @@ class Simulation:
         if not (math.isfinite(span) and n >= 1 and abs(span - n) <= 1e-9 * max(1.0, span)):
             raise InputError(f"t_final_s = {t_final_s!r}: (t_final_s - t0_s) / dt_s = {span:.9g} must be a "
                              f"positive integer (t0_s = {self.t0_s}, dt_s = {self.dt_s})")
+        if engine not in ("auto", "python", "c"):
+            raise InputError(f"engine = {engine!r}: expected 'auto', 'python' or 'c'")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0):
             raise InputError(f"seed = {seed!r}: expected a non-negative integer")
         ss = np.random.SeedSequence(None if seed is None else int(seed))
@@ -327,6 +334,7 @@ class Simulation:
         plan: list[tuple] = []
         cplan = []
         meta_blocks: dict[str, Any] = {}
+        self._engine_used = "python"
         state = {"k": 0, "phase": "initialization"}
         t_final = self.t0_s + n * self.dt_s
         opened: list[ContinuousBlock] = []
@@ -353,11 +361,19 @@ class Simulation:
                         a, b = slices[blk.name]
                         bus[a:b] = init
                 plan = [entry(name) for name in self.order]
-                k = self._loop(n, bus, rec, bounds, plan, cplan, state)
+                prog = None
+                if engine in ("auto", "c"):
+                    prog, why = self._compiled_program(plan, cplan, n)
+                    if prog is None and engine == "c":
+                        raise InputError(f"engine='c' is not possible: {why}")
+                self._engine_used = "c" if prog is not None else "python"
+                k = self._loop(n, bus, rec, bounds, plan, cplan, state, prog)
             except SimulationError as exc:
                 rows = state.get("rows", 0)
                 exc.partial = self._result(rec[:rows], layout, rows, n, seed, ss, meta_blocks, "failed", str(exc),
                                            wall0)
+                raise
+            except InputError:
                 raise
             except Exception as exc:
                 k, rows, where = state["k"], state.get("rows", 0), state.get("block", "?")
@@ -426,7 +442,7 @@ class Simulation:
                 best, best_score = list(perm), sc
         return best
 
-    def _loop(self, n, bus, rec, bounds, plan, cplan, state) -> int:
+    def _loop(self, n, bus, rec, bounds, plan, cplan, state, prog=None) -> int:
         """The hot loop; returns ``n`` when complete, ``-1`` when a divergence bound was exceeded.
 
         The loop is generated as Python source specialized to this simulation (blocks unrolled, no
@@ -448,13 +464,18 @@ class Simulation:
             state["unstable"] = (first + row, int(np.nonzero(bad[row])[0][0]))
             return True
 
-        run, names = self._compile(plan, cplan)
         state["phase"] = "step"
         try:
+            if prog is not None:
+                return self._run_compiled(prog, n, bus, rec, state, check_rows)
+            run, names = self._compile(plan, cplan)
             return run(n, t0, dt, bus, rec, state, check_rows)
         except BaseException as exc:
             k, cur = state.get("k", 0), state.get("cur", 0)
-            state["block"] = names[cur]
+            if "block_fixed" in state:
+                state["block"] = state["block_fixed"]
+            else:
+                state["block"] = names[cur]
             rows = state.get("rows_fixed", k if cur < len(plan) else k + 1)
             state["rows"] = rows
             if "rows_fixed" not in state and isinstance(exc, Exception):
@@ -468,6 +489,71 @@ class Simulation:
                     except SimulationError as err:
                         raise err from exc
             raise
+
+    def _run_compiled(self, prog, n, bus, rec, state, check_rows) -> int:
+        """The compiled engine, in chunks of DIVERGENCE_CHECK_STEPS steps (checks in between)."""
+        from labsuite.cosim import cengine
+
+        dops, nd, cops, nc, _keep, cdicts = prog
+        step = DIVERGENCE_CHECK_STEPS
+        for k0 in range(0, n + 1, step):
+            k1 = min(k0 + step, n + 1)
+            rc, k_fail, status = cengine.run_chunk(dops, nd, cops, nc, bus, rec, k0, k1, n, self.t0_s, self.dt_s)
+            if rc:
+                op = cdicts[rc - 1]
+                state.update(k=k_fail, rows_fixed=k_fail + 1, block_fixed=op["block"])
+                t = self.t0_s + k_fail * self.dt_s
+                finite = np.isfinite(rec[:k_fail + 1]).all(axis=1)
+                if not finite.all():  # a non-finite value recorded before is the cause
+                    row = int(np.nonzero(~finite)[0][0])
+                    state["rows_fixed"] = row + 1
+                    self._raise_nonfinite(rec[row], self.t0_s + row * self.dt_s)
+                which, st = divmod(status, 10)
+                self.blocks[op["block"]]._check(max(st, 2), op["names"][which - 1], t)
+            state["k"] = k1 - 1
+            if check_rows(k0, k1 - 1):
+                state["k"] = k1 - 1
+                return -1
+        state["k"] = n
+        return n
+
+    def _compiled_program(self, plan, cplan, n):
+        """The plan as compiled-engine ops, or ``(None, reason)`` when a block has no compiled form."""
+        from labsuite.cosim import cengine
+
+        for _fn, _idx, ubuf, _view, _r, name, _fast in plan:
+            blk = self.blocks[name]
+            if ubuf is None or not hasattr(blk, "c_ops") or not getattr(blk, "c_compatible", True):
+                return None, f"block '{name}' ({type(blk).__name__}) has no compiled form"
+        for _adv, _idx, _ubuf, name in cplan:
+            blk = self.blocks[name]
+            if not hasattr(blk, "c_ops") or not getattr(blk, "c_compatible", True):
+                return None, f"block '{name}' ({type(blk).__name__}) has no compiled form"
+        if not cengine.available():
+            return None, cengine._error or "compiled engine unavailable"
+        dops: list[dict] = []
+        for _fn, idx, ubuf, view, r, name, _fast in plan:
+            ops = self.blocks[name].c_ops(ubuf, view, n // r + 1)
+            if ops is None:
+                return None, f"block '{name}' has no compiled form"
+            if idx is not None:
+                ops = [{"kind": "gather", "n": idx.size, "c": ubuf, "vr_in": idx}] + list(ops)
+            for o in ops:
+                o["period"] = r
+            dops += ops
+        cdicts: list[dict] = []
+        for _adv, idx, ubuf, name in cplan:
+            ops = self.blocks[name].c_ops()
+            if ops is None:
+                return None, f"block '{name}' has no compiled form"
+            if idx is not None:
+                cdicts.append({"kind": "gather", "n": idx.size, "c": ubuf, "vr_in": idx, "block": name})
+            for o in ops:
+                o["block"] = name
+            cdicts += ops
+        keep: list = []
+        return (cengine.build_ops(dops, keep), len(dops), cengine.build_ops(cdicts, keep), len(cdicts), keep,
+                cdicts), ""
 
     @staticmethod
     def _compile(plan, cplan):
@@ -575,6 +661,7 @@ class Simulation:
             "fmu_sha256": {b.name: getattr(b, "sha256", None) for b in self.continuous},
             "descriptions": descr,
             "wall_time_s": wall, "us_per_step": 1e6 * wall / max(1, m - 1),
+            "engine": getattr(self, "_engine_used", "python"),
             "versions": {"labsuite": labsuite.__version__, "fmpy": fmpy.__version__, "numpy": np.__version__,
                          "scipy": scipy.__version__},
         }

@@ -173,6 +173,22 @@ class StateFeedback(Block):
         out = self._c - self.K @ x
         return np.minimum(np.maximum(out, self.lo), self.hi)
 
+    @property
+    def c_compatible(self) -> bool:
+        """Whether :meth:`c_ops` applies (no reference inputs)."""
+        return self._ref_idx.size == 0
+
+    def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int):
+        """Compiled-engine description (no references): ``y = K x; y = c - y; clip``."""
+        if self._ref_idx.size:
+            return None
+        m, n = self.K.shape
+        self._cK = np.ascontiguousarray(self.K)
+        return [{"kind": "gemv", "n": m, "m": n, "a": self._cK, "b": u[:n], "c": y},
+                {"kind": "rsub", "n": m, "a": np.ascontiguousarray(self._c), "c": y},
+                {"kind": "clip", "n": m, "a": np.ascontiguousarray(self.lo), "b": np.ascontiguousarray(self.hi),
+                 "c": y}]
+
     def kernel(self, u: np.ndarray, y: np.ndarray):
         """In-place fast path of :meth:`step` (no references): ``y = clip(c - K x)``."""
         if self._ref_idx.size:

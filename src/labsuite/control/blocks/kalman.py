@@ -192,6 +192,34 @@ class KalmanFilter(Block):
         self.P = ImKC @ self.P @ ImKC.T + K @ self.Rd @ K.T  # Joseph form
         return self._dx + self.x0
 
+    def _fast_buffers(self):
+        n, m, p = self._n, self._m, self._p
+        obs = self.observer
+        c = (np.eye(n) - obs.Ad) @ self.x0 - obs.Bu @ self.u0 - obs.By @ self.y0
+        Mc = np.ascontiguousarray(np.hstack([obs.Ad, obs.Bu, obs.By, c[:, None]]))
+        z = np.zeros(n + m + p + 1)
+        z[:n] = self.xhat0
+        z[-1] = 1.0
+        return Mc, z, z[:n], z[n:n + m], z[n + m:n + m + p]
+
+    @property
+    def c_compatible(self) -> bool:
+        """Whether :meth:`c_ops` applies (continuous mode)."""
+        return self.mode == "continuous"
+
+    def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int):
+        """Compiled-engine description of :meth:`kernel` (continuous mode only)."""
+        if self.mode != "continuous":
+            return None
+        Mc, z, zx, zu, zy = self._fast_buffers()
+        self._c_keep = (Mc, z)
+        n, m, p = self._n, self._m, self._p
+        return [{"kind": "copy", "when": "first", "n": n, "a": zx, "c": y},
+                {"kind": "copy", "when": "later", "n": m, "a": u[:m], "c": zu},
+                {"kind": "gemv", "when": "later", "n": n, "m": z.size, "a": Mc, "b": z, "c": y},
+                {"kind": "copy", "when": "later", "n": n, "a": y, "c": zx},
+                {"kind": "copy", "n": p, "a": u[m:], "c": zy}]
+
     def kernel(self, u: np.ndarray, y: np.ndarray):
         """In-place fast path of the continuous mode, in absolute coordinates.
 
@@ -200,14 +228,8 @@ class KalmanFilter(Block):
         """
         if self.mode != "continuous":
             return None
-        n, m, p = self._n, self._m, self._p
-        obs = self.observer
-        c = (np.eye(n) - obs.Ad) @ self.x0 - obs.Bu @ self.u0 - obs.By @ self.y0
-        Mc = np.ascontiguousarray(np.hstack([obs.Ad, obs.Bu, obs.By, c[:, None]]))
-        z = np.zeros(n + m + p + 1)
-        z[:n] = self.xhat0
-        z[-1] = 1.0
-        zx, zu, zy = z[:n], z[n:n + m], z[n + m:n + m + p]
+        Mc, z, zx, zu, zy = self._fast_buffers()
+        m = self._m
         uu, uy = u[:m], u[m:]
         dot = np.dot
         first = [True]

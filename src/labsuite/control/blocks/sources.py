@@ -164,6 +164,16 @@ class WhiteNoise(Block):
             i0, self._i = self._i, _CHUNK
             yield from self._buf[i0:]
 
+    def _all_rows(self, n_hits: int) -> np.ndarray:
+        """The first ``n_hits`` samples of this run's stream (the same chunks as :meth:`_draw`)."""
+        chunks = [self._rng.standard_normal((_CHUNK, self._S.shape[1])) @ self._S.T
+                  for _ in range(max(1, -(-n_hits // _CHUNK)))]
+        return np.ascontiguousarray(np.vstack(chunks)[:n_hits])
+
+    def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int):
+        """Compiled-engine description: ``y = rows[k // period]``."""
+        return [{"kind": "rowcopy", "n": y.size, "a": self._all_rows(n_hits), "c": y}]
+
     def kernel(self, u: np.ndarray, y: np.ndarray):
         """In-place fast path: copy the next pre-drawn sample (same stream as :meth:`step`)."""
         nxt = self._rows().__next__
@@ -210,6 +220,10 @@ class MeasurementNoise(WhiteNoise):
     def step(self, t_s: float, u: np.ndarray) -> np.ndarray:
         """``u + v``."""
         return u + self._draw()
+
+    def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int):
+        """Compiled-engine description: ``y = u + rows[k // period]``."""
+        return [{"kind": "rowadd", "n": y.size, "a": self._all_rows(n_hits), "b": u, "c": y}]
 
     def kernel(self, u: np.ndarray, y: np.ndarray):
         """In-place fast path: ``y = u + v``."""
