@@ -132,6 +132,21 @@ def lmi(ctx: Context) -> None:
     zn = (*lm.state_names, *[f"int_{y}" for y in lm.output_names])
     designs = {"feasibility": proposition1(lm.A, lm.B, lm.C, h, sigma),
                "min_mu": minimize_mu(lm.A, lm.B, lm.C, h, sigma)}
+    # Like-for-like with the paper's reported values (first, so that these exact keys are found first):
+    # the mu-minimizing design with the paper's gamma = G.
+    dmu = designs["min_mu"]
+    mb_p = dmu.stability.mu_bound(g_paper)
+    ctx.number("sigma", sigma)
+    ctx.number("h_s", h)
+    ctx.number("mu", mb_p)
+    ctx.number("T_s", dmu.stability.settling_time_s(g_paper, phi_norm, 1.01 * mb_p))
+    ctx.number("G_j", float(P["G"]))
+    ctx.number("T_rec_s", float(P["T_rec_s"]))
+    ctx.number("omega_min_rad_s", float(P["omega_min_rad_s"]))
+    ctx.number("omega_max_rad_s", float(P["omega_max_rad_s"]))
+    ctx.number("q1", float(P["q1"]))
+    ctx.number("q2", float(P["q2"]))
+    ctx.number("gamma_bound", g_applied)
     rows = []
     for label, d in designs.items():
         mb = d.stability.mu_bound(gamma)
@@ -166,7 +181,6 @@ def lmi(ctx: Context) -> None:
               units=("", "", "1", "1", "s"), sigma=sigma, h_s=h, gamma=gamma)
     ctx.table("K0_paper", "tab.heli.K0", ("", *zn),
               [(c, *[float(v) for v in PAPER_K0[i]]) for i, c in enumerate(lm.control_names)], design="paper")
-    dmu = designs["min_mu"]
     ctx.finding("lmi.feasible", sigma=sigma, h_s=h, gamma=gamma)
     ctx.finding("lmi.mu_vs_paper", mu=dmu.stability.mu_bound(g_paper), mu_paper=PAPER_RESULTS["mu"],
                 pct=100 * (dmu.stability.mu_bound(g_paper) - PAPER_RESULTS["mu"]) / PAPER_RESULTS["mu"])
