@@ -168,6 +168,10 @@ class Block:
 class ContinuousBlock:
     """Protocol of continuous-time blocks (FMUs) advanced by the master between sample points.
 
+    The master calls, per run: :meth:`open`, :meth:`bind`, :meth:`read_outputs` (outputs at ``t0``),
+    then per step :meth:`advance` (after writing the wired inputs into the bound input buffer), and
+    finally :meth:`close` (always, also after an error).
+
     Attributes
     ----------
     name, inputs, outputs
@@ -178,12 +182,20 @@ class ContinuousBlock:
     inputs: tuple[Signal, ...] = ()
     outputs: tuple[Signal, ...] = ()
 
-    def open(self, *, t0_s: float, t_final_s: float) -> np.ndarray:
-        """Instantiate and initialize at ``t0_s``; return the outputs at ``t0_s``."""
+    def open(self, *, t0_s: float, t_final_s: float, wired_inputs: Sequence[str]) -> None:
+        """Instantiate and initialize at ``t0_s``; ``wired_inputs`` is the order of the input buffer."""
         raise NotImplementedError
 
-    def advance(self, t_s: float, dt_s: float, u: np.ndarray, y_out: np.ndarray) -> None:
-        """Advance from ``t_s`` to ``t_s + dt_s`` with inputs ``u`` held; write the new outputs into ``y_out``."""
+    def bind(self, u: np.ndarray, y: np.ndarray) -> None:
+        """Use ``u`` (wired inputs, kept current by the master) and ``y`` (outputs, a bus view) as buffers."""
+        raise NotImplementedError
+
+    def read_outputs(self, t_s: float) -> np.ndarray:
+        """Write the current outputs into the bound output buffer."""
+        raise NotImplementedError
+
+    def advance(self, t_s: float, dt_s: float) -> None:
+        """Advance from ``t_s`` to ``t_s + dt_s`` with the bound inputs held; write the new outputs."""
         raise NotImplementedError
 
     def close(self) -> None:

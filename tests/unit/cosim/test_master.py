@@ -90,12 +90,13 @@ def test_feedthrough_order_and_one_step_delay_on_non_feedthrough_input():
     blocks = [Gain("b", 3.0), Gain("a", 2.0), Source("src", lambda t: t), Gain("c", 1.0, feedthrough=frozenset(),
                                                                            init=-5.0), Gain("d", 10.0)]
     wires = ["src.y -> a.u", "a.y -> b.u", "b.y -> d.u", "d.y -> c.u"]
-    # c's output feeds nothing, so it is free in the order; force it before d with a loop through c:
     sim = Simulation(blocks, wires, dt_s=0.5)
     r = sim.run(t_final_s=2.0)
     t = r.time_s
     np.testing.assert_allclose(r["b.y"], 6 * t, rtol=0, atol=1e-14)  # same step through a then b
-    assert sim.order.index("src") < sim.order.index("a") < sim.order.index("b") < sim.order.index("d")
+    assert sim.order == ["src", "a", "b", "c", "d"]  # ties keep the given order: c runs before d
+    # c (no feedthrough) reads d, which runs after it: d's value from the previous step (d's init 0)
+    np.testing.assert_allclose(r["c.y"], np.concatenate([[0.0], 60 * t[:-1]]), rtol=0, atol=1e-13)
 
 
 def test_estimator_sees_previous_control_in_a_loop():

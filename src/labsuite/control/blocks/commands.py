@@ -42,9 +42,10 @@ def _cmd_simulate(args) -> int:
                       initial_state=initial or None, process_noise=not args.no_noise,
                       measurement_noise=not args.no_noise, quantize=args.quantize, sweep=sweep,
                       interface=args.interface)
-    res = loop.run(t_final_s=args.t_final, seed=args.seed)
+    res = loop.run(t_final_s=args.t_final, seed=args.seed, engine=args.engine)
     print(f"{model.name} / {args.controller}: {res.status} {res.message}".rstrip())
-    print(f"  {res.metadata['steps_done']} steps of {args.dt:g} s, {res.metadata['us_per_step']:.1f} us/step, "
+    print(f"  {res.metadata['steps_done']} steps of {args.dt:g} s ({res.metadata['engine']} engine), "
+          f"{res.metadata['us_per_step']:.1f} us/step, "
           f"real-time factor {res.time_s[-1] / max(res.metadata['wall_time_s'], 1e-12):.0f}x, seed {args.seed}")
     for o in model.output_names:
         key = f"plant.{o}"
@@ -80,4 +81,6 @@ def register(sub) -> None:
     p.add_argument("--fmi-version", type=int, choices=(2, 3), default=2)
     p.add_argument("--fmu", default=None, metavar="FILE", help="use this FMU instead of labsuite's")
     p.add_argument("--interface", choices=("auto", "cs", "me"), default="auto")
+    p.add_argument("--engine", choices=("auto", "python", "c"), default="auto",
+                   help="step loop: compiled (c), generated Python, or c when every block allows it")
     p.set_defaults(func=_cmd_simulate)

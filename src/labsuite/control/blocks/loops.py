@@ -78,9 +78,9 @@ class Loop:
     controller: str
     designs: Mapping[str, Any] = field(default_factory=dict)
 
-    def run(self, *, t_final_s: float, seed: int | None = 0) -> SimResult:
+    def run(self, *, t_final_s: float, seed: int | None = 0, engine: str = "auto") -> SimResult:
         """Run the loop (see :meth:`Simulation.run`)."""
-        return self.simulation.run(t_final_s=t_final_s, seed=seed)
+        return self.simulation.run(t_final_s=t_final_s, seed=seed, engine=engine)
 
 
 def build_loop(model, fmu_path: str | Path, *, controller: str = "lqg", dt_s: float = 1e-3,
