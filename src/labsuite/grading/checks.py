@@ -101,10 +101,15 @@ def read_modes(answers, name: str) -> np.ndarray:
     return np.array(out, dtype=complex)
 
 
-def match_modes(student: np.ndarray, ref: np.ndarray, *, rtol: float, scale: float) -> tuple[bool, str]:
-    """Multiset match of eigenvalues: greedy nearest pairing, ``|ds| <= rtol max(|r|, 1e-6 scale)``."""
+def match_modes(student: np.ndarray, ref: np.ndarray, *, rtol: float, scale: float, reveal: bool = True
+                ) -> tuple[bool, str]:
+    """Multiset match of eigenvalues: greedy nearest pairing, ``|ds| <= rtol max(|r|, 1e-6 scale)``.
+
+    With ``reveal = False`` the message names neither the expected eigenvalues nor their number.
+    """
     if len(student) != len(ref):
-        return False, f"{len(student)} eigenvalues given, {len(ref)} expected"
+        return False, (f"{len(student)} eigenvalues given, {len(ref)} expected" if reveal
+                       else f"the set of {len(student)} eigenvalues you gave is not the right one")
     left = list(student)
     worst = 0.0
     for r in sorted(ref, key=lambda z: -abs(z)):
@@ -112,7 +117,8 @@ def match_modes(student: np.ndarray, ref: np.ndarray, *, rtol: float, scale: flo
         err = abs(left[j] - r) / max(abs(r), 1e-6 * scale, 1e-300)
         worst = max(worst, err)
         if err > rtol:
-            return False, f"no eigenvalue within rtol {rtol:g} of {_fmt_c(r)} (nearest {_fmt_c(left[j])})"
+            return False, (f"no eigenvalue within rtol {rtol:g} of {_fmt_c(r)} (nearest {_fmt_c(left[j])})" if reveal
+                           else f"your eigenvalue {_fmt_c(left[j])} is off by {err:.2e} relative (rtol {rtol:g})")
         left.pop(j)
     return True, f"eigenvalues match (worst relative difference {worst:.2e} <= {rtol:g})"
 
@@ -127,14 +133,15 @@ def _balance(A: np.ndarray) -> np.ndarray:
 
 
 def _compare_scaled(S: np.ndarray, R: np.ndarray, rows: Sequence[str], cols: Sequence[str], r_scale, c_scale,
-                    rtol: float, what: str) -> tuple[bool, str]:
+                    rtol: float, what: str, reveal: bool = True) -> tuple[bool, str]:
     Sb = S / r_scale[:, None] * c_scale[None, :]
     Rb = R / r_scale[:, None] * c_scale[None, :]
     floor = 1e-6 * max(float(np.max(np.abs(Rb))), 1e-300)
     err = np.abs(Sb - Rb) / (np.abs(Rb) + floor)
     i, j = np.unravel_index(int(np.argmax(err)), err.shape)
     if err[i, j] > rtol:
-        return False, (f"{what}[{rows[i]}, {cols[j]}] = {S[i, j]:.6g}, expected {R[i, j]:.6g} "
+        exp = f", expected {R[i, j]:.6g}" if reveal else ""
+        return False, (f"{what}[{rows[i]}, {cols[j]}] = {S[i, j]:.6g}{exp} "
                        f"(relative error {err[i, j]:.2e} > rtol {rtol:g}, in balanced coordinates)")
     return True, f"{what} matches (worst relative error {err[i, j]:.2e} <= {rtol:g}, balanced coordinates)"
 
@@ -166,7 +173,9 @@ def _op(task, ans, ref, spec):
         bad = np.flatnonzero(err > rtol * np.abs(r) + atol)
         if bad.size:
             ok = False
-            lines += [f"{what}.{names[i]} = {s[i]:.6g}, expected {r[i]:.6g} (rtol {rtol:g})" for i in bad]
+            lines += [f"{what}.{names[i]} = {s[i]:.6g}" + (f", expected {r[i]:.6g}" if spec.reveal_expected else
+                                                            f", off by {err[i] / max(abs(r[i]), 1e-300):.2e} relative")
+                      + f" (rtol {rtol:g})" for i in bad]
         else:
             lines.append(f"{what} matches (rtol {rtol:g})")
     u_all = ref["u0_all"].copy()
@@ -185,12 +194,13 @@ def _matrix(task, ans, ref, spec):
     d = _balance(ref["A"])
     controls = [m.input_names[i] for i in m.control_indices]
     if q == "A":
-        ok, line = _compare_scaled(S, R, m.state_names, m.state_names, d, d, rtol, "A")
+        ok, line = _compare_scaled(S, R, m.state_names, m.state_names, d, d, rtol, "A", spec.reveal_expected)
     elif q == "B":
         c = 1.0 / np.maximum(np.linalg.norm(R / d[:, None], axis=0), 1e-300)
-        ok, line = _compare_scaled(S, R, m.state_names, controls, d, c, rtol, "B")
+        ok, line = _compare_scaled(S, R, m.state_names, controls, d, c, rtol, "B", spec.reveal_expected)
     else:
-        ok, line = _compare_scaled(S, R, m.output_names, m.state_names, np.ones(R.shape[0]), d, rtol, "C")
+        ok, line = _compare_scaled(S, R, m.output_names, m.state_names, np.ones(R.shape[0]), d, rtol, "C",
+                                   spec.reveal_expected)
     return (task.points if ok else 0.0), [line]
 
 
@@ -209,15 +219,16 @@ def _ranks(task, ans, ref, spec):
                      f"counted as lost; the exact rank is {r})") if s != r else ""
             lines.append(f"{what} = {s}: correct{extra}")
         else:
-            lines.append(f"{what} = {s}: expected {r} (use a numerically sound rank: balance the model first; "
-                         "the Krylov matrix of this stiff model is badly scaled)")
-    ok, line = match_modes(modes, ref["unobservable_modes"], rtol=rtol, scale=scale)
+            lines.append(f"{what} = {s}: " + (f"expected {r}" if spec.reveal_expected else "not correct")
+                         + " (use a numerically sound rank: balance the model first; the Krylov matrix of this "
+                         "stiff model is badly scaled)")
+    ok, line = match_modes(modes, ref["unobservable_modes"], rtol=rtol, scale=scale, reveal=spec.reveal_expected)
     if not ok and len(amb_o) and len(modes) > len(ref["unobservable_modes"]):
         # the certain modes plus some of the ambiguous ones
         for k in range(1, len(amb_o) + 1):
             for combo in _combinations(amb_o, k):
                 ok2, line2 = match_modes(modes, np.concatenate([ref["unobservable_modes"], combo]), rtol=rtol,
-                                         scale=scale)
+                                         scale=scale, reveal=spec.reveal_expected)
                 if ok2:
                     ok, line = True, line2 + " (includes a numerically ambiguous, very weakly observable mode)"
                     break
@@ -247,7 +258,7 @@ def _lqr(task, ans, ref, spec):
         return 0.0, [f"A - B K is not stable{hint}; 0 points"]
     excess = float(np.trace(X) / np.trace(ref["P"]) - 1.0)
     ok_e, line_e = match_modes(np.linalg.eigvals(A - B @ K), ref["cl_poles"], rtol=eig_rtol,
-                               scale=float(np.max(np.abs(np.linalg.eigvals(A)))))
+                               scale=float(np.max(np.abs(np.linalg.eigvals(A)))), reveal=spec.reveal_expected)
     ok_j = excess <= rtol
     lines = [f"closed-loop eigenvalues of A - B K: {line_e}",
              f"excess cost of your K over the optimum: tr X(K) / tr P - 1 = {excess:.2e} "
@@ -275,7 +286,7 @@ def _kalman(task, ans, ref, spec):
     S = sla.solve_continuous_lyapunov(Ae, -(G @ W @ G.T + L @ V @ L.T))
     excess = float(np.trace(S) / np.trace(ref["S"]) - 1.0)
     ok_e, line_e = match_modes(np.linalg.eigvals(Ae), ref["est_poles"], rtol=eig_rtol,
-                               scale=float(np.max(np.abs(np.linalg.eigvals(A)))))
+                               scale=float(np.max(np.abs(np.linalg.eigvals(A)))), reveal=spec.reveal_expected)
     ok_j = excess <= rtol
     return (task.points if ok_e and ok_j else 0.0), [
         f"observer eigenvalues of A - L C: {line_e}",
@@ -287,8 +298,8 @@ def _cost(task, ans, ref, spec):
     J = read_number(ans, "J")
     Jr = ref["J"]
     ok = abs(J - Jr) <= rtol * abs(Jr)
-    return (task.points if ok else 0.0), [f"J = {J:.6g}, expected {Jr:.6g} (rtol {rtol:g}): "
-                                          f"{'correct' if ok else 'wrong'}"]
+    exp = f", expected {Jr:.6g}" if spec.reveal_expected else f", relative error {abs(J - Jr) / abs(Jr):.2e}"
+    return (task.points if ok else 0.0), [f"J = {J:.6g}{exp} (rtol {rtol:g}): {'correct' if ok else 'wrong'}"]
 
 
 def verify_delay_certificate(A_hat, B_hat, K0, K1, P, Q, *, sigma: float, h_s: float, eig_tol: float

@@ -272,8 +272,9 @@ def grade_closed_loop(task, ref, spec, submission_controller, *, limits: Sandbox
             else:
                 J = float("inf")
             ok = J <= (1 + float(c["margin"])) * ref["J"]
+            star = f"J* = {ref['J']:.4g}" if spec.reveal_expected else f"J / J* = {J / ref['J']:.3g}"
             lines.append(f"cost J = {J:.4g} over {task.option('t_final_s'):g} s; optimum (state feedback) "
-                         f"J* = {ref['J']:.4g}; required J <= {1 + float(c['margin']):g} J*: {'yes' if ok else 'no'}")
+                         f"{star}; required J <= {1 + float(c['margin']):g} J*: {'yes' if ok else 'no'}")
         else:  # input_limits
             lim = m.input_limits
             ok = complete and (noisy is None or noisy.failure is None)

@@ -46,7 +46,7 @@ MATRIX_QUANTITIES = ("A", "B", "C")
 CLOSED_LOOP_CHECKS = ("stable", "settling_time", "overshoot", "cost", "input_limits")
 
 _TOP_KEYS = ("assignment", "operating_point", "variants", "design", "tasks")
-_ASSIGNMENT_KEYS = ("name", "title", "plant", "variant", "secret_env", "description")
+_ASSIGNMENT_KEYS = ("name", "title", "plant", "variant", "secret_env", "description", "reveal_expected")
 _DESIGN_KEYS = ("Q", "R", "W", "V", "x0_offset", "sigma", "h_s", "gamma", "mu_max")
 
 
@@ -103,6 +103,11 @@ class AssignmentSpec:
         Environment variable holding the instructor secret.
     source : str
         File the spec was loaded from.
+    description : str
+        Free text.
+    reveal_expected : bool
+        Whether feedback may show the reference values (off by default: with resubmissions allowed, e.g. on
+        Gradescope, showing them would hand out the answers; the feedback then gives relative errors only).
     """
 
     name: str
@@ -116,6 +121,7 @@ class AssignmentSpec:
     secret_env: str = "LABSUITE_GRADING_SECRET"
     source: str = ""
     description: str = ""
+    reveal_expected: bool = False
 
     @property
     def max_score(self) -> float:
@@ -207,6 +213,8 @@ def parse_assignment(data: Mapping[str, Any], *, source: str = "<dict>") -> Assi
     for key in ("name", "plant"):
         if not isinstance(a.get(key), str) or not a.get(key):
             problems.append(f"{name} [assignment]: '{key}' is required (a non-empty string)")
+    if not isinstance(a.get("reveal_expected", False), bool):
+        problems.append(f"{name} [assignment]: 'reveal_expected' must be true or false")
     plant = a.get("plant")
     model = None
     if isinstance(plant, str) and plant:
@@ -265,7 +273,8 @@ def parse_assignment(data: Mapping[str, Any], *, source: str = "<dict>") -> Assi
     return AssignmentSpec(name=a["name"], title=a.get("title", a["name"]), plant=plant, variant=a.get("variant"),
                           operating_point=op, spread={k: float(v) for k, v in spread.items()}, design=design,
                           tasks=tuple(tasks), secret_env=a.get("secret_env", "LABSUITE_GRADING_SECRET"),
-                          source=source, description=a.get("description", ""))
+                          source=source, description=a.get("description", ""),
+                          reveal_expected=bool(a.get("reveal_expected", False)))
 
 
 def _parse_tasks(problems: list[str], name: str, raw, design, model=None) -> list[TaskSpec]:

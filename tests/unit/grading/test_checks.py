@@ -46,8 +46,8 @@ def _wrong(ans, task, field, fn):
     ("A", "A", lambda A: [[v * 1.01 if (i, j) == (1, 4) else v for j, v in enumerate(r)] for i, r in enumerate(A)],
      2.0, "A[dphi, w_phi]"),
     ("B", "B", lambda B: [list(reversed(r)) for r in B], 1.0, "B["),
-    ("ranks", "obsv_rank", lambda r: 8, 1.0, "obsv_rank = 8: expected 6"),
-    ("ranks", "unobservable_modes", lambda m: [], 1.0, "0 eigenvalues given, 2 expected"),
+    ("ranks", "obsv_rank", lambda r: 8, 1.0, "obsv_rank = 8: not correct"),
+    ("ranks", "unobservable_modes", lambda m: [], 1.0, "the set of 0 eigenvalues you gave is not the right one"),
     ("lqr", "K", lambda K: (-np.array(K)).tolist(), 3.0, "u = -K x"),
     ("lqr", "K", lambda K: (1.1 * np.array(K)).tolist(), 3.0, "excess cost"),
     ("cost", "J", lambda J: J * 1.01, 1.0, "wrong"),
@@ -147,3 +147,18 @@ def test_optional_riccati_solution_checked_by_residual(twin):
     a["lqr"]["P"] = (1.05 * ref["P"]).tolist()
     score, lines = grade_numeric(spec.task("lqr"), a["lqr"], ref, spec)
     assert score == 0.0 and "must be <=" in lines[-1]
+
+
+def test_feedback_reveals_reference_values_only_when_allowed(twin):
+    import dataclasses
+
+    spec, ref, ans = twin
+    a = _wrong(ans, "cost", "J", lambda J: J * 1.01)
+    a = _wrong(a, "op", "x0", lambda x: [v * 1.01 if i == 4 else v for i, v in enumerate(x)])
+    a = _wrong(a, "ranks", "obsv_rank", lambda r: 8)
+    hidden = "\n".join("\n".join(v[1]) for v in _score(spec, ref, a).values())
+    for value in (f"{ref['J']:.6g}", f"{ref['x0'][4]:.6g}", "expected 6"):
+        assert value not in hidden
+    shown = "\n".join("\n".join(v[1]) for v in _score(dataclasses.replace(spec, reveal_expected=True), ref, a).values())
+    for value in (f"{ref['J']:.6g}", f"{ref['x0'][4]:.6g}", "expected 6"):
+        assert value in shown
