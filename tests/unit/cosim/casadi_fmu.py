@@ -48,7 +48,7 @@ def build_casadi_me_fmu(model, out_dir: Path, *, name: str = "casadi_plant") -> 
     finally:
         os.chdir(cwd)
     include = Path(fmpy.__file__).parent / "c-code"
-    lib = work / f"{name}.so"
+    lib = work / f"{name}{fmpy.sharedLibraryExtension}"
     sources = [str(work / f) for f in files if f.endswith(".c")]
     # CasADi's own compile step does not link libm; compile directly with -lm.
     subprocess.run(["gcc", "-shared", "-fPIC", "-O2", f"-I{include}", *sources, "-o", str(lib), "-lm"],
@@ -57,5 +57,5 @@ def build_casadi_me_fmu(model, out_dir: Path, *, name: str = "casadi_plant") -> 
     with zipfile.ZipFile(fmu_path, "w") as zf:
         for local, arc in files.items():
             zf.write(work / local, arc.removeprefix("./"))
-        zf.write(lib, f"binaries/x86_64-linux/{name}.so")
+        zf.write(lib, f"binaries/{fmpy.platform_tuple}/{name}{fmpy.sharedLibraryExtension}")
     return fmu_path
