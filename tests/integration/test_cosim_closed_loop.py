@@ -190,3 +190,17 @@ def test_faults_are_reported_the_same_by_both_engines(fmus, twin_rotor, engine):
     err = info.value
     assert err.block == "plant" and err.time_s is not None and err.partial.status == "failed"
     assert len(err.partial.time_s) >= 1 and ("fmi3" in str(err) or "non-finite" in str(err))
+
+
+def test_compiled_engine_with_multirate_blocks(fmus, twin_rotor):
+    # controller, estimator and noise at 5 ms on a 1 ms master step: the periods of the compiled ops
+    loop = build_loop(twin_rotor, fmus["tr3"], controller="lqg", dt_s=1e-3, sample_time_s=5e-3,
+                      initial_state={"phi": 0.2})
+    rc = loop.simulation.run(t_final_s=2.0, seed=4, engine="c")
+    rp = loop.simulation.run(t_final_s=2.0, seed=4, engine="python")
+    assert rc.metadata["engine"] == "c" and rc.ok
+    u = rc["plant.v_phi"]
+    assert np.all(u[1:5] == u[0]) and np.all(u[6:10] == u[5])  # held between the 5 ms hits
+    for key in ("plant.phi", "kalman.phi_hat", "plant.v_phi", "meas.phi", "pnoise.tau_d_theta"):
+        scale = max(1.0, float(np.max(np.abs(rp[key]))))
+        np.testing.assert_allclose(rc[key], rp[key], rtol=0, atol=1e-10 * scale, err_msg=key)  # rounding only
