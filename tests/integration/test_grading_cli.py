@@ -155,3 +155,18 @@ def test_grade_all_dask_local_cluster(tmp_path, env_secret):
                          scheduler=cluster.scheduler_address)
     assert len(rows) == 5
     _check_csv(tmp_path / "out" / "class_summary.csv", spec)
+
+
+def test_gradescope_layout(tmp_path, env_secret):
+    """On Gradescope: submission folder, metadata with the student's sid, results in /autograder/results."""
+    spec = load_assignment("twin-rotor-lqg")
+    root = tmp_path / "autograder"
+    write_reference_submission(spec, "gs42", env_secret, root / "submission")
+    (root / "submission_metadata.json").write_text(json.dumps({"users": [{"email": "x@y", "sid": "gs42"}]}))
+    assert main(["grade", str(root / "submission"), "--assignment", "twin-rotor-lqg", "--metadata",
+                 str(root / "submission_metadata.json"), "--out", str(root / "results")]) == 0
+    res = json.loads((root / "results" / "results.json").read_text())
+    assert res["score"] == 20.0 and res["extra_data"]["student_id"] == "gs42"
+    (root / "bad.json").write_text("{}")
+    assert main(["grade", str(root / "submission"), "--assignment", "twin-rotor-lqg", "--metadata",
+                 str(root / "bad.json")]) == 2

@@ -43,13 +43,41 @@ def _cmd_make(args) -> int:
     return 0
 
 
+def gradescope_student_id(path: str | Path) -> str:
+    """The student id from Gradescope's ``submission_metadata.json``: the first user's ``sid``, else ``email``.
+
+    Raises
+    ------
+    InputError
+        If the file is missing, not JSON, or names no user with an id.
+    """
+    import json
+
+    from labsuite.errors import InputError
+
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise InputError(f"Gradescope metadata '{path}': cannot be read ({exc})") from None
+    users = data.get("users") if isinstance(data, dict) else None
+    if not users or not isinstance(users[0], dict):
+        raise InputError(f"Gradescope metadata '{path}': no 'users' list")
+    sid = users[0].get("sid") or users[0].get("email")
+    if not sid:
+        raise InputError(f"Gradescope metadata '{path}': the first user has neither 'sid' nor 'email'")
+    return str(sid)
+
+
 def _cmd_grade(args) -> int:
     from labsuite.grading.grade import grade_submission
     from labsuite.grading.spec import load_assignment
 
     spec = load_assignment(args.assignment)
     sub = Path(args.submission)
-    sid = args.student or (sub.stem if sub.suffix.lower() == ".zip" else sub.name)
+    if args.metadata:
+        sid = gradescope_student_id(args.metadata)
+    else:
+        sid = args.student or (sub.stem if sub.suffix.lower() == ".zip" else sub.name)
     out = Path(args.out) if args.out else None
     r = grade_submission(sub, spec, secret=_secret(args, spec), student_id=sid, out_dir=out, limits=_limits(args))
     for t in r.tests:
@@ -112,6 +140,8 @@ def register(sub) -> None:
     g.add_argument("submission", metavar="SUBMISSION")
     g.add_argument("--assignment", required=True, metavar="FILE")
     g.add_argument("--student", default=None, help="student id (default: the submission's name)")
+    g.add_argument("--metadata", default=None, metavar="FILE",
+                   help="Gradescope submission_metadata.json: take the student id from it (users[0].sid or email)")
     g.add_argument("--out", default=None, metavar="DIR", help="write results.json and feedback.html here")
     g.add_argument("-v", "--verbose", action="store_true", help="print every feedback line")
     _secret_option(g)
