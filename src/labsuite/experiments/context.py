@@ -12,7 +12,7 @@ import numpy as np
 from labsuite.experiments.results import FigureSpec, Finding, Line, Panel, Table
 from labsuite.experiments.spec import ExperimentSpec
 
-__all__ = ["Context", "line", "panel", "figure", "default_workers"]
+__all__ = ["Context", "line", "grid", "panel", "figure", "default_workers"]
 
 
 def default_workers() -> int:
@@ -135,6 +135,11 @@ def line(x, y, label: str = "", style: str = "-", *, max_points: int = 2000) -> 
         idx = np.unique(np.linspace(0, x.size - 1, max_points).round().astype(int))
         x, y = x[idx], y[idx]
     return Line(x=x, y=y, label=label, style=style)
+
+
+def grid(x_values, y_values) -> Line:
+    """The axes grids of a heatmap panel (columns ``x_values``, rows ``y_values``), as the renderer expects."""
+    return Line(x=np.asarray(x_values, dtype=float), y=np.asarray(y_values, dtype=float), label="grid")
 
 
 def panel(lines: Sequence[Line], xlabel: str = "t [s]", ylabel: str = "", **kw: Any) -> Panel:

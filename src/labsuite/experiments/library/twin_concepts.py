@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from labsuite.experiments.context import Context, line, panel
+from labsuite.experiments.context import Context, grid, line, panel
 from labsuite.experiments.library._common import diag_matrix, twin_op_kwargs
 from labsuite.experiments.library.twin_control import CL_DEFAULTS, KF_DEFAULTS
 from labsuite.experiments.registry import kind
@@ -62,11 +62,12 @@ def structure(ctx: Context) -> None:
         ctx.finding(note.key, **dict(note.params))
     sw = sweep_structure(model, positions=P["positions_rad"], rates=P["rates_rad_s"])
     ind = sw.indicators
+    gl = grid(sw.rates, sw.positions)
     ctx.figure("sweep", "fig.structure.sweep", [
-        panel([], "dθ0/dt [rad/s]", "φ0 [rad]", kind="heatmap", z=np.asarray(ind["min_modal_ctrb"]),
-              categories=tuple(f"{v:g}" for v in sw.rates), title="min modal ctrb"),
-        panel([], "dθ0/dt [rad/s]", "φ0 [rad]", kind="heatmap", z=np.asarray(ind["min_modal_obsv"]),
-              categories=tuple(f"{v:g}" for v in sw.rates), title="min modal obsv"),
+        panel([gl], "dθ0/dt [rad/s]", "φ0 [rad]", kind="heatmap", z=np.asarray(ind["min_modal_ctrb"], float),
+              title="min modal ctrb [1]"),
+        panel([gl], "dθ0/dt [rad/s]", "φ0 [rad]", kind="heatmap", z=np.asarray(ind["min_modal_obsv"], float),
+              title="min modal obsv [1]"),
     ], ncols=2, positions=list(map(float, sw.positions)), rates=list(map(float, sw.rates)))
     rows = []
     for r in sw.ranking:

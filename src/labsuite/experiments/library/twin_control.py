@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from labsuite.experiments.context import Context, line, panel
+from labsuite.experiments.context import Context, grid, line, panel
 from labsuite.experiments.library._common import diag_matrix, pct_change, twin_op_kwargs
 from labsuite.experiments.library._metrics import cost_J, rms, settling_time_s
 from labsuite.experiments.library._sim import Traj, TwinRun
@@ -150,11 +150,10 @@ def lqr_sweep(ctx: Context) -> None:
                   "t [s]", "u [V]"),
         ], ncols=2, q_scale=qs[qi], r_scale=rs[ri])
     ctx.figure("phi_all", "fig.lqr.phi_all", [panel(phi_lines, "t [s]", "φ [rad]")])
+    gl = grid(np.log10(rs), np.log10(qs))
     ctx.figure("grid", "fig.lqr.grid", [
-        panel([], "R scale", "Q scale", kind="heatmap", z=Jgrid, categories=tuple(f"{v:g}" for v in rs),
-              title="J (base Q, R)"),
-        panel([], "R scale", "Q scale", kind="heatmap", z=Tgrid, categories=tuple(f"{v:g}" for v in rs),
-              title="t_s(φ) [s]"),
+        panel([gl], "log10(R scale) [1]", "log10(Q scale) [1]", kind="heatmap", z=Jgrid, title="J (base Q, R)"),
+        panel([gl], "log10(R scale) [1]", "log10(Q scale) [1]", kind="heatmap", z=Tgrid, title="t_s(φ) [s]"),
     ], ncols=2, q_scales=qs, r_scales=rs)
     # Effects of Q and R (middle row/column against its neighbours), from the measured numbers.
     mid_q, mid_r = len(qs) // 2, len(rs) // 2
