@@ -272,7 +272,8 @@ def grade_closed_loop(task, ref, spec, submission_controller, *, limits: Sandbox
             else:
                 J = float("inf")
             ok = J <= (1 + float(c["margin"])) * ref["J"]
-            star = f"J* = {ref['J']:.4g}" if spec.reveal_expected else f"J / J* = {J / ref['J']:.3g}"
+            # two digits of J / J*: the cost task (rtol 1e-3) cannot be answered from this line
+            star = f"J* = {ref['J']:.4g}" if spec.reveal_expected else f"J / J* = {J / ref['J']:.2g}"
             lines.append(f"cost J = {J:.4g} over {task.option('t_final_s'):g} s; optimum (state feedback) "
                          f"{star}; required J <= {1 + float(c['margin']):g} J*: {'yes' if ok else 'no'}")
         else:  # input_limits
