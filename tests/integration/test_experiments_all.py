@@ -149,3 +149,20 @@ def test_paper_numbers(results):
     for g in ("designed", "paper"):
         for c in ("nominal", "sweep"):
             assert s[f"{g}.{c}.stable"] and s[f"{g}.{c}.bound_held"]
+
+
+def test_open_loop_and_linear_physics(results):
+    o = results["guide-3.2.2-open-loop"].numbers
+    for ic in ("zero", "phi0"):
+        assert o[f"{ic}.v_theta.dtheta_final_rad_s"] > 0  # positive tail voltage -> positive yaw rate (thrust > 0)
+        assert o[f"{ic}.v_theta.w_phi_final_rad_s"] == 0.0  # the main rotor is not powered in that test
+    lin = results["guide-3.2.6-linear-vs-nonlinear"].numbers
+    assert lin["dv0.05V.phi_rel_err"] < lin["dv0.5V.phi_rel_err"]  # linearization error grows with amplitude
+
+
+def test_reaction_torque_effect(results):
+    r = results["guide-3.3.8-rig-reaction-torque"].numbers
+    # the unmodelled torque leaves a yaw offset (LQR has no integral action) and costs J
+    assert abs(r["lqg.on.theta_offset_rad"]) > 10 * abs(r["lqg.off.theta_offset_rad"])
+    assert r["lqg.on.J"] > r["lqg.off.J"]
+    assert r["tau_react_at_op_N_m"] < 0  # -c G_phi i_phi cos(phi) with i_phi > 0
