@@ -170,7 +170,13 @@ def grade_all(directory: str | Path, spec_path: str | Path, *, secret: bytes, ou
             from labsuite.errors import InputError
 
             raise InputError("--scheduler needs dask.distributed: pip install 'labsuite[grading-dask]'") from exc
-        with Client(scheduler) as client:
+        try:
+            client = Client(scheduler, timeout="15s")
+        except (OSError, TimeoutError) as exc:
+            from labsuite.errors import InputError
+
+            raise InputError(f"--scheduler {scheduler}: cannot connect to the Dask scheduler ({exc})") from None
+        with client:
             futures = client.map(_grade_one, jobs, pure=False)
             for fut in dask_completed(futures):
                 rows.append(fut.result())
