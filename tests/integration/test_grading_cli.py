@@ -33,7 +33,7 @@ def test_reference_solution_full_marks_via_cli(tmp_path, env_secret, capsys):
     assert main(["grade", str(sub), "--assignment", "twin-rotor-lqg", "--out", str(out)]) == 0
     assert "total: 20 / 20" in capsys.readouterr().out
     res = json.loads((out / "results.json").read_text())
-    assert res["score"] == 20.0 and len(res["tests"]) == 8
+    assert res["score"] == 20.0 and len(res["tests"]) == 8  # sum of integer points: exact
     for t in res["tests"]:  # Gradescope's schema
         assert set(t) == {"name", "score", "max_score", "output", "visibility"} and t["score"] == t["max_score"]
     html = (out / "feedback.html").read_text()
@@ -125,6 +125,7 @@ def _class(tmp_path, secret):
 
 
 def _check_csv(path, spec):
+    # scores are sums of the tasks' stated points (multiples of 0.5): exact in binary, compared with ==
     with path.open(newline="") as fh:
         rows = {r["student_id"]: r for r in csv.DictReader(fh)}
     assert set(rows) == {"ann", "ben", "dan", "eve", "zed"}

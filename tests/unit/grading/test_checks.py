@@ -106,6 +106,7 @@ def test_delay_certificate_reverified(secret):
     # mu below the bound (16): loses exactly the mu quarter
     wrong = dict(ans, mu=0.5 * ans["mu"])
     score, lines = grade_numeric(task, wrong, ref, spec)
+    # abs 1e-12: 0.75 * 4 points is exact in binary; the tolerance only guards the formatting of the sum
     assert score == pytest.approx(0.75 * task.points, abs=1e-12)
     assert "below the bound" in lines[-1]
     # a valid but needlessly large mu: loses the mu quarter
@@ -135,6 +136,7 @@ def test_numerically_ambiguous_mode_accepted_either_way(twin):
     assert "ambiguous" in lines[1] and "ambiguous" in lines[2]
     a["ranks"]["obsv_rank"] = 4
     score, _ = grade_numeric(spec.task("ranks"), a["ranks"], ref, spec)
+    # abs 1e-12: two thirds of the points, a sum of two rounded thirds
     assert score == pytest.approx(2 * spec.task("ranks").points / 3, abs=1e-12)
 
 

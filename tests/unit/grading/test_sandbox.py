@@ -81,7 +81,7 @@ def test_adversarial_controllers_contained_and_graded(name, tmp_path, twin_short
 def test_reference_controller_passes_short_task(tmp_path, twin_short, secret):
     sub = write_reference_submission(twin_short, "s009", secret, tmp_path / "sub")
     r = grade_submission(sub, twin_short, secret=secret, student_id="s009", limits=FAST)
-    assert r.score == r.max_score
+    assert r.score == r.max_score  # sums of the same stated points (0.5 + 0.5 + 2): exact in binary
 
 
 def test_session_kills_the_process_group(tmp_path):
