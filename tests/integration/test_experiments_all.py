@@ -117,6 +117,8 @@ def test_lqr_and_lqg_numbers(results):
     # the nonlinear FMU's J within 15 % of the linear prediction x0'Px0 (10 s run, 0.2 rad offset)
     assert s["J_own_vs_linear_pred_max_rel_diff"] < 0.15
     assert all(v for k, v in s.items() if k.endswith(".stable"))
+    assert s["n_distinct_gains"] == 5  # 3 x 3 scales 0.1/1/10 give 5 distinct ratios Q/R
+    assert s[f"q{s['selected.q_scale']:g}_r{s['selected.r_scale']:g}.within_limits"]
     g = results["guide-3.2.9-lqg"].numbers
     assert g["lqg_nominal.J"] > g["lqr.J"]  # estimation costs performance
     assert max(v for k, v in g.items() if k.startswith("lqg_VW")) < 1e-8  # L depends on W/V only

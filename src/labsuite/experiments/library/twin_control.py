@@ -75,6 +75,16 @@ def _settle(tr: Traj, lm, band: float) -> float:
     return settling_time_s(tr.t_s, tr.x[:, i], lm.x0[i], band=band)
 
 
+def _within_limits(tr: Traj, limits) -> bool:
+    """Whether every applied control stayed inside the plant's input limits."""
+    for j, c in enumerate(tr.control_names):
+        if c in limits:
+            lo, hi = limits[c]
+            if np.min(tr.u[:, j]) < lo or np.max(tr.u[:, j]) > hi:
+                return False
+    return True
+
+
 def _peak_du(tr: Traj, lm) -> float:
     return float(np.max(np.abs(tr.u - u_op_of(lm))))
 
@@ -102,7 +112,6 @@ def lqr_sweep(ctx: Context) -> None:
     Tgrid = np.full((len(qs), len(rs)), np.nan)
     phi_lines = []
     limits = model.input_limits
-    lim = min(min(abs(lo), abs(hi)) for lo, hi in limits.values()) if limits else np.inf
     for (qi, ri, q, r, d), tr in zip(designs, trajs, strict=True):
         tag = f"q{q:g}_r{r:g}"
         J_own = J_of(tr, lm, q * Q0, r * R0)
@@ -115,6 +124,7 @@ def lqr_sweep(ctx: Context) -> None:
         ctx.number(f"{tag}.J_linear_pred", J_pred)
         ctx.number(f"{tag}.settling_time_s", ts)
         ctx.number(f"{tag}.peak_du_V", _peak_du(tr, lm))
+        ctx.number(f"{tag}.within_limits", _within_limits(tr, limits))
         ctx.number(f"{tag}.slowest_pole_1_s", float(d.poles[-1].real))
         ctx.number(f"{tag}.stable", ok)
         Jgrid[qi, ri] = J_ref
@@ -125,10 +135,10 @@ def lqr_sweep(ctx: Context) -> None:
     ctx.table("sweep", "tab.lqr.sweep", ("Q scale", "R scale", "J (own Q,R)", "J* = Δx0'PΔx0", "J (base Q,R)",
                                          "t_s(φ)", "max|Δu|", "max Re(pole)", "status"), rows,
               units=("1", "1", "", "", "", "s", "V", "1/s", ""))
-    # Selection: stable, actuator within limits, fastest phi settling; ties broken by J_ref.
+    # Selection: stable, every input inside its limits, fastest phi settling; ties broken by J_ref.
     cand = [(Tgrid[qi, ri], Jgrid[qi, ri], qi, ri) for (qi, ri, *_), tr in zip(designs, trajs, strict=True)
             if tr.status == "ok" and np.isfinite(Tgrid[qi, ri])
-            and ctx.numbers[f"q{qs[qi]:g}_r{rs[ri]:g}.peak_du_V"] <= lim]
+            and ctx.numbers[f"q{qs[qi]:g}_r{rs[ri]:g}.within_limits"]]
     if not cand:
         ctx.finding("lqr.no_acceptable_design")
     else:
@@ -165,6 +175,13 @@ def lqr_sweep(ctx: Context) -> None:
         ctx.finding("lqr.J_change_Q", pct=pct_change(Jgrid[-1, mid_r], Jgrid[0, mid_r]), q_from=qs[0],
                     q_to=qs[-1], r=rs[mid_r], settle_from_s=float(Tgrid[0, mid_r]),
                     settle_to_s=float(Tgrid[-1, mid_r]))
+    # Only the ratio Q/R shapes the gain: K(cQ, cR) = K(Q, R).
+    distinct: list[np.ndarray] = []
+    for *_, d in designs:
+        if not any(np.allclose(d.K, k, rtol=1e-6, atol=1e-9) for k in distinct):
+            distinct.append(d.K)
+    ctx.number("n_distinct_gains", len(distinct))
+    ctx.finding("lqr.only_ratio_matters", n_designs=len(designs), n_distinct=len(distinct))
     own = np.array([ctx.numbers[f"q{q:g}_r{r:g}.J_own"] for _, _, q, r, _ in designs])
     pred = np.array([ctx.numbers[f"q{q:g}_r{r:g}.J_linear_pred"] for _, _, q, r, _ in designs])
     rel = float(np.max(np.abs(own - pred) / np.abs(pred)))
