@@ -22,7 +22,7 @@ from markupsafe import Markup, escape
 
 from labsuite.errors import InputError, suggest
 
-__all__ = ["LANGUAGES", "Catalog", "load_catalog", "catalog_dir", "format_fields"]
+__all__ = ["LANGUAGES", "Catalog", "MessageFormatter", "load_catalog", "catalog_dir", "format_fields"]
 
 log = logging.getLogger(__name__)
 
@@ -33,6 +33,59 @@ LANGUAGES = ("es", "en")
 def catalog_dir() -> Path:
     """Directory of the shipped catalogs (package data)."""
     return Path(__file__).resolve().parent / "templates" / "catalogs"
+
+
+class MessageFormatter(string.Formatter):
+    """``str.format`` for report messages, tolerant of the values experiments emit.
+
+    * ``None`` (NaN in JSON) -> an em dash, whatever the format spec;
+    * booleans -> the catalog's ``word.yes`` / ``word.no``;
+    * lists and tuples -> elements formatted with the spec and joined by ``", "``;
+    * mappings -> ``"key = value"`` pairs (the spec applies to the values);
+    * a spec ending in ``j`` formats a complex number (``complex``, ``[re, im]`` or ``{"re", "im"}``) as
+      ``a ± bj`` with the rest of the spec applied to both parts, e.g. ``{eig:.3gj}``;
+    * a minus sign is printed as U+2212 (typographic minus).
+    """
+
+    def __init__(self, yes: str = "yes", no: str = "no"):
+        super().__init__()
+        self.yes, self.no = yes, no
+
+    def format_field(self, value: Any, format_spec: str) -> str:
+        if format_spec.endswith("j"):
+            z = _as_complex(value)
+            if z is not None:
+                spec = format_spec[:-1] or "g"
+                sign = "−" if z.imag < 0 else "+"
+                return f"{self._num(z.real, spec)} {sign} {self._num(abs(z.imag), spec)}j"
+            format_spec = format_spec[:-1]
+        if value is None:
+            return "—"
+        if isinstance(value, bool):
+            return self.yes if value else self.no
+        if isinstance(value, Mapping):
+            return ", ".join(f"{k} = {self.format_field(v, format_spec)}" for k, v in value.items())
+        if isinstance(value, list | tuple):
+            return ", ".join(self.format_field(v, format_spec) for v in value)
+        if isinstance(value, int | float):
+            return self._num(value, format_spec)
+        return super().format_field(value, format_spec)
+
+    @staticmethod
+    def _num(value: float, spec: str) -> str:
+        if isinstance(value, float) and value != value:  # NaN
+            return "—"
+        return format(value, spec).replace("-", "−")
+
+
+def _as_complex(value: Any) -> complex | None:
+    if isinstance(value, complex):
+        return value
+    if isinstance(value, Mapping) and set(value) == {"re", "im"}:
+        return complex(value["re"] or 0.0, value["im"] or 0.0)
+    if isinstance(value, list | tuple) and len(value) == 2 and all(isinstance(v, int | float) for v in value):
+        return complex(value[0], value[1])
+    return None
 
 
 def format_fields(text: str) -> set[str]:
@@ -101,7 +154,8 @@ class Catalog:
             return key + (f" {params}" if params else "")
         template = self.messages[key]
         try:
-            return template.format(**params)
+            return MessageFormatter(self.messages.get("word.yes", "yes"),
+                                    self.messages.get("word.no", "no")).vformat(template, (), params)
         except (KeyError, IndexError, ValueError, TypeError) as exc:
             log.warning("catalog %s: message %r does not fit its parameters %r: %s", self.lang, key, params, exc)
             self.missing.add(key)

@@ -32,7 +32,8 @@ from labsuite.experiments.results import ExperimentResult, FigureSpec, Table, to
 from labsuite.report.catalog import Catalog, load_catalog
 
 __all__ = [
-    "CONCEPTS", "CHAPTERS", "FigureView", "TableView", "ExperimentView", "Chapter", "Document",
+    "CONCEPTS", "CONCEPT_ITEMS", "concept_of_key", "CHAPTERS", "FigureView", "TableView", "ExperimentView",
+    "Chapter", "Document", "render_figures", "paper_rows", "run_hashes",
     "build_document", "render_html", "format_number", "chapter_of", "software_versions", "template_dir",
 ]
 
@@ -40,6 +41,27 @@ log = logging.getLogger(__name__)
 
 #: The six concepts of the guide's section 3.1, in the guide's order (catalog keys ``concept.<key>.*``).
 CONCEPTS = ("stabilizable", "detectable", "kalman_decomposition", "separation_principle", "lqr_margins", "ltr")
+
+#: Which findings / tables / figures of a concepts-chapter experiment illustrate which concept: an item
+#: whose key (finding key, table or figure caption key) starts with one of the prefixes is shown under
+#: that concept; the rest is shown after the six concepts.
+CONCEPT_ITEMS: dict[str, tuple[str, ...]] = {
+    "stabilizable": ("concepts.stabilizable", "concepts.not_stabilizable"),
+    "detectable": ("concepts.detectable", "concepts.not_detectable"),
+    "kalman_decomposition": ("concepts.kalman_decomposition", "tab.structure.modes"),
+    "separation_principle": ("concepts.separation",),
+    "lqr_margins": ("concepts.lqr_margins", "tab.concepts.lqr_margins", "fig.concepts.return_difference"),
+    "ltr": ("concepts.ltr", "tab.concepts.ltr", "fig.concepts.ltr"),
+}
+
+
+def concept_of_key(key: str) -> str | None:
+    """The concept whose :data:`CONCEPT_ITEMS` prefixes match ``key`` (None if none)."""
+    for c, prefixes in CONCEPT_ITEMS.items():
+        if any(key == p or key.startswith(p + ".") for p in prefixes):
+            return c
+    return None
+
 
 #: Chapter keys in report order (catalog keys ``chapter.<key>``); experiments go to the chapter
 #: :func:`chapter_of` gives their ``section``.
@@ -143,6 +165,7 @@ class FigureView:
     svg: bytes
     file: str
     png: bytes | None = None
+    caption_key: str = ""
 
     @property
     def data_uri(self) -> str:
@@ -168,6 +191,7 @@ class TableView:
     header: list[Markup]
     rows: list[list[Markup]]
     numeric: list[bool]
+    caption_key: str = ""
 
 
 @dataclass
@@ -187,6 +211,14 @@ class ExperimentView:
     numbers: Mapping[str, Any]
     meta: Mapping[str, Any]
     concept: str | None = None
+    finding_keys: list[str] = field(default_factory=list)
+
+    def items_for(self, concept: str | None) -> dict[str, list[Any]]:
+        """Findings, figures and tables of this experiment that illustrate ``concept`` (None: unmapped ones)."""
+        return {"findings": [f for f, k in zip(self.findings, self.finding_keys, strict=False)
+                             if concept_of_key(k) == concept],
+                "figures": [f for f in self.figures if concept_of_key(f.caption_key) == concept],
+                "tables": [t for t in self.tables if concept_of_key(t.caption_key) == concept]}
 
     @property
     def failed(self) -> bool:
@@ -334,7 +366,7 @@ def _table_view(cat: Catalog, t: Table, *, id_: str, number: int) -> TableView:
                 numeric[i] = False
         rows.append(cells)
     return TableView(id=id_, number=number, key=t.key, caption=_caption(cat, t.caption_key, t.caption_params),
-                     header=header, rows=rows, numeric=numeric)
+                     header=header, rows=rows, numeric=numeric, caption_key=t.caption_key)
 
 
 def _model_views(cat: Catalog, models: Sequence[Any]) -> list[dict[str, Any]]:
@@ -595,22 +627,30 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
             ev = ExperimentView(id=eid, number=enumber, name=r.name, title=cat.html(r.title_key),
                                 section=r.section, status=r.status, error=r.error, figures=[], tables=[],
                                 findings=[cat.html(f.key, f.params) for f in r.findings],
-                                numbers=dict(r.numbers), meta=dict(r.meta), concept=concept_of(r))
+                                numbers=dict(r.numbers), meta=dict(r.meta), concept=concept_of(r),
+                                finding_keys=[f.key for f in r.findings])
             if r.status != "ok" and not r.error:
                 ev.error = "(no error message)"
-            for spec in r.figures:
+            fig_specs, tab_specs = list(r.figures), list(r.tables)
+            if ckey == "concepts" and ev.concept is None:
+                rank = {c: i for i, c in enumerate(CONCEPTS)}
+                fig_specs.sort(key=lambda f: rank.get(concept_of_key(f.caption_key) or "", 99))
+                tab_specs.sort(key=lambda t: rank.get(concept_of_key(t.caption_key) or "", 99))
+            for spec in fig_specs:
                 fid = f"fig-{_slug(r.name)}-{_slug(spec.key)}"
                 img = images[(r.name, spec.key)]
                 if isinstance(img, str):
                     log.warning("experiment %s: figure %s could not be drawn: %s", r.name, spec.key, img)
                     ev.findings.append(Markup('<span class="figure-error">{}: {}</span>').format(spec.key, img))
+                    ev.finding_keys.append("")
                     continue
                 fv = FigureView(id=fid, number=len(figures) + 1, key=spec.key, experiment=r.name,
                                 caption=_caption(cat, spec.caption_key, spec.caption_params), svg=img["svg"],
-                                png=img.get("png"), file=f"figures/{_slug(r.name)}/{_slug(spec.key)}.svg")
+                                png=img.get("png"), file=f"figures/{_slug(r.name)}/{_slug(spec.key)}.svg",
+                                caption_key=spec.caption_key)
                 figures.append(fv)
                 ev.figures.append(fv)
-            for t in r.tables:
+            for t in tab_specs:
                 tv = _table_view(cat, t, id_=f"tab-{_slug(r.name)}-{_slug(t.key)}", number=len(tables) + 1)
                 tables.append(tv)
                 ev.tables.append(tv)

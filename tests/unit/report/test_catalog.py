@@ -7,7 +7,7 @@ import logging
 import pytest
 
 from labsuite.errors import InputError
-from labsuite.report.catalog import LANGUAGES, Catalog, format_fields, load_catalog
+from labsuite.report.catalog import LANGUAGES, Catalog, MessageFormatter, format_fields, load_catalog
 
 
 def test_languages_have_the_same_keys_and_parameters():
@@ -25,7 +25,7 @@ def test_every_message_is_nonempty_and_formattable(lang):
         assert text.strip(), key
         # Formatting with dummy values of the right names must work (catches stray single braces).
         dummy = dict.fromkeys(format_fields(text), 1.5)
-        text.format(**dummy)
+        MessageFormatter().vformat(text, (), dummy)
 
 
 def test_missing_key_renders_as_key_and_logs(caplog):
@@ -60,3 +60,11 @@ def test_default_text_is_not_a_missing_key():
 def test_unknown_language_is_an_input_error():
     with pytest.raises(InputError, match="did you mean 'es'"):
         load_catalog("ess")
+
+
+def test_formatter_handles_the_values_experiments_emit():
+    cat = Catalog(lang="es", messages={"word.yes": "sí", "word.no": "no",
+                                       "k": "{a:.3g}|{b}|{l:.2f}|{d:.1f}|{z:.3gj}|{n:.2f}|{w:gj}"})
+    out = cat.text("k", {"a": -1.23456, "b": True, "l": [1, 2.5], "d": {"x": 1.25, "y": 2},
+                         "z": [-9301.9, 0.0], "n": None, "w": {"re": -1.0, "im": -2.0}})
+    assert out == "−1.23|sí|1.00, 2.50|x = 1.2, y = 2.0|−9.3e+03 + 0j|—|−1 − 2j"

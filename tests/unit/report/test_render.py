@@ -88,7 +88,7 @@ def test_concepts_are_all_defined_and_shown(html_text, doc):
 def test_failed_experiment_is_marked_and_the_rest_renders(html_text):
     block = html_text.split('id="exp-kalman"')[1].split("</section>")[0]
     assert 'class="failure"' in block and "solver diverged at t = 3.2 s &lt;block kalman&gt;" in block
-    assert "J changes by -34.2 %." in html_text  # the other experiments are complete
+    assert "J changes by −34.2 %." in html_text  # the other experiments are complete
     title_page = html_text.split('class="title-page"')[1].split("</section>")[0]
     assert "summary-failure" in title_page and 'href="#exp-kalman"' in title_page
 
