@@ -171,7 +171,7 @@ def test_compiled_engine_matches_the_python_loop(fmus, twin_rotor):
         # C dot products vs. numpy's: rounding-level differences, amplified a little by the loop
         scale = max(1.0, float(np.max(np.abs(rp[key]))))
         np.testing.assert_allclose(rc[key], rp[key], rtol=0, atol=1e-10 * scale, err_msg=key)
-    with pytest.raises(InputError, match="engine='c' is not possible: block 'ref'"):
+    with pytest.raises(InputError, match=r"engine='c' is not possible: block 'lqr' \(StateFeedback\)"):
         build_loop(twin_rotor, fmus["tr2"], controller="lqr",
                    references={"phi": [(0.0, 0.1)]}).simulation.run(t_final_s=0.1, engine="c")
 
@@ -204,3 +204,15 @@ def test_compiled_engine_with_multirate_blocks(fmus, twin_rotor):
     for key in ("plant.phi", "kalman.phi_hat", "plant.v_phi", "meas.phi", "pnoise.tau_d_theta"):
         scale = max(1.0, float(np.max(np.abs(rp[key]))))
         np.testing.assert_allclose(rc[key], rp[key], rtol=0, atol=1e-10 * scale, err_msg=key)  # rounding only
+
+
+def test_compiled_engine_runs_the_delayed_pi_loop_like_python(fmus):
+    heli = get_plant("helicopter-3dof")
+    loop = build_loop(heli, fmus["heli2"], controller="delayed-pi", dt_s=1e-3, initial_state={"eps": 0.1},
+                      quantize=True, sweep={"intervals": [(1.0, 2.0), (3.0, np.inf)]})
+    rc = loop.simulation.run(t_final_s=4.0, seed=2, engine="c")
+    rp = loop.simulation.run(t_final_s=4.0, seed=2, engine="python")
+    assert rc.metadata["engine"] == "c"
+    for key in rp.names:  # ring buffer, integrals, encoder rounding, sweep and sums: rounding-level agreement
+        scale = max(1.0, float(np.max(np.abs(rp[key]))))
+        np.testing.assert_allclose(rc[key], rp[key], rtol=0, atol=1e-10 * scale, err_msg=key)

@@ -9,9 +9,12 @@ the non-finite and divergence checks. Semantics are those of the Python loop; re
 rounding (C's dot products vs. numpy's).
 
 Primitive operations (``dict(kind=..., n=..., m=..., a=..., b=..., c=..., when=...)`` with float64
-contiguous arrays): ``copy`` c = a, ``add`` c = a + b, ``gemv`` c = a @ b (a: n x m), ``rsub``
-c = a - c, ``clip`` c = min(max(c, a), b), ``rowcopy`` c = a[k // period], ``rowadd``
-c = b + a[k // period]; ``when`` is ``"always"``, ``"first"`` (k = 0) or ``"later"`` (k > 0).
+contiguous arrays; ``j = k // period`` is the hit index): ``copy`` c = a, ``add`` c = a + b, ``sub``
+c = a - b, ``gemv`` c = a @ b (a: n x m), ``rsub`` c = a - c, ``clip`` c = min(max(c, a), b),
+``round`` c = a * rint(b / a), ``axpy`` c += s (a - b), ``rowcopy`` c = a[j], ``rowadd``
+c = b + a[j], ``gather`` c = bus[vr_in], ring buffers of m rows: ``rowput`` c[j mod m] = a,
+``rowget_delay`` c = a[(j - n_out) mod m] (zeros while j < n_out unless n_in), ``fillrows`` every row
+of c = a; ``when`` is ``"always"``, ``"first"`` (k = 0) or ``"later"`` (k > 0).
 """
 
 from __future__ import annotations
@@ -28,7 +31,8 @@ import numpy as np
 
 __all__ = ["available", "OPS"]
 
-OPS = {"copy": 0, "add": 1, "gemv": 2, "rsub": 3, "clip": 4, "rowcopy": 5, "rowadd": 6, "gather": 7}
+OPS = {"copy": 0, "add": 1, "gemv": 2, "rsub": 3, "clip": 4, "rowcopy": 5, "rowadd": 6, "gather": 7, "sub": 8,
+       "round": 9, "axpy": 12, "rowput": 13, "rowget_delay": 14, "fillrows": 15}
 WHEN = {"always": 0, "first": 1, "later": 2}
 _SOURCE = Path(__file__).with_name("engine.c")
 _lib = None
@@ -41,7 +45,7 @@ class Op(ctypes.Structure):
     _fields_ = [("kind", c_long), ("period", c_long), ("when", c_long), ("n", c_long), ("m", c_long),
                 ("a", c_void_p), ("b", c_void_p), ("c", c_void_p), ("inst", c_void_p), ("f_set", c_void_p),
                 ("f_do", c_void_p), ("f_get", c_void_p), ("vr_in", c_void_p), ("vr_out", c_void_p),
-                ("n_in", c_long), ("n_out", c_long)]
+                ("n_in", c_long), ("n_out", c_long), ("s", ctypes.c_double)]
 
 
 def _cache_dir() -> Path:
@@ -66,7 +70,7 @@ def library():
         if not so.exists():
             tmp = so.with_suffix(f".{os.getpid()}.tmp")
             cc = os.environ.get("CC", "gcc")
-            subprocess.run([cc, "-O2", "-shared", "-fPIC", str(_SOURCE), "-o", str(tmp)], check=True,
+            subprocess.run([cc, "-O2", "-shared", "-fPIC", str(_SOURCE), "-o", str(tmp), "-lm"], check=True,
                            capture_output=True, timeout=120)
             os.replace(tmp, so)
         lib = ctypes.CDLL(str(so))
@@ -112,6 +116,7 @@ def build_ops(items: list[dict], keep: list) -> ctypes.Array:
                 keep.append(v)
                 setattr(o, key, v.ctypes.data)
         o.n_in, o.n_out = int(it.get("n_in", 0)), int(it.get("n_out", 0))
+        o.s = float(it.get("s", 0.0))
     return arr
 
 

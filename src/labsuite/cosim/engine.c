@@ -6,12 +6,14 @@
  * then (k < n) the FMUs are advanced by calling the FMI functions through their pointers.
  * Returns 0, or the index (1-based) of the failing FMU op with *status and *k_fail set.
  */
+#include <math.h>
 #include <stddef.h>
 #include <string.h>
 #include <stdbool.h>
 
 enum { OP_COPY = 0, OP_ADD = 1, OP_GEMV = 2, OP_RSUB = 3, OP_CLIP = 4, OP_ROWCOPY = 5, OP_ROWADD = 6,
-       OP_GATHER = 7, OP_FMU2 = 10, OP_FMU3 = 11 };
+       OP_GATHER = 7, OP_SUB = 8, OP_ROUND = 9, OP_FMU2 = 10, OP_FMU3 = 11, OP_AXPY = 12, OP_ROWPUT = 13,
+       OP_ROWGET_DELAY = 14, OP_FILLROWS = 15 };
 enum { WHEN_ALWAYS = 0, WHEN_FIRST = 1, WHEN_LATER = 2 };
 
 typedef int (*set2_t)(void *, const unsigned *, size_t, const double *);
@@ -27,6 +29,7 @@ typedef struct {
     void *inst, *f_set, *f_do, *f_get;
     unsigned *vr_in, *vr_out;
     long n_in, n_out;
+    double s;
 } op_t;
 
 static void gemv(const double *M, const double *x, double *y, long n, long m) {
@@ -69,6 +72,23 @@ int labsuite_run(op_t *dops, long nd, op_t *cops, long nc, double *bus, long nbu
                 break;
             }
             case OP_GATHER: for (long j = 0; j < nn; j++) o->c[j] = bus[o->vr_in[j]]; break;
+            case OP_SUB: for (long j = 0; j < nn; j++) o->c[j] = o->a[j] - o->b[j]; break;
+            case OP_ROUND: for (long j = 0; j < nn; j++) o->c[j] = o->a[j] * nearbyint(o->b[j] / o->a[j]); break;
+            case OP_AXPY: for (long j = 0; j < nn; j++) o->c[j] = o->c[j] + (o->a[j] - o->b[j]) * o->s; break;
+            case OP_ROWPUT: /* ring buffer of m rows: row (hit % m) = a */
+                memcpy(o->c + ((k / o->period) % o->m) * nn, o->a, (size_t)nn * sizeof(double));
+                break;
+            case OP_ROWGET_DELAY: { /* c = row (hit - n_out) mod m; zeros before the delay if n_in == 0 */
+                long hit = k / o->period, d = o->n_out;
+                if (hit >= d || o->n_in)
+                    memcpy(o->c, o->a + (((hit - d) % o->m + o->m) % o->m) * nn, (size_t)nn * sizeof(double));
+                else
+                    memset(o->c, 0, (size_t)nn * sizeof(double));
+                break;
+            }
+            case OP_FILLROWS:
+                for (long r = 0; r < o->m; r++) memcpy(o->c + r * nn, o->a, (size_t)nn * sizeof(double));
+                break;
             default: break;
             }
         }

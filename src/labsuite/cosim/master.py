@@ -363,7 +363,7 @@ class Simulation:
                 plan = [entry(name) for name in self.order]
                 prog = None
                 if engine in ("auto", "c"):
-                    prog, why = self._compiled_program(plan, cplan, n)
+                    prog, why = self._compiled_program(plan, cplan, n, bus)
                     if prog is None and engine == "c":
                         raise InputError(f"engine='c' is not possible: {why}")
                 self._engine_used = "c" if prog is not None else "python"
@@ -517,13 +517,13 @@ class Simulation:
         state["k"] = n
         return n
 
-    def _compiled_program(self, plan, cplan, n):
+    def _compiled_program(self, plan, cplan, n, bus):
         """The plan as compiled-engine ops, or ``(None, reason)`` when a block has no compiled form."""
         from labsuite.cosim import cengine
 
-        for _fn, _idx, ubuf, _view, _r, name, _fast in plan:
+        for _fn, _idx, _ubuf, _view, _r, name, _fast in plan:
             blk = self.blocks[name]
-            if ubuf is None or not hasattr(blk, "c_ops") or not getattr(blk, "c_compatible", True):
+            if not hasattr(blk, "c_ops") or not getattr(blk, "c_compatible", True):
                 return None, f"block '{name}' ({type(blk).__name__}) has no compiled form"
         for _adv, _idx, _ubuf, name in cplan:
             blk = self.blocks[name]
@@ -532,8 +532,18 @@ class Simulation:
         if not cengine.available():
             return None, cengine._error or "compiled engine unavailable"
         dops: list[dict] = []
-        for _fn, idx, ubuf, view, r, name, _fast in plan:
-            ops = self.blocks[name].c_ops(ubuf, view, n // r + 1)
+        for _fn, idx, ubuf, view, r, name, fast in plan:
+            if not fast:  # no Python kernel: make the input buffer here (a bus view when contiguous)
+                n_in = idx.size
+                if n_in == 0:
+                    ubuf, idx = np.zeros(0), None
+                elif bool(np.all(np.diff(idx) == 1)):
+                    ubuf, idx = bus[idx[0]:idx[0] + n_in], None
+                else:
+                    ubuf = np.zeros(n_in)
+            hits = n // r + 1
+            ops = self.blocks[name].c_ops(ubuf, view, hits,
+                                          hit_times_s=self.t0_s + (np.arange(hits) * r) * self.dt_s)
             if ops is None:
                 return None, f"block '{name}' has no compiled form"
             if idx is not None:

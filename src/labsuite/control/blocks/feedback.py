@@ -178,7 +178,7 @@ class StateFeedback(Block):
         """Whether :meth:`c_ops` applies (no reference inputs)."""
         return self._ref_idx.size == 0
 
-    def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int):
+    def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int, *, hit_times_s=None):
         """Compiled-engine description (no references): ``y = K x; y = c - y; clip``."""
         if self._ref_idx.size:
             return None
@@ -320,6 +320,34 @@ class DelayedPI(Block):
         self._int = self._int + (u[n:] - self.y_ref) * self.sample_time_s
         self._k = k + 1
         return res
+
+    def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int, *, hit_times_s=None):
+        """Compiled-engine description of :meth:`step` (ring buffer, two gains, integral update)."""
+        n, p, d = self._n, self._p, self.delay_samples
+        mc = self.K0.shape[0]
+        nz = n + p
+        z, zh, t2 = np.zeros(nz), np.zeros(nz), np.zeros(mc)
+        buf = np.zeros((d + 1) * nz)
+        integ = self._int  # state after reset (zeros)
+        K0, K1 = np.ascontiguousarray(self.K0), np.ascontiguousarray(self.K1)
+        self._c_keep = (z, zh, t2, buf, integ, K0, K1)
+        hist = 1 if self.history == "initial" else 0
+        x0, u0, lo, hi, yr = (np.ascontiguousarray(v) for v in (self.x0, self.u0, self.lo, self.hi, self.y_ref))
+        self._c_keep += (x0, u0, lo, hi, yr)
+        ops = [{"kind": "sub", "n": n, "a": u[:n], "b": x0, "c": z[:n]},
+               {"kind": "copy", "n": p, "a": integ, "c": z[n:]}]
+        if hist:
+            ops.append({"kind": "fillrows", "when": "first", "n": nz, "m": d + 1, "a": z, "c": buf})
+        ops += [{"kind": "rowput", "n": nz, "m": d + 1, "a": z, "c": buf},
+                {"kind": "rowget_delay", "n": nz, "m": d + 1, "n_out": d, "n_in": hist, "a": buf, "c": zh},
+                {"kind": "gemv", "n": mc, "m": nz, "a": K0, "b": z, "c": y[:mc]},
+                {"kind": "gemv", "n": mc, "m": nz, "a": K1, "b": zh, "c": t2},
+                {"kind": "add", "n": mc, "a": y[:mc], "b": t2, "c": y[:mc]},
+                {"kind": "add", "n": mc, "a": y[:mc], "b": u0, "c": y[:mc]},
+                {"kind": "clip", "n": mc, "a": lo, "b": hi, "c": y[:mc]},
+                {"kind": "copy", "n": p, "a": integ, "c": y[mc:]},
+                {"kind": "axpy", "n": p, "a": u[n:], "b": yr, "c": integ, "s": self.sample_time_s}]
+        return ops
 
     def parameters(self) -> dict[str, Any]:
         """Gains, delay, operating point and reference."""

@@ -207,7 +207,7 @@ class KalmanFilter(Block):
         """Whether :meth:`c_ops` applies (continuous mode)."""
         return self.mode == "continuous"
 
-    def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int):
+    def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int, *, hit_times_s=None):
         """Compiled-engine description of :meth:`kernel` (continuous mode only)."""
         if self.mode != "continuous":
             return None

@@ -95,6 +95,13 @@ class Reference(Block):
             out[i] = vs[max(j, 0)]
         return out
 
+    def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int, *, hit_times_s=None):
+        """Compiled-engine description: the values at the hit times, precomputed."""
+        if hit_times_s is None:
+            return None
+        rows = np.ascontiguousarray(np.array([self.step(float(t), u) for t in hit_times_s]).reshape(n_hits, -1))
+        return [{"kind": "rowcopy", "n": y.size, "a": rows, "c": y}]
+
     def parameters(self) -> dict[str, Any]:
         """The reference tables."""
         return {"signals": {s.name: {"unit": s.unit, "times_s": ts.tolist(), "values": vs.tolist()}
@@ -170,7 +177,7 @@ class WhiteNoise(Block):
                   for _ in range(max(1, -(-n_hits // _CHUNK)))]
         return np.ascontiguousarray(np.vstack(chunks)[:n_hits])
 
-    def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int):
+    def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int, *, hit_times_s=None):
         """Compiled-engine description: ``y = rows[k // period]``."""
         return [{"kind": "rowcopy", "n": y.size, "a": self._all_rows(n_hits), "c": y}]
 
@@ -221,7 +228,7 @@ class MeasurementNoise(WhiteNoise):
         """``u + v``."""
         return u + self._draw()
 
-    def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int):
+    def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int, *, hit_times_s=None):
         """Compiled-engine description: ``y = u + rows[k // period]``."""
         return [{"kind": "rowadd", "n": y.size, "a": self._all_rows(n_hits), "b": u, "c": y}]
 
@@ -260,6 +267,10 @@ class Quantizer(Block):
         """Round to the nearest count."""
         return self.q * np.round(u / self.q)
 
+    def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int, *, hit_times_s=None):
+        """Compiled-engine description: ``y = q rint(u / q)`` (half to even, as numpy)."""
+        return [{"kind": "round", "n": y.size, "a": np.ascontiguousarray(self.q), "b": u, "c": y}]
+
     def parameters(self) -> dict[str, Any]:
         """Resolutions."""
         return {"resolutions": dict(zip((s.name for s in self.inputs), self.q.tolist(), strict=True))}
@@ -290,6 +301,11 @@ class Saturation(Block):
     def step(self, t_s: float, u: np.ndarray) -> np.ndarray:
         """Clip."""
         return np.minimum(np.maximum(u, self.lo), self.hi)
+
+    def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int, *, hit_times_s=None):
+        """Compiled-engine description: copy, clip."""
+        return [{"kind": "copy", "n": y.size, "a": u, "c": y},
+                {"kind": "clip", "n": y.size, "a": self.lo, "b": self.hi, "c": y}]
 
     def parameters(self) -> dict[str, Any]:
         """Limits."""
@@ -370,6 +386,13 @@ class FrequencySweep(Block):
             return np.zeros(len(self.G))
         return self.G * np.sin(float(sweep_phase(t, **self.sweep)))
 
+    def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int, *, hit_times_s=None):
+        """Compiled-engine description: the sweep at the hit times, precomputed with :meth:`step`."""
+        if hit_times_s is None:
+            return None
+        rows = np.ascontiguousarray(np.array([self.step(float(t), u) for t in hit_times_s]).reshape(n_hits, -1))
+        return [{"kind": "rowcopy", "n": y.size, "a": rows, "c": y}]
+
     def parameters(self) -> dict[str, Any]:
         """Amplitudes, intervals, sweep parameters."""
         return {"amplitude": self.G.tolist(), "intervals": [list(i) for i in self.intervals], **self.sweep}
@@ -399,6 +422,12 @@ class Sum(Block):
     def step(self, t_s: float, u: np.ndarray) -> np.ndarray:
         """Sum of the terms."""
         return u.reshape(self.n_terms, self._d).sum(axis=0)
+
+    def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int, *, hit_times_s=None):
+        """Compiled-engine description: copy the first term, add the others."""
+        d = self._d
+        return [{"kind": "copy", "n": d, "a": u[:d], "c": y}] + [
+            {"kind": "add", "n": d, "a": y, "b": u[j * d:(j + 1) * d], "c": y} for j in range(1, self.n_terms)]
 
 
 _ = suggest
