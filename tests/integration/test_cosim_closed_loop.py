@@ -171,9 +171,12 @@ def test_compiled_engine_matches_the_python_loop(fmus, twin_rotor):
         # C dot products vs. numpy's: rounding-level differences, amplified a little by the loop
         scale = max(1.0, float(np.max(np.abs(rp[key]))))
         np.testing.assert_allclose(rc[key], rp[key], rtol=0, atol=1e-10 * scale, err_msg=key)
-    with pytest.raises(InputError, match=r"engine='c' is not possible: block 'lqr' \(StateFeedback\)"):
-        build_loop(twin_rotor, fmus["tr2"], controller="lqr",
-                   references={"phi": [(0.0, 0.1)]}).simulation.run(t_final_s=0.1, engine="c")
+    ref = build_loop(twin_rotor, fmus["tr2"], controller="lqr", references={"phi": [(0.0, 0.0), (0.5, 0.1)]})
+    a, b = (ref.simulation.run(t_final_s=1.0, seed=0, engine=e) for e in ("c", "python"))
+    np.testing.assert_allclose(a["plant.v_phi"], b["plant.v_phi"], rtol=0, atol=1e-10)  # rounding only
+    with pytest.raises(InputError, match=r"engine='c' is not possible: block 'plant' \(FMUBlock\)"):
+        build_loop(twin_rotor, fmus["tr2"], controller="lqr", interface="me").simulation.run(t_final_s=0.01,
+                                                                                           engine="c")
 
 
 @pytest.mark.parametrize("engine", ["c", "python"])

@@ -173,21 +173,30 @@ class StateFeedback(Block):
         out = self._c - self.K @ x
         return np.minimum(np.maximum(out, self.lo), self.hi)
 
-    @property
-    def c_compatible(self) -> bool:
-        """Whether :meth:`c_ops` applies (no reference inputs)."""
-        return self._ref_idx.size == 0
-
     def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int, *, hit_times_s=None):
-        """Compiled-engine description (no references): ``y = K x; y = c - y; clip``."""
-        if self._ref_idx.size:
-            return None
+        """Compiled-engine description: ``y = c - K x (+ K_r (r - x0_r)); clip``.
+
+        With references, ``u0 - K (x - x_ref) = (c - K_r x0_r) - K x + K_r r`` (``K_r`` the gain columns
+        of the referenced states).
+        """
         m, n = self.K.shape
         self._cK = np.ascontiguousarray(self.K)
+        lo, hi = np.ascontiguousarray(self.lo), np.ascontiguousarray(self.hi)
+        if not self._ref_idx.size:
+            c = np.ascontiguousarray(self._c)
+            self._c_keep = (c, lo, hi)
+            return [{"kind": "gemv", "n": m, "m": n, "a": self._cK, "b": u[:n], "c": y},
+                    {"kind": "rsub", "n": m, "a": c, "c": y},
+                    {"kind": "clip", "n": m, "a": lo, "b": hi, "c": y}]
+        Kr = np.ascontiguousarray(self.K[:, self._ref_idx])
+        c = np.ascontiguousarray(self._c - Kr @ self.x0[self._ref_idx])
+        t = np.zeros(m)
+        self._c_keep = (Kr, c, t, lo, hi)
         return [{"kind": "gemv", "n": m, "m": n, "a": self._cK, "b": u[:n], "c": y},
-                {"kind": "rsub", "n": m, "a": np.ascontiguousarray(self._c), "c": y},
-                {"kind": "clip", "n": m, "a": np.ascontiguousarray(self.lo), "b": np.ascontiguousarray(self.hi),
-                 "c": y}]
+                {"kind": "rsub", "n": m, "a": c, "c": y},
+                {"kind": "gemv", "n": m, "m": self._ref_idx.size, "a": Kr, "b": u[n:], "c": t},
+                {"kind": "add", "n": m, "a": y, "b": t, "c": y},
+                {"kind": "clip", "n": m, "a": lo, "b": hi, "c": y}]
 
     def kernel(self, u: np.ndarray, y: np.ndarray):
         """In-place fast path of :meth:`step` (no references): ``y = clip(c - K x)``."""
