@@ -100,17 +100,47 @@ def _decimate(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return x[idx], y[idx]
 
 
+def _draw_heatmap(ax, panel: Panel) -> None:
+    """Heatmap over value grids (``lines[0].x``/``.y``) or over categories.
+
+    Categories label the columns (``len == ncols``) or the columns then the rows (``len == ncols + nrows``).
+    Small grids (at most 64 cells) have their values written in the cells.
+    """
+    z = np.ma.masked_invalid(np.asarray(panel.z, dtype=float))
+    nrows, ncols = z.shape
+    cats = tuple(panel.categories)
+    x = np.asarray(panel.lines[0].x, dtype=float) if panel.lines else None
+    y = np.asarray(panel.lines[0].y, dtype=float) if panel.lines else None
+    if x is not None and y is not None and x.size == ncols and y.size == nrows:
+        mesh = ax.pcolormesh(x, y, z, shading="nearest")
+        centers_x, centers_y = x, y
+    else:
+        mesh = ax.pcolormesh(np.arange(ncols + 1) - 0.5, np.arange(nrows + 1) - 0.5, z, shading="flat")
+        centers_x, centers_y = np.arange(ncols), np.arange(nrows)
+        if len(cats) >= ncols:
+            ax.set_xticks(centers_x, list(cats[:ncols]))
+        if len(cats) == ncols + nrows:
+            ax.set_yticks(centers_y, list(cats[ncols:]))
+        else:
+            ax.set_yticks(centers_y, [str(i + 1) for i in range(nrows)])
+    ax.figure.colorbar(mesh, ax=ax, fraction=0.05, pad=0.02)
+    ax.grid(False)
+    if z.size <= 64 and z.count():
+        lo, hi = float(z.min()), float(z.max())
+        mask = np.ma.getmaskarray(z)
+        for i in range(nrows):
+            for j in range(ncols):
+                if mask[i, j]:
+                    continue
+                v = float(z[i, j])
+                light = hi == lo or (v - lo) / (hi - lo) < 0.6  # viridis is dark at the low end
+                ax.text(centers_x[j], centers_y[i], f"{v:.3g}".replace("-", "−"), ha="center", va="center",
+                        fontsize=6.5, color="white" if light else "black")
+
+
 def _draw_panel(ax, panel: Panel) -> None:
     if panel.kind == "heatmap":
-        z = np.asarray(panel.z, dtype=float)
-        x = np.asarray(panel.lines[0].x) if panel.lines else np.arange(z.shape[1])
-        y = np.asarray(panel.lines[0].y) if panel.lines else np.arange(z.shape[0])
-        if x.size == z.shape[1] and y.size == z.shape[0]:
-            mesh = ax.pcolormesh(x, y, np.ma.masked_invalid(z), shading="nearest")
-        else:
-            mesh = ax.pcolormesh(np.ma.masked_invalid(z), shading="flat")
-        ax.figure.colorbar(mesh, ax=ax, fraction=0.05, pad=0.02)
-        ax.grid(False)
+        _draw_heatmap(ax, panel)
     elif panel.kind == "bar":
         n = max(len(panel.lines), 1)
         width = 0.8 / n
