@@ -96,10 +96,15 @@ class Reference(Block):
         return out
 
     def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int, *, hit_times_s=None):
-        """Compiled-engine description: the values at the hit times, precomputed."""
+        """Compiled-engine description: the values at the hit times, precomputed (vectorized :meth:`step`)."""
         if hit_times_s is None:
             return None
-        rows = np.ascontiguousarray(np.array([self.step(float(t), u) for t in hit_times_s]).reshape(n_hits, -1))
+        t = np.asarray(hit_times_s, float)
+        cols = []
+        for ts, vs in self._tables:
+            j = np.searchsorted(ts, t + 1e-12, side="right") - 1
+            cols.append(vs[np.maximum(j, 0)])
+        rows = np.ascontiguousarray(np.column_stack(cols) if cols else np.zeros((len(t), 0)))
         return [{"kind": "rowcopy", "n": y.size, "a": rows, "c": y}]
 
     def parameters(self) -> dict[str, Any]:
@@ -387,10 +392,15 @@ class FrequencySweep(Block):
         return self.G * np.sin(float(sweep_phase(t, **self.sweep)))
 
     def c_ops(self, u: np.ndarray, y: np.ndarray, n_hits: int, *, hit_times_s=None):
-        """Compiled-engine description: the sweep at the hit times, precomputed with :meth:`step`."""
+        """Compiled-engine description: the sweep at the hit times, precomputed (vectorized :meth:`step`)."""
         if hit_times_s is None:
             return None
-        rows = np.ascontiguousarray(np.array([self.step(float(t), u) for t in hit_times_s]).reshape(n_hits, -1))
+        t = np.asarray(hit_times_s, float) - self._t0
+        on = np.zeros(t.shape, bool)
+        for a, b in self.intervals:
+            on |= (a <= t) & (t <= b)
+        wave = np.where(on, np.sin(sweep_phase(t, **self.sweep)), 0.0)
+        rows = np.ascontiguousarray(wave[:, None] * self.G[None, :])
         return [{"kind": "rowcopy", "n": y.size, "a": rows, "c": y}]
 
     def parameters(self) -> dict[str, Any]:
