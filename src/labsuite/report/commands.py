@@ -20,7 +20,7 @@ def default_out_dir(lang: str, only: Sequence[str] | None) -> Path:
     """``reports/lab-<lang>`` for the full report, ``reports/<names>-<lang>`` for a partial one."""
     if not only:
         return Path("reports") / f"lab-{lang}"
-    stem = re.sub(r"[^A-Za-z0-9._-]+", "_", "+".join(only))[:80]
+    stem = re.sub(r"[^A-Za-z0-9._+-]+", "_", "+".join(only))[:80]
     return Path("reports") / f"{stem}-{lang}"
 
 

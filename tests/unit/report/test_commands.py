@@ -1,0 +1,33 @@
+"""`labsuite report` argument handling (the pipeline itself is in tests/integration)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from labsuite.cli import build_parser
+from labsuite.report.commands import default_out_dir, reproduce_command
+
+
+def test_parser_options():
+    args = build_parser().parse_args(["report", "--lang", "en", "--only", "a", "b", "--no-cache", "--out", "d"])
+    assert (args.lang, args.only, args.no_cache, args.out) == ("en", ["a", "b"], True, "d")
+    args = build_parser().parse_args(["report"])
+    assert (args.lang, args.only, args.no_cache, args.no_pdf) == ("es", None, False, False)
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["report", "--lang", "fr"])
+
+
+def test_default_out_dir():
+    assert default_out_dir("es", None) == Path("reports") / "lab-es"
+    assert default_out_dir("en", ["guide-3.2.7-lqr-sweep", "x y"]) == Path("reports") / "guide-3.2.7-lqr-sweep+x_y-en"
+
+
+def test_reproduce_command_round_trips_through_the_parser():
+    cmd = reproduce_command(lang="en", only=["guide-3.2.7-lqr-sweep"], out="my dir", no_cache=True)
+    assert cmd == "labsuite report --lang en --only guide-3.2.7-lqr-sweep --out 'my dir' --no-cache"
+    import shlex
+
+    args = build_parser().parse_args(shlex.split(cmd)[1:])
+    assert (args.lang, args.only, args.out, args.no_cache) == ("en", ["guide-3.2.7-lqr-sweep"], "my dir", True)
