@@ -3,19 +3,42 @@
 from __future__ import annotations
 
 import logging
+import re
 
 import pytest
 
 from labsuite.errors import InputError
 from labsuite.report.catalog import LANGUAGES, Catalog, MessageFormatter, format_fields, load_catalog
 
+# Texts of the model layer (parameter, variable and decision descriptions) are English in labsuite.models;
+# only the Spanish catalog overrides them, so they are exempt from the key-parity check.
+MODEL_TEXT = re.compile(r"^model\.[^.]+\.(param|state|input|output|decision)\.")
+
 
 def test_languages_have_the_same_keys_and_parameters():
     es, en = load_catalog("es"), load_catalog("en")
-    assert set(es.messages) == set(en.messages), set(es.messages) ^ set(en.messages)
-    mismatched = {k: (format_fields(es.messages[k]), format_fields(en.messages[k])) for k in es.messages
+    es_keys = {k for k in es.messages if not MODEL_TEXT.match(k)}
+    en_keys = {k for k in en.messages if not MODEL_TEXT.match(k)}
+    assert es_keys == en_keys, es_keys ^ en_keys
+    mismatched = {k: (format_fields(es.messages[k]), format_fields(en.messages[k])) for k in es_keys
                   if format_fields(es.messages[k]) != format_fields(en.messages[k])}
     assert not mismatched
+
+
+def test_spanish_translates_every_model_text():
+    from labsuite.models.registry import get_plant, list_plants
+
+    es = load_catalog("es")
+    missing = []
+    for name, _ in list_plants():
+        m = get_plant(name)
+        keys = [f"model.{name}.param.{q.name}" for q in m.parameters]
+        keys += [f"model.{name}.{g}.{v.name}" for g, vs in (("state", m.states), ("input", m.inputs),
+                                                            ("output", m.outputs)) for v in vs]
+        keys += [f"model.{name}.decision.{d.key}.title" for d in m.decisions]
+        keys += [f"model.{name}.title", f"model.{name}.summary"]
+        missing += [k for k in keys if k not in es.messages]
+    assert not missing
 
 
 @pytest.mark.parametrize("lang", LANGUAGES)
