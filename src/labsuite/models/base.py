@@ -30,6 +30,8 @@ __all__ = [
     "PlantModel",
     "load_parameter_file",
     "validate_parameter_values",
+    "resolve_variant",
+    "check_overrides",
 ]
 
 
@@ -428,3 +430,61 @@ def load_parameter_file(path: str | Path, parameters: Sequence[Parameter], *, re
     if problems:
         raise InputError(problems)
     return {k: float(v) for k, v in values.items()}
+
+
+def resolve_variant(plant: str, decisions: Sequence[Decision], presets: Mapping[str, Mapping[str, str]],
+                    default_preset: str, variant: str | Mapping[str, str] | None) -> dict[str, str]:
+    """Full decision -> choice map for a preset name or a partial mapping (optionally with ``"preset"``).
+
+    Parameters
+    ----------
+    plant : str
+        Plant name used in messages.
+    decisions : sequence of Decision
+        The plant's decisions.
+    presets : mapping
+        Preset name -> full choice map.
+    default_preset : str
+        Preset used when ``variant`` is None or a mapping without ``"preset"``.
+    variant : str, mapping or None
+        What the user asked for.
+
+    Raises
+    ------
+    InputError
+        Unknown preset, decision key or choice (every problem listed, nearest names suggested).
+    """
+    if variant is None:
+        return dict(presets[default_preset])
+    if isinstance(variant, str):
+        if variant not in presets:
+            raise InputError(f"{plant}: unknown variant preset '{variant}'{suggest(variant, presets)}; "
+                             f"expected one of {', '.join(presets)}")
+        return dict(presets[variant])
+    problems = []
+    preset = variant.get("preset", default_preset)
+    if preset not in presets:
+        problems.append(f"{plant} variant: unknown preset '{preset}'{suggest(preset, presets)}")
+        preset = default_preset
+    out = dict(presets[preset])
+    by_key = {d.key: d for d in decisions}
+    for key, choice in variant.items():
+        if key == "preset":
+            continue
+        if key not in by_key:
+            problems.append(f"{plant} variant: unknown decision '{key}'{suggest(key, by_key)}")
+        elif choice not in by_key[key].choices:
+            problems.append(f"{plant} variant: '{key}' = '{choice}' is not one of {', '.join(by_key[key].choices)}")
+        else:
+            out[key] = choice
+    if problems:
+        raise InputError(problems)
+    return out
+
+
+def check_overrides(parameters: Sequence[Parameter], overrides: Mapping[str, Any] | None) -> None:
+    """Raise :class:`InputError` listing every problem of a parameter-override mapping (None is fine)."""
+    if overrides:
+        problems = validate_parameter_values(parameters, overrides, require_all=False)
+        if problems:
+            raise InputError(problems)

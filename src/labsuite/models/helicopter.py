@@ -20,7 +20,8 @@ from collections.abc import Mapping
 import casadi as ca
 import numpy as np
 
-from labsuite.models.base import Decision, OperatingPoint, Parameter, PlantModel, Variable
+from labsuite.models.base import Decision, OperatingPoint, Parameter, PlantModel, Variable, check_overrides
+from labsuite.models.base import resolve_variant as _resolve_variant
 
 NAME = "helicopter-3dof"
 TITLE = "Quanser 3-DOF helicopter (6 states)"
@@ -119,32 +120,8 @@ PRESETS: dict[str, dict[str, str]] = {
 
 
 def resolve_variant(variant: str | Mapping[str, str] | None) -> dict[str, str]:
-    """Full decision choice map for a preset name or a partial mapping (errors list every problem)."""
-    from labsuite.errors import InputError, suggest
-
-    if variant is None:
-        return dict(PRESETS["paper"])
-    if isinstance(variant, str):
-        if variant not in PRESETS:
-            raise InputError(f"helicopter-3dof: unknown variant preset '{variant}'{suggest(variant, PRESETS)}; "
-                             f"expected one of {', '.join(PRESETS)}")
-        return dict(PRESETS[variant])
-    out = dict(PRESETS[variant.get("preset", "paper")])
-    by_key = {d.key: d for d in DECISIONS}
-    problems = []
-    for key, choice in variant.items():
-        if key == "preset":
-            continue
-        if key not in by_key:
-            problems.append(f"helicopter-3dof variant: unknown decision '{key}'{suggest(key, by_key)}")
-        elif choice not in by_key[key].choices:
-            problems.append(f"helicopter-3dof variant: '{key}' = '{choice}' is not one of "
-                            f"{', '.join(by_key[key].choices)}")
-        else:
-            out[key] = choice
-    if problems:
-        raise InputError(problems)
-    return out
+    """Full decision choice map for a preset name or a partial mapping (see :func:`models.base.resolve_variant`)."""
+    return _resolve_variant(NAME, DECISIONS, PRESETS, "paper", variant)
 
 
 def coefficients(P: Mapping, variant: Mapping[str, str]):
@@ -184,14 +161,8 @@ def build(*, variant: str | Mapping[str, str] | None = None,
     -------
     PlantModel
     """
-    from labsuite.errors import InputError
-    from labsuite.models.base import validate_parameter_values
-
     choice = resolve_variant(variant)
-    if parameters:
-        problems = validate_parameter_values(PARAMETERS, parameters, require_all=False)
-        if problems:
-            raise InputError(problems)
+    check_overrides(PARAMETERS, parameters)
     x = ca.SX.sym("x", len(STATES))
     u = ca.SX.sym("u", len(INPUTS))
     p = ca.SX.sym("p", len(PARAMETERS))
