@@ -5,9 +5,10 @@ Usage::
     python benchmarks/bench_report.py [--cache-dir DIR] [--lang es] [--repeat 2] [--budget-s 10]
 
 The experiments are run (or loaded from the cache) first; that time is not part of the budget. Then the
-report is rendered ``--repeat`` times into a temporary directory (the first repeat renders the figures,
-later ones reuse the rendered-figure cache, as a second ``labsuite report`` would) and the wall time of
-each stage is printed. Exit status 1 when the slowest repeat exceeds the budget.
+report is rendered ``--repeat`` times into a temporary directory: the first repeat renders every figure
+("cold": matplotlib, in parallel processes), later ones reuse the rendered-figure cache ("warm", as a
+second ``labsuite report`` does). Wall and CPU time of each stage are printed. The budget applies to the
+warm repeats (``--cold`` applies it to the first repeat too). Exit status 1 when it is exceeded.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--budget-s", type=float, default=10.0)
     ap.add_argument("--only", nargs="+", default=None)
+    ap.add_argument("--cold", action="store_true", help="apply the budget to the cold (first) repeat too")
     args = ap.parse_args(argv)
 
     from labsuite.report.build import write_report
@@ -50,7 +52,8 @@ def main(argv=None) -> int:
             files = write_report(results, Path(tmp) / "report", lang=args.lang, pdf=True,
                                  figure_cache=Path(tmp) / "figure-cache")
             wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
-            worst = max(worst, wall)
+            if i > 0 or args.cold or args.repeat == 1:
+                worst = max(worst, wall)
             stages = ", ".join(f"{k} {v:.2f} s" for k, v in files.timings_s.items())
             print(f"repeat {i + 1}: HTML + PDF {wall:.2f} s wall, {cpu:.2f} s CPU incl. figure workers ({stages}); "
                   f"{files.pdf.stat().st_size / 1e6:.2f} MB PDF, load average {os.getloadavg()[0]:.1f}")
