@@ -474,29 +474,25 @@ def _model_tables(cat: Catalog, mv: dict[str, Any], tables: list[TableView]) -> 
     return {"variables": variables, "decisions": decisions}
 
 
-def paper_rows(paper: Mapping[str, Any], experiments: Sequence[ExperimentView]) -> list[dict[str, Any]]:
+def paper_rows(paper: Mapping[str, Any], experiments: Sequence[Any]) -> list[dict[str, Any]]:
     """The paper's reported values next to the values the paper experiments computed.
 
-    A paper value ``k`` (e.g. ``"mu"``) is matched with the number ``k`` or ``<prefix>.k`` of a successful
-    experiment of the paper chapter (first match in report order); unmatched values show an em dash.
+    A paper value ``k`` (e.g. ``"mu"``) is matched with the number ``k`` of a successful experiment of the
+    paper chapter (first in report order); failing that, with a number ``<prefix>.k``. Unmatched values
+    show an em dash. ``experiments`` are results or views (anything with ``name``, ``status``, ``numbers``).
     """
+    ok = [e for e in experiments if e.status == "ok"]
     rows = []
     for k, v in (paper.get("results", {}) if paper else {}).items():
-        ours, source = None, ""
-        for e in experiments:
-            if e.failed:
-                continue
-            for nk, nv in e.numbers.items():
-                if nk == k or nk.endswith("." + k):
-                    ours, source = nv, f"{e.name}: {nk}"
-                    break
-            if source:
-                break
+        match = next(((e, k) for e in ok if k in e.numbers), None)
+        if match is None:
+            match = next(((e, nk) for e in ok for nk in e.numbers if nk.endswith("." + k)), None)
+        ours, source = (match[0].numbers[match[1]], f"{match[0].name}: {match[1]}") if match else (None, "")
         rows.append({"key": k, "paper": v, "ours": ours, "source": source})
     return rows
 
 
-def _paper_tables(cat: Catalog, paper: Mapping[str, Any], experiments: Sequence[ExperimentView],
+def _paper_tables(cat: Catalog, paper: Mapping[str, Any], experiments: Sequence[Any],
                   tables: list[TableView]) -> dict[str, TableView]:
     if not paper:
         return {}
@@ -620,6 +616,12 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
             for i, m in enumerate(models, start=1):
                 ch.sections.append((f"model-{_slug(m.name)}", f"{number}.{i}",
                                     Markup(html.escape(cat.text(f"model.{m.name}.title", default=m.title)))))
+        # Tables the chapter itself shows before its experiments are numbered first (reading order).
+        if ckey == "model":
+            for mv in model_views:
+                mv["tables"] = _model_tables(cat, mv, tables)
+        elif ckey == "paper":
+            ch.extra_tables = _paper_tables(cat, _paper_reference(), by_chapter[ckey], tables)
         for i, r in enumerate(by_chapter[ckey], start=1):
             eid = f"exp-{_slug(r.name)}"
             offset = len(models) if ckey == "model" else 0
@@ -667,12 +669,7 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
             parts += [("app-runs", cat.html("appendix.runs")), ("app-versions", cat.html("appendix.versions"))]
             ch.sections = [(sid, f"A.{i}", title) for i, (sid, title) in enumerate(parts, start=1)]
         chapters.append(ch)
-        if ckey == "model":
-            for mv in model_views:
-                mv["tables"] = _model_tables(cat, mv, tables)
-        elif ckey == "paper":
-            ch.extra_tables = _paper_tables(cat, _paper_reference(), ch.experiments, tables)
-        elif ckey == "appendix":
+        if ckey == "appendix":
             ch.extra_tables = _appendix_tables(cat, model_views, experiments, versions, tables)
 
     return Document(lang=lang, catalog=cat, title=cat.html("report.title"), command=command,

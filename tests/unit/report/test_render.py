@@ -128,3 +128,49 @@ def test_both_languages_render_the_frame_completely(results, catalog_with_test_k
     ({"re": -1.0, "im": -2.0}, "−1 − 2j"), ((1, 2.5), "1, 2.5")])
 def test_format_number(value, text):
     assert str(format_number(value)) == text
+
+
+def test_tables_are_numbered_in_reading_order_across_chapters(html_text):
+    numbers = [int(n) for n in re.findall(r'<caption><span class="label">Table (\d+)\.</span>', html_text)]
+    assert numbers == list(range(1, len(numbers) + 1)), numbers
+    figures = [int(n) for n in re.findall(r'<figcaption><span class="label">Figure (\d+)\.</span>', html_text)]
+    assert figures == list(range(1, len(figures) + 1)), figures
+
+
+def test_paper_rows_prefer_the_exact_key():
+    from types import SimpleNamespace
+
+    exps = [SimpleNamespace(name="a", status="ok", numbers={"design.mu": 5.9, "mu": 0.496}),
+            SimpleNamespace(name="b", status="failed", numbers={"T_s": 1.0}),
+            SimpleNamespace(name="c", status="ok", numbers={"x.T_s": 20.0})]
+    rows = {r["key"]: r for r in paper_rows({"results": {"mu": 0.49, "T_s": 31.11, "q1": 4.0}}, exps)}
+    assert (rows["mu"]["ours"], rows["mu"]["source"]) == (0.496, "a: mu")
+    assert (rows["T_s"]["ours"], rows["T_s"]["source"]) == (20.0, "c: x.T_s")  # failed experiments are skipped
+    assert rows["q1"]["ours"] is None and rows["q1"]["source"] == ""
+
+
+def test_a_general_concepts_experiment_is_distributed_to_the_concepts(catalog_with_test_keys):
+    import numpy as np
+
+    from labsuite.experiments.results import ExperimentResult, FigureSpec, Finding, Line, Panel, Table
+
+    fig = FigureSpec(key="rd", caption_key="fig.concepts.return_difference",
+                     panels=(Panel(lines=(Line(np.arange(3.0), np.ones(3), "σ"),), xlabel="ω [rad/s]"),))
+    res = ExperimentResult(
+        name="guide-3.1-concepts", title_key="exp.guide_3_1.title", section="guide 3.1",
+        findings=(Finding("concepts.detectable", {"n_unobservable": 2}), Finding("concepts.ltr_limit",
+                                                                               {"q": 1e6, "error": "x"}),
+                  Finding("other.key", {})),
+        tables=(Table(key="m", caption_key="tab.concepts.lqr_margins", columns=("a",), rows=((1.0,),)),),
+        figures=(fig,))
+    cat = catalog_with_test_keys("en")
+    html_text = render_html(build_document({res.name: res}, lang="en", catalog=cat, generated_utc="x"))
+    def block(c, nxt):
+        return html_text.split(f'id="concept-{c}"')[1].split(f'id="concept-{nxt}"')[0]
+
+    assert "2 unobservable mode(s)" in block("detectable", "kalman_decomposition")
+    margins = block("lqr_margins", "ltr")
+    assert "Table 1." in margins and "Figure 1." in margins
+    assert "q = 1e+06 was refused" in html_text.split('id="concept-ltr"')[1]
+    assert "No experiment result illustrates" in block("stabilizable", "detectable")
+    assert 'class="missing-key" title="missing message key">other.key' in html_text.split("concept-other-")[1]
