@@ -531,7 +531,11 @@ def _appendix_tables(cat: Catalog, model_views: Sequence[dict[str, Any]], experi
     for e in experiments.values():
         status = (Markup('<span class="badge badge-failed">{}</span>').format(cat.text("appendix.failed"))
                   if e.failed else cat.html("appendix.ok"))
-        hashes = Markup("<br>").join(Markup("{}: {}").format(_code(k), _code(v)) for k, v in run_hashes(e))
+        # 16 hex digits identify a run; the full digests are in results.json (and in the title attribute).
+        hashes = Markup("<br>").join(
+            Markup('{}: <code title="{}">{}</code>').format(_code(k.removeprefix("cache_ingredients.")), v,
+                                                            v if len(v) <= 20 else v[:16] + "…")
+            for k, v in run_hashes(e))
         rows.append([Markup('<a href="#{}">{}</a>').format(e.id, _code(e.name)), status, e.meta.get("seed"),
                      hashes or Markup("—")])
     out["runs"] = _new_table(cat, tables, id_="tab-app-runs", caption_key="appendix.runs_caption",
