@@ -35,7 +35,8 @@ def test_spanish_translates_every_model_text():
         keys = [f"model.{name}.param.{q.name}" for q in m.parameters]
         keys += [f"model.{name}.{g}.{v.name}" for g, vs in (("state", m.states), ("input", m.inputs),
                                                             ("output", m.outputs)) for v in vs]
-        keys += [f"model.{name}.decision.{d.key}.title" for d in m.decisions]
+        keys += [f"model.{name}.decision.{d.key}.{part}" for d in m.decisions
+                 for part in ("title", "document_says", "physics_says", "justification")]
         keys += [f"model.{name}.title", f"model.{name}.summary"]
         missing += [k for k in keys if k not in es.messages]
     assert not missing
