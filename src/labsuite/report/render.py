@@ -346,6 +346,10 @@ def _caption(cat: Catalog, key: str, params: Mapping[str, Any]) -> Markup:
     return cat.html(key, params)
 
 
+#: Plain-English cell words some experiments emit, translated like message keys.
+_CELL_WORDS = {"yes": "word.yes", "no": "word.no", "infeasible": "word.infeasible"}
+
+
 def _table_view(cat: Catalog, t: Table, *, id_: str, number: int) -> TableView:
     header = []
     for i, col in enumerate(t.columns):
@@ -360,6 +364,8 @@ def _table_view(cat: Catalog, t: Table, *, id_: str, number: int) -> TableView:
         for i, v in enumerate(r):
             if isinstance(v, str) and v.startswith("@"):
                 cells.append(cat.html(v[1:]))
+            elif isinstance(v, str) and v in _CELL_WORDS:
+                cells.append(cat.html(_CELL_WORDS[v]))
             else:
                 cells.append(format_number(v))
             if i < len(numeric) and not (v is None or (isinstance(v, int | float) and not isinstance(v, bool))):
