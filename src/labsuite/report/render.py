@@ -333,9 +333,11 @@ def render_figures(specs: Sequence[FigureSpec], *, formats: Sequence[str] = ("sv
     jobs = [(spec, tuple(formats), cache) for spec in specs]
     todo = [j for j in jobs if cache is None or not all((cache / f"{figure_digest(j[0])}.{f}").exists()
                                                          for f in formats)]
-    if workers > 1 and len(todo) > 2:
+    import multiprocessing as mp
+
+    # Forked workers inherit the loaded modules (fast start); where fork is unavailable, render serially.
+    if workers > 1 and len(todo) > 2 and "fork" in mp.get_all_start_methods():
         import concurrent.futures as cf
-        import multiprocessing as mp
 
         with cf.ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp.get_context("fork")) as pool:
             return list(pool.map(_render_job, jobs, chunksize=1))
