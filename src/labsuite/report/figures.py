@@ -54,6 +54,8 @@ STYLE: Mapping[str, Any] = {
     "figure.dpi": 100,
     "savefig.dpi": 150,
     "image.cmap": "viridis",
+    "figure.constrained_layout.w_pad": 0.08,  # inches; room for the last x tick label at the right edge
+    "figure.constrained_layout.h_pad": 0.06,
 }
 
 #: Text width of the A4 page in inches (210 mm - 2 x 22 mm margins).
@@ -254,8 +256,10 @@ def render_formats(spec: FigureSpec, *, formats=("svg", "png")) -> dict[str, byt
         raise InputError([f"figure format {f!r}: expected 'svg' or 'png'" for f in bad])
     fig = figure_to_matplotlib(spec)
     out = {}
+    # The first save runs the constrained layout (with a dry-run draw); Agg's dry run is the cheaper one.
+    order = sorted(dict.fromkeys(formats), key=lambda f: f != "png")
     with plt.rc_context(dict(STYLE)):
-        for i, fmt in enumerate(formats):
+        for i, fmt in enumerate(order):
             buf = io.BytesIO()
             fig.savefig(buf, format=fmt, metadata={"Date": None} if fmt == "svg" else None)
             out[fmt] = buf.getvalue()
