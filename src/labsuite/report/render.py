@@ -746,9 +746,11 @@ def _flatten(obj: Any, prefix: str = "") -> dict[str, Any]:
 
 def run_hashes(e: ExperimentView) -> list[tuple[str, str]]:
     """The content hashes recorded in an experiment's ``meta`` (FMU, spec, cache key), flattened and sorted."""
-    flat = _flatten(e.meta)
-    return sorted((k, str(v)) for k, v in flat.items()
-                  if re.search(r"hash|sha|digest|cache_key", k, re.IGNORECASE) and v not in (None, ""))
+    out: dict[str, str] = {}
+    for k, v in _flatten(e.meta).items():
+        if re.search(r"hash|sha|digest|cache_key|code_version", k, re.IGNORECASE) and v not in (None, ""):
+            out.setdefault(k.removeprefix("cache_ingredients."), str(v))  # the cache's copies are the same
+    return sorted(out.items())
 
 
 def _ref(doc: Document, what: str) -> Callable[[Any], Markup]:
