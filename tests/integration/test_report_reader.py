@@ -24,6 +24,7 @@ _spec.loader.exec_module(_fixtures)
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 PDFTOPPM = shutil.which("pdftoppm")
 PDFINFO = shutil.which("pdfinfo")
+PDFTOTEXT = shutil.which("pdftotext")
 
 # Injected at the top of <head> of a copy of report.html: records every error event (scripts and failed
 # resources, capture phase) and console.error call, then after "load" writes a JSON marker into the DOM
@@ -101,8 +102,8 @@ def test_html_loads_without_errors_and_every_figure_is_displayed(report, tmp_pat
     assert bad["bad"] == ["1"] and any("undefinedFunction" in e for e in bad["errors"])
 
 
-@pytest.mark.skipif(PDFTOPPM is None or PDFINFO is None,
-                    reason="pdftoppm/pdfinfo not installed (Debian package: poppler-utils)")
+@pytest.mark.skipif(PDFTOPPM is None or PDFINFO is None or PDFTOTEXT is None,
+                    reason="pdftoppm/pdfinfo/pdftotext not installed (Debian package: poppler-utils)")
 def test_pdf_pages_are_all_non_blank(report, tmp_path):
     import matplotlib.image as mpimg
 
@@ -120,5 +121,5 @@ def test_pdf_pages_are_all_non_blank(report, tmp_path):
         ink = (img[..., :3].mean(axis=2) < 0.85).mean()
         # Every page has at least a heading or a page number: > 0.1 % dark pixels at 30 dpi; blank = 0.
         assert ink > 1e-3, f"{img_path.name} is blank ({ink:.2e} dark pixels)"
-    text = subprocess.run(["pdftotext", str(report.pdf), "-"], capture_output=True, text=True, check=True).stdout
+    text = subprocess.run([PDFTOTEXT, str(report.pdf), "-"], capture_output=True, text=True, check=True).stdout
     assert "Índice" in text and "Figura 1." in text and "2 / " in text  # toc, captions, page numbers
