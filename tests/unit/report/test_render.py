@@ -174,3 +174,18 @@ def test_a_general_concepts_experiment_is_distributed_to_the_concepts(catalog_wi
     assert "q = 1e+06 was refused" in html_text.split('id="concept-ltr"')[1]
     assert "No experiment result illustrates" in block("stabilizable", "detectable")
     assert 'class="missing-key" title="missing message key">other.key' in html_text.split("concept-other-")[1]
+
+
+def test_a_figure_that_cannot_be_drawn_is_reported_in_place(catalog_with_test_keys, caplog):
+    import numpy as np
+
+    from labsuite.experiments.results import ExperimentResult, FigureSpec, Line, Panel
+
+    bad = FigureSpec(key="bad", caption_key="test.fig.cost",
+                     panels=(Panel(lines=(Line(np.zeros(3), np.zeros(4), "a"),)),))
+    res = ExperimentResult(name="lqr-sweep", title_key="test.title.lqr", section="guide-3.2.7", figures=(bad,))
+    doc = build_document({res.name: res}, lang="en", catalog=catalog_with_test_keys("en"), generated_utc="x")
+    assert doc.figures == []
+    html_text = render_html(doc)
+    assert 'class="figure-error">bad: InputError' in html_text and "expected equal 1-D shapes" in html_text
+    assert "could not be drawn" in caplog.text
