@@ -40,12 +40,18 @@ def test_cosimulation_matches_reference(fmus, models, references, plant, version
 
 
 @pytest.mark.parametrize("version", VERSIONS)
-def test_cosimulation_smallest_step(fmus, models, references, version):
-    # 0.1 ms communication steps (1 s, the first part of the same run)
-    m = models["twin-rotor"]
-    res = fmpy.simulate_fmu(str(fmus["twin-rotor", version]), fmi_type="CoSimulation", stop_time=1.0,
+@pytest.mark.parametrize("plant", PLANTS)
+def test_cosimulation_smallest_step(fmus, models, references, plant, version):
+    # 0.1 ms communication steps (1 s, the first part of the same run); measured 1.3e-12 rad (twin rotor)
+    # and 3.0e-13 rad (helicopter): the bound, and the regression guard of the longer runs
+    m = models[plant]
+    res = fmpy.simulate_fmu(str(fmus[plant, version]), fmi_type="CoSimulation", stop_time=1.0,
                             step_size=1e-4, output_interval=1e-4, start_values=step_inputs(m))
-    assert _angle_error(res, m, references["twin-rotor"]) <= CS_ANGLE_ATOL_RAD
+    assert res["time"][-1] == pytest.approx(1.0, rel=0, abs=1e-9)
+    err = _angle_error(res, m, references[plant])
+    assert err <= CS_ANGLE_ATOL_RAD
+    assert err <= CS_ANGLE_REGRESSION_RAD
+    assert max(float(np.ptp(res[n])) for n in m.output_names) > 1e-3  # the angles move in that second
 
 
 @pytest.mark.parametrize("version", VERSIONS)
