@@ -17,6 +17,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 
+import matplotlib.image as mpimg  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
@@ -255,15 +256,22 @@ def render_formats(spec: FigureSpec, *, formats=("svg", "png")) -> dict[str, byt
     if bad:
         raise InputError([f"figure format {f!r}: expected 'svg' or 'png'" for f in bad])
     fig = figure_to_matplotlib(spec)
-    out = {}
-    # The first save runs the constrained layout (with a dry-run draw); Agg's dry run is the cheaper one.
-    order = sorted(dict.fromkeys(formats), key=lambda f: f != "png")
+    out: dict[str, bytes] = {}
     with plt.rc_context(dict(STYLE)):
-        for i, fmt in enumerate(order):
+        if "png" in formats:
+            # One Agg draw runs the constrained layout and gives the pixels (no dry run, no second draw).
+            from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+            dpi = float(STYLE["savefig.dpi"])
+            fig.set_dpi(dpi)
+            canvas = FigureCanvasAgg(fig)
+            canvas.draw()
             buf = io.BytesIO()
-            fig.savefig(buf, format=fmt, metadata={"Date": None} if fmt == "svg" else None)
-            out[fmt] = buf.getvalue()
-            if i == 0:
-                # The first save ran the constrained layout; freeze it for the other formats.
-                fig.set_layout_engine("none")
+            mpimg.imsave(buf, np.asarray(canvas.buffer_rgba()), format="png", dpi=dpi)
+            out["png"] = buf.getvalue()
+            fig.set_layout_engine("none")  # keep that layout for the SVG
+        if "svg" in formats:
+            buf = io.BytesIO()
+            fig.savefig(buf, format="svg", metadata={"Date": None})
+            out["svg"] = buf.getvalue()
     return out

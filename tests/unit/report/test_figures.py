@@ -75,3 +75,17 @@ def test_bad_spec_lists_every_problem():
     assert len(exc.value.problems) == 4
     with pytest.raises(InputError):
         render_figure(spec, fmt="jpeg")
+
+
+def test_png_and_svg_from_one_layout_have_the_figure_size(results):
+    from labsuite.report.figures import ROW_HEIGHT_IN, STYLE, TEXT_WIDTH_IN, render_formats
+
+    spec = results["lqr-sweep"].figures[0]  # one row of two panels
+    out = render_formats(spec, formats=("svg", "png"))
+    img = mpimg.imread(io.BytesIO(out["png"]), format="png")
+    dpi = STYLE["savefig.dpi"]
+    # Pixel sizes are rounded to whole pixels: +-1 px.
+    assert abs(img.shape[1] - TEXT_WIDTH_IN * dpi) <= 1
+    assert abs(img.shape[0] - ROW_HEIGHT_IN * dpi) <= 1
+    width_pt = float(re.search(r'<svg[^>]* width="([\d.]+)pt"', out["svg"].decode()).group(1))
+    assert abs(width_pt - TEXT_WIDTH_IN * 72) < 0.5  # SVG in points (72 per inch), printed with 0.1 pt precision
