@@ -219,3 +219,82 @@ def test_compiled_engine_runs_the_delayed_pi_loop_like_python(fmus):
     for key in rp.names:  # ring buffer, integrals, encoder rounding, sweep and sums: rounding-level agreement
         scale = max(1.0, float(np.max(np.abs(rp[key]))))
         np.testing.assert_allclose(rc[key], rp[key], rtol=0, atol=1e-10 * scale, err_msg=key)
+
+
+@pytest.mark.parametrize("plant", ["twin-rotor", "helicopter-3dof"])
+@pytest.mark.parametrize("controller", ["open-loop", "lqr", "lqg", "delayed-pi"])
+def test_cli_simulate_every_controller_and_plant(tmp_path, fmus, capsys, plant, controller):
+    from labsuite.cli import main
+    from labsuite.cosim import load_npz
+
+    fmu = fmus["tr2" if plant == "twin-rotor" else "heli2"]
+    out = tmp_path / "r.csv"
+    argv = ["simulate", plant, "--controller", controller, "--t-final", "0.05", "--seed", "1", "--fmu", str(fmu),
+            "--out", str(out)]
+    rc = main(argv)
+    captured = capsys.readouterr()
+    assert "Traceback" not in captured.err + captured.out
+    if plant == "twin-rotor" and controller == "delayed-pi":
+        # the paper's gains K0, K1 are the helicopter's, and the delay LMI has no certified solution for the
+        # twin rotor: a clear user error (exit 2), nothing written
+        assert rc == 2 and "paper's gains K0, K1 are for helicopter-3dof" in captured.err
+        assert not out.exists()
+        return
+    assert rc == 0, captured.err
+    assert f"{plant} / {controller}: ok" in captured.out
+    lines = out.read_text().splitlines()
+    assert lines[0].startswith("# {") and '"seed": 1' in lines[0]
+    header = lines[1].split(",")
+    model = get_plant(plant)
+    for o in model.output_names:
+        assert f"plant.{o} [rad]" in header
+    assert len(lines) == 2 + 51  # metadata, header, t = 0 .. 0.05 s at 1 ms
+    npz = tmp_path / "r.npz"
+    assert main([*argv[:-1], str(npz)]) == 0
+    r = load_npz(npz)
+    assert r.metadata["fmu_sha256"]["plant"] == _sha256(fmu)  # the FMU that really ran
+    assert r.metadata["seed"] == 1 and r.metadata["steps_done"] == 50
+
+
+def _sha256(path) -> str:
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def test_cli_simulate_user_errors_are_listed_without_traceback(tmp_path, fmus, capsys):
+    from labsuite.cli import main
+
+    fmu = str(fmus["tr2"])
+    cases = [
+        (["--out", str(tmp_path / "r.txt")], "expected a .csv or .npz file"),
+        (["--dt", "-1"], "--dt -1.0: expected > 0 s"),
+        (["--t-final", "0.0505"], "must be a positive integer"),
+        (["--sample-time", "0.0015"], "is not an integer multiple of the master step"),
+        (["--sweep", "a:b"], "expected START:END"),
+        (["--initial", "phi=abc"], "expected NAME=VALUE"),
+        (["--initial", "ph=0.1"], "did you mean 'phi'"),
+        (["--seed", "-3"], "expected a non-negative integer"),
+        (["--fmu", str(tmp_path / "missing.fmu")], "does not exist"),
+        (["--fmu", str(fmus["heli2"])], "lacks the model's variables"),
+    ]
+    for extra, message in cases:
+        argv = ["simulate", "twin-rotor", "--controller", "lqg", "--t-final", "0.05", "--fmu", fmu, *extra]
+        assert main(argv) == 2, extra
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err, (extra, err)
+
+
+def test_cli_simulate_keeps_the_partial_result_of_a_failed_run(tmp_path, fmus, capsys):
+    from labsuite.cli import main
+    from labsuite.cosim import load_npz
+
+    out = tmp_path / "failed.npz"
+    # an absurd armature current makes the FMU's integrator fail in the first step
+    rc = main(["simulate", "twin-rotor", "--controller", "lqr", "--t-final", "0.05", "--initial", "i_phi=1e150",
+               "--fmu", str(fmus["tr2"]), "--out", str(out)])
+    captured = capsys.readouterr()
+    assert rc == 1 and "Traceback" not in captured.err
+    assert "fmi2DoStep returned status 3 at t = 0 s" in captured.err
+    r = load_npz(out)
+    assert r.status == "failed" and len(r.time_s) == 1 and r["plant.i_phi"][0] == 1e150  # the start, exactly

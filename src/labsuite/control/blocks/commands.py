@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from labsuite.errors import InputError
+from labsuite.errors import InputError, SimulationError
 
 
 def _cmd_simulate(args) -> int:
@@ -42,7 +42,13 @@ def _cmd_simulate(args) -> int:
                       initial_state=initial or None, process_noise=not args.no_noise,
                       measurement_noise=not args.no_noise, quantize=args.quantize, sweep=sweep,
                       interface=args.interface)
-    res = loop.run(t_final_s=args.t_final, seed=args.seed, engine=args.engine)
+    try:
+        res = loop.run(t_final_s=args.t_final, seed=args.seed, engine=args.engine)
+    except SimulationError as exc:  # keep the partial result: it is what the user needs to see the fault
+        if out is not None and exc.partial is not None and len(exc.partial.time_s):
+            _write(exc.partial, out)
+            print(f"  wrote the partial result ({len(exc.partial.time_s)} samples, status failed) to {out}")
+        raise
     print(f"{model.name} / {args.controller}: {res.status} {res.message}".rstrip())
     print(f"  {res.metadata['steps_done']} steps of {args.dt:g} s ({res.metadata['engine']} engine), "
           f"{res.metadata['us_per_step']:.1f} us/step, "
@@ -51,10 +57,14 @@ def _cmd_simulate(args) -> int:
         key = f"plant.{o}"
         print(f"  {key:14s} final {res[key][-1]: .6g} {res.unit(key)}   max |.| {np.max(np.abs(res[key])):.6g}")
     if out is not None:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        (res.to_csv if out.suffix == ".csv" else res.to_npz)(out)
+        _write(res, out)
         print(f"  wrote {out}")
     return 0 if res.ok else 1
+
+
+def _write(res, out: Path) -> None:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    (res.to_csv if out.suffix == ".csv" else res.to_npz)(out)
 
 
 def register(sub) -> None:

@@ -214,3 +214,47 @@ def test_fast_kernels_do_exactly_what_step_does(tr, rng):
             run(k * 1e-3)
             # the Kalman kernel works in absolute coordinates (rounding of x0 + dx only); the rest is identical
             np.testing.assert_allclose(y, a.step(k * 1e-3, uk), rtol=1e-12, atol=1e-12, err_msg=type(a).__name__)
+
+
+def test_kalman_discrete_starts_from_xhat0_and_p0(tr, rng):
+    # the first two samples of the discrete filter against the textbook recursion written out here
+    m, op, lin = tr
+    W, V, Ts = np.diag([1.3e-6, 1.7e-6]), np.diag([8.6e-4, 3.0e-4]), 1e-2
+    P0 = np.diag(rng.uniform(1e-4, 1e-2, size=8))
+    xhat0 = op.x0 + 0.05 * rng.normal(size=8)
+    kf = KalmanFilter.from_model(m, lin, op, sample_time_s=Ts, W=W, V=V, mode="discrete", P0=P0, xhat0=xhat0)
+    np.testing.assert_array_equal(kf.reset(rng=rng, t0_s=0.0), xhat0)  # held before the first hit (a copy)
+    np.testing.assert_array_equal(kf.P, P0)
+    # Phi = expm(A Ts); Gamma = int_0^Ts expm(A s) ds B by Simpson (independent of the block's augmented expm)
+    np.testing.assert_allclose(kf.Phi, sla.expm(lin.A * Ts), rtol=1e-12, atol=1e-14)  # same expm: round-off
+    from scipy.integrate import simpson
+
+    s = np.linspace(0.0, Ts, 2001)
+    Gam = simpson(np.array([sla.expm(lin.A * si) for si in s]), x=s, axis=0) @ lin.B
+    # Simpson error on the -9300 rad/s current modes at h = 5 us: ~1e-9 of the largest entry
+    np.testing.assert_allclose(kf.Gam, Gam, rtol=1e-6, atol=1e-9 * np.max(np.abs(Gam)))
+    y0 = m.eval_h(op.x0, op.u0)
+    u0 = op.u0[:2]
+    C, Rd = lin.C, V / Ts
+    us = u0 + 0.1 * rng.normal(size=(2, 2))
+    ys = y0 + 0.01 * rng.normal(size=(2, 2))
+    # k = 0: update only, from (xhat0, P0)
+    dx, P = xhat0 - op.x0, P0
+    K = P @ C.T @ np.linalg.inv(C @ P @ C.T + Rd)
+    dx = dx + K @ (ys[0] - y0 - C @ dx)
+    P = (np.eye(8) - K @ C) @ P
+    got0 = kf.step(0.0, np.concatenate([us[0], ys[0]]))
+    # a handful of 8x8 products and one 2x2 inverse: round-off relative to the state scale
+    np.testing.assert_allclose(got0, op.x0 + dx, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(kf.P, P, rtol=1e-9, atol=1e-12 * np.max(P))
+    # k = 1: predict with u held over [t0, t1) (the u input at k = 1), then update
+    dx = kf.Phi @ dx + Gam @ (us[1] - u0)
+    P = kf.Phi @ P @ kf.Phi.T + kf.Qd
+    K = P @ C.T @ np.linalg.inv(C @ P @ C.T + Rd)
+    dx = dx + K @ (ys[1] - y0 - C @ dx)
+    got1 = kf.step(Ts, np.concatenate([us[1], ys[1]]))
+    # Gamma from Simpson (above, ~1e-6 relative) enters through a 0.1 V input deviation
+    np.testing.assert_allclose(got1, op.x0 + dx, rtol=1e-6, atol=1e-9)
+    assert np.max(np.abs(got1 - got0)) > 1e-4  # the update moved the estimate (the check is not trivial)
+    with pytest.raises(InputError, match="P0 is only used by mode='discrete'"):
+        KalmanFilter.from_model(m, lin, op, sample_time_s=Ts, L=np.zeros((8, 2)), P0=P0)
