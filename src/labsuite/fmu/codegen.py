@@ -1,8 +1,11 @@
 """PlantModel -> FMU variable table and C sources (CasADi code generation + labsuite's runtime).
 
 The value-reference layout is fixed here and in ``runtime/model.h`` (``LS_VR_*``): 0 = time,
-then the states, the state derivatives ``der(x)``, the inputs and the parameters, each in model
-order. Outputs are states (causality ``output``), as the models define them.
+then the states, the state derivatives ``der(x)``, the inputs, the parameters and the computed
+outputs, each in model order. An output named like a state must equal that state and is exposed as
+the state (causality ``output``), as the plants define them; any other output is a computed output
+``y = h(x, u, p)`` with its own value reference (causality ``output``, ``initial="calculated"``),
+e.g. the control voltages of an exported controller (:mod:`labsuite.control.export`).
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ __all__ = [
 ]
 
 #: Bumped whenever generated code, runtime or model description change meaning.
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "2"
 #: Maximum internal step of the co-simulation Radau IIA integrator (s).
 INTERNAL_STEP_MAX_S = 1e-3
 RUNTIME_DIR = Path(__file__).parent / "runtime"
@@ -58,7 +61,8 @@ class FmuVariable:
     vr : int
         Value reference.
     kind : str
-        ``"time"``, ``"state"``, ``"derivative"``, ``"input"`` or ``"parameter"``.
+        ``"time"``, ``"state"``, ``"derivative"``, ``"input"``, ``"parameter"`` or ``"output"``
+        (a computed output, not a state).
     causality, variability : str
         FMI attributes.
     initial : str or None
@@ -97,11 +101,13 @@ class VariableTable:
         Value reference of ``der(x_i)`` -> value references of the states and inputs it depends on
         (structural non-zeros of ``[df/dx, df/du]``).
     output_deps : dict of int to tuple of int
-        Output (state) value reference -> states and inputs it depends on (``[dh/dx, dh/du]``).
+        Output value reference (the state's, or the computed output's) -> states and inputs it
+        depends on (``[dh/dx, dh/du]``), in increasing value-reference order.
     initial_deps : dict of int to tuple of int
-        ``der(x_i)`` -> states, inputs and parameters it depends on at initialization.
+        ``der(x_i)`` and computed outputs -> states, inputs and parameters they depend on at
+        initialization, in increasing value-reference order.
     output_states : tuple of int
-        For each model output, the index of the state it equals.
+        For each model output, the index of the state it equals, or -1 for a computed output.
     """
 
     variables: tuple[FmuVariable, ...]
@@ -118,16 +124,23 @@ class VariableTable:
         raise KeyError(name)
 
 
-def _check_outputs_are_states(model: PlantModel) -> tuple[int, ...]:
+def _output_states(model: PlantModel) -> tuple[int, ...]:
+    """Per output: the index of the state it equals, or -1 for a computed output (checked)."""
     problems, out = [], []
+    taken = {*model.input_names, *model.parameter_names, "time", *(f"der({n})" for n in model.state_names)}
     for k, var in enumerate(model.outputs):
         if var.name not in model.state_names:
-            problems.append(f"{model.name}: output '{var.name}' is not a state (the FMU exposes outputs as states)")
+            if var.name in taken:
+                problems.append(f"{model.name}: output '{var.name}' has the name of another FMU variable")
+            out.append(-1)
             continue
         j = model.state_names.index(var.name)
         if not ca.is_equal(ca.simplify(model.y_expr[k] - model.x[j]), ca.SX(0)):
-            problems.append(f"{model.name}: output '{var.name}' is not equal to state '{var.name}'")
+            problems.append(f"{model.name}: output '{var.name}' is not equal to state '{var.name}' (an output "
+                            f"named like a state must be that state; name a computed output differently)")
         out.append(j)
+    if len(set(model.output_names)) != len(model.output_names):
+        problems.append(f"{model.name}: output names are not unique: {', '.join(model.output_names)}")
     if problems:
         raise BuildError("; ".join(problems))
     return tuple(out)
@@ -158,9 +171,10 @@ def variable_table(model: PlantModel) -> VariableTable:
     Raises
     ------
     BuildError
-        If an output is not a state, or the default operating point is not finite.
+        If an output named like a state is not that state, an output name clashes with another
+        variable, or the default operating point is not finite.
     """
-    output_states = _check_outputs_are_states(model)
+    output_states = _output_states(model)
     op = model.default_operating_point()
     if not (np.all(np.isfinite(op.x0)) and np.all(np.isfinite(op.u0))):
         raise BuildError(f"{model.name}: the default operating point is not finite")
@@ -184,6 +198,13 @@ def variable_table(model: PlantModel) -> VariableTable:
         variables.append(FmuVariable(q.name, 1 + 2 * nx + nu + i, "parameter", "parameter", var, "exact",
                                      float(model.parameter_values[q.name]), q.unit,
                                      f"{q.description} [{q.source}]"))
+    np_ = len(model.parameters)
+    computed_vr = {}
+    for k, o in enumerate(model.outputs):
+        if output_states[k] < 0:
+            computed_vr[k] = 1 + 2 * nx + nu + np_ + len(computed_vr)
+            variables.append(FmuVariable(o.name, computed_vr[k], "output", "output", "continuous", "calculated",
+                                         None, o.unit, o.description))
     xu = ca.vertcat(model.x, model.u)
     xup = ca.vertcat(model.x, model.u, model.p)
 
@@ -192,9 +213,12 @@ def variable_table(model: PlantModel) -> VariableTable:
 
     der = {1 + nx + i: tuple(vr_of(c) for c in cols) for i, cols in enumerate(_structure(model.xdot_expr, xu))}
     ini = {1 + nx + i: tuple(vr_of(c) for c in cols) for i, cols in enumerate(_structure(model.xdot_expr, xup))}
-    outs = {1 + output_states[k]: tuple(vr_of(c) for c in cols)
+    outs = {(computed_vr[k] if k in computed_vr else 1 + output_states[k]): tuple(vr_of(c) for c in cols)
             for k, cols in enumerate(_structure(model.y_expr, xu))}
-    return VariableTable(tuple(variables), der, outs, ini, output_states)
+    ini.update({computed_vr[k]: tuple(vr_of(c) for c in cols)
+                for k, cols in enumerate(_structure(model.y_expr, xup)) if k in computed_vr})
+    return VariableTable(tuple(variables), der, dict(sorted(outs.items())), dict(sorted(ini.items())),
+                         output_states)
 
 
 def _der_unit(unit: str) -> str:
@@ -259,12 +283,14 @@ def generate_model_sources(model: PlantModel, *, model_identifier: str, instanti
         eqs_c = Path(tmp, "model_eqs.c").read_text()
         eqs_h = Path(tmp, "model_eqs.h").read_text()
     nx, nu, np_, ny = len(model.states), len(model.inputs), len(model.parameters), len(model.outputs)
+    computed = [k for k, j in enumerate(table.output_states) if j < 0]
     config = "\n".join([
         f"/* config.h - generated by labsuite FMU generator {GENERATOR_VERSION} for {model.name}. */",
         "#ifndef LS_CONFIG_H", "#define LS_CONFIG_H",
         f"#define LS_MODEL_IDENTIFIER {_c_string(model_identifier)}",
         f"#define LS_INSTANTIATION_TOKEN {_c_string(instantiation_token)}",
         f"#define LS_NX {nx}", f"#define LS_NU {nu}", f"#define LS_NP {np_}", f"#define LS_NY {ny}",
+        f"#define LS_NYC {len(computed)}",
         f"#define LS_H_MAX_S {_c_double(INTERNAL_STEP_MAX_S)}",
         "#endif", ""])
     params = [v for v in table.variables if v.kind == "parameter"]
@@ -305,7 +331,9 @@ def generate_model_sources(model: PlantModel, *, model_identifier: str, instanti
         arr("double", "ls_p_start", "LS_NP", [_c_double(v.start) for v in params]),  # type: ignore[arg-type]
         arr("int", "ls_p_tunable", "LS_NP", ["1" if v.variability == "tunable" else "0" for v in params]),
         arr("int", "ls_p_positive", "LS_NP", ["1" if q.positive else "0" for q in model.parameters]),
+        arr("char *const", "ls_output_names", "LS_NY", [_c_string(s) for s in model.output_names]),
         arr("int", "ls_output_state", "LS_NY", [str(j) for j in table.output_states]),
+        arr("int", "ls_computed_output", "LS_NYC > 0 ? LS_NYC : 1", [str(k) for k in computed] or ["-1"]),
         "", *wrappers])
     return {"config.h": config, "model_data.c": data, "model_eqs.c": eqs_c, "model_eqs.h": eqs_h}
 

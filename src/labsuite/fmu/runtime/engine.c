@@ -30,6 +30,7 @@ const char *ls_vr_name(unsigned vr) {
     if (vr >= LS_VR_DX0 && vr < LS_VR_DX0 + LS_NX) return ls_state_names[vr - LS_VR_DX0];
     if (vr >= LS_VR_U0 && vr < LS_VR_U0 + LS_NU) return ls_input_names[vr - LS_VR_U0];
     if (vr >= LS_VR_P0 && vr < LS_VR_P0 + LS_NP) return ls_param_names[vr - LS_VR_P0];
+    if (vr >= LS_VR_Y0 && vr < LS_VR_END) return ls_output_names[ls_computed_output[vr - LS_VR_Y0]];
     return "?";
 }
 
@@ -164,7 +165,8 @@ ls_status ls_compute_derivatives(ls_instance *inst) {
 
 ls_status ls_get_real(ls_instance *inst, const unsigned *vr, size_t n, double *value) {
     size_t k;
-    int need_xdot = 0;
+    int need_xdot = 0, need_y = 0;
+    double y[LS_NY];
     if (n > 0 && (!vr || !value)) {
         ls_log(inst, LS_ERROR, "logStatusError", "get: null value-reference or value array");
         return LS_ERROR;
@@ -176,15 +178,21 @@ ls_status ls_get_real(ls_instance *inst, const unsigned *vr, size_t n, double *v
             return LS_ERROR;
         }
         if (vr[k] >= LS_VR_DX0 && vr[k] < LS_VR_DX0 + LS_NX) need_xdot = 1;
+        if (vr[k] >= LS_VR_Y0) need_y = 1;
     }
     if (need_xdot && ls_compute_derivatives(inst) != LS_OK) return LS_ERROR;
+    if (need_y && ls_eval_h(inst->x, inst->u, inst->p, y) != 0) {
+        ls_log(inst, LS_ERROR, "logStatusError", "get: evaluation of the outputs h(x, u, p) failed");
+        return LS_ERROR;
+    }
     for (k = 0; k < n; k++) {
         unsigned r = vr[k];
         if (r == LS_VR_TIME) value[k] = inst->time;
         else if (r < LS_VR_DX0) value[k] = inst->x[r - LS_VR_X0];
         else if (r < LS_VR_U0) value[k] = inst->xdot[r - LS_VR_DX0];
         else if (r < LS_VR_P0) value[k] = inst->u[r - LS_VR_U0];
-        else value[k] = inst->p[r - LS_VR_P0];
+        else if (r < LS_VR_Y0) value[k] = inst->p[r - LS_VR_P0];
+        else value[k] = y[ls_computed_output[r - LS_VR_Y0]];
     }
     return LS_OK;
 }
@@ -209,6 +217,11 @@ ls_status ls_set_real(ls_instance *inst, const unsigned *vr, size_t n, const dou
             ls_log(inst, LS_ERROR, "logStatusError", "set: '%s%s%s' (value reference %u) is %s and cannot be set",
                    r == LS_VR_TIME ? "" : "der(", ls_vr_name(r), r == LS_VR_TIME ? "" : ")", r,
                    r == LS_VR_TIME ? "the independent variable" : "a calculated derivative");
+            return LS_ERROR;
+        }
+        if (r >= LS_VR_Y0) {
+            ls_log(inst, LS_ERROR, "logStatusError",
+                   "set: '%s' (value reference %u) is a calculated output and cannot be set", ls_vr_name(r), r);
             return LS_ERROR;
         }
         if (!isfinite(v)) {
@@ -502,6 +515,12 @@ static int jacobian_row(ls_instance *inst, unsigned vr, const double *A, const d
         int i = (int)(vr - LS_VR_DX0);
         for (j = 0; j < LS_NX; j++) row[j] = A[i + j * LS_NX];
         for (j = 0; j < LS_NU; j++) row[LS_NX + j] = B[i + j * LS_NX];
+        return 0;
+    }
+    if (vr >= LS_VR_Y0 && vr < LS_VR_END) {
+        int k = ls_computed_output[vr - LS_VR_Y0];
+        for (j = 0; j < LS_NX; j++) row[j] = C[k + j * LS_NY];
+        for (j = 0; j < LS_NU; j++) row[LS_NX + j] = D[k + j * LS_NY];
         return 0;
     }
     if (vr >= LS_VR_X0 && vr < LS_VR_X0 + LS_NX) {
