@@ -22,6 +22,7 @@ COMMAND_MODULES = (
     "labsuite.cosim.commands",
     "labsuite.control.design.commands",
     "labsuite.control.blocks.commands",
+    "labsuite.control.export_commands",
     "labsuite.experiments.commands",
     "labsuite.report.commands",
     "labsuite.grading.commands",
