@@ -124,6 +124,10 @@ def test_delayed_pi_with_sweep_keeps_the_helicopter_practically_stable(fmus):
     eps_q = r["encoder.eps"]
     q = 2 * np.pi / 4096
     np.testing.assert_allclose(eps_q / q, np.round(eps_q / q), rtol=0, atol=1e-9)  # encoder counts
+    # psi: the travel encoder has 8192 counts/rev (paper 4.3.2)
+    psi_q, q_psi = r["encoder.psi"], 2 * np.pi / 8192
+    np.testing.assert_allclose(psi_q / q_psi, np.round(psi_q / q_psi), rtol=0, atol=1e-9)  # counts up to rounding
+    assert np.max(np.abs(r["encoder.psi"] - r["meas.psi"])) <= q_psi / 2 + 1e-15  # rounding to the nearest count
     assert np.max(np.abs(r["sweep.eta_eps"])) == pytest.approx(0.003, rel=1e-3)
     assert np.all(r["sweep.eta_eps"][(r.time_s > 10.001) & (r.time_s < 14.999)] == 0.0)
 

@@ -61,7 +61,7 @@ def test_ecospy_matches_fmpy(twin_fmus, version):
         t_s = sim.get_time()
         got = {n: sim.get_real(f"plant::{n}") for n in m.output_names}
         sim.terminate()
-    assert t_s == pytest.approx(STEP_S, rel=0, abs=2 * DT_S)
+    assert t_s == pytest.approx(STEP_S, rel=0, abs=2 * DT_S)  # the importer may stop one step early or late
     ref = _fmpy_at(fmus[version], m, t_s)
     for n in m.output_names:
         # same FMU binary, same fixed communication grid: equal to the interpolation of fmpy's

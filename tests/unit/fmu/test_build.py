@@ -121,7 +121,7 @@ def test_plain_c_importer_and_rebuild_from_sources(fmus, tmp_path):
     subprocess.run(["cc", "-O2", "-fPIC", "-shared", "-o", str(rebuilt), *files, "-lm"], check=True,
                    capture_output=True)
     again = _run(exe, rebuilt, guid, 2000, 1e-3, *sets)
-    assert original["t_s"] == pytest.approx(2.0, rel=0, abs=1e-12)
+    assert original["t_s"] == pytest.approx(2.0, rel=0, abs=1e-12)  # 2000 steps of 1 ms: rounding of t only
     for k in ("vr1", "vr3", "vr5", "vr7"):
         # same compiler, same IEEE arithmetic: equal to round-off
         assert again[k] == pytest.approx(original[k], rel=1e-12, abs=1e-14)

@@ -174,7 +174,7 @@ def test_fmi3_bad_inputs_and_adjoint(fmus, models):
         np.testing.assert_allclose(got, J @ seed, rtol=1e-12, atol=1e-12)  # round-off only
         wseed = np.arange(1.0, len(ders) + 1.0)
         adj = fmu.getAdjointDerivative(ders, knowns, wseed.tolist(), nSensitivity=len(knowns))
-        np.testing.assert_allclose(adj, J.T @ wseed, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(adj, J.T @ wseed, rtol=1e-12, atol=1e-12)  # same Jacobian, transposed: round-off
         fmu.terminate()
     finally:
         fmu.freeInstance()
@@ -203,7 +203,7 @@ def test_fmi3_state_get_set_serialize(fmus, models, plant):
             fmu.doStep(t + k * dt, dt)
         first = np.array(fmu.getFloat64(outs))
         fmu.setFMUState(fmu.deserializeFMUState(blob))
-        assert fmu.getFloat64([0]) == [pytest.approx(t, rel=0, abs=1e-15)]
+        assert fmu.getFloat64([0]) == [pytest.approx(t, rel=0, abs=1e-15)]  # the stored time, one rounding of k*dt
         for k in range(300):
             fmu.doStep(t + k * dt, dt)
         again = np.array(fmu.getFloat64(outs))

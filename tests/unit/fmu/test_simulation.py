@@ -30,7 +30,7 @@ def test_cosimulation_matches_reference(fmus, models, references, plant, version
     m = models[plant]
     res = fmpy.simulate_fmu(str(fmus[plant, version]), fmi_type="CoSimulation", stop_time=STOP_TIME_S,
                             step_size=dt_s, output_interval=dt_s, start_values=step_inputs(m))
-    assert res["time"][-1] == pytest.approx(STOP_TIME_S, rel=0, abs=1e-9)
+    assert res["time"][-1] == pytest.approx(STOP_TIME_S, rel=0, abs=1e-9)  # fmpy accumulates t: rounding only
     err = _angle_error(res, m, references[plant])
     # Radau IIA order 3 at h <= 1 ms (2.5 ms: 3 internal steps of 0.83 ms); the bound is the issue's
     assert err <= CS_ANGLE_ATOL_RAD
@@ -47,7 +47,7 @@ def test_cosimulation_smallest_step(fmus, models, references, plant, version):
     m = models[plant]
     res = fmpy.simulate_fmu(str(fmus[plant, version]), fmi_type="CoSimulation", stop_time=1.0,
                             step_size=1e-4, output_interval=1e-4, start_values=step_inputs(m))
-    assert res["time"][-1] == pytest.approx(1.0, rel=0, abs=1e-9)
+    assert res["time"][-1] == pytest.approx(1.0, rel=0, abs=1e-9)  # fmpy accumulates t: rounding only
     err = _angle_error(res, m, references[plant])
     assert err <= CS_ANGLE_ATOL_RAD
     assert err <= CS_ANGLE_REGRESSION_RAD

@@ -143,6 +143,11 @@ def test_frequency_sweep_closed_form_phase_and_intervals():
     # closed form vs. trapezoid integral of omega (h = 2.5 ms: error ~ h^2 * max|omega''| * T / 12 << 1e-3 rad)
     np.testing.assert_allclose(th, cumulative_trapezoid(w, t, initial=0.0), rtol=0, atol=1e-3)
     assert w[0] == pytest.approx(0.3, abs=1e-15)
+    # the paper's formula (seed 000, section 4.1) written out: omega = w_min + q2 (e^(q1 t / T_rec) - 1) (w_max - w_min)
+    # with q1 = 4, q2 = 0.0187, T_rec = 500 s, w_min = 0.3, w_max = 12 rad/s; expm1 vs exp - 1: rounding only
+    w_paper = 0.3 + 0.0187 * (np.exp(4.0 * t / 500.0) - 1.0) * (12.0 - 0.3)
+    np.testing.assert_allclose(w, w_paper, rtol=1e-13, atol=0)
+    assert PAPER_SWEEP["amplitude"] == 0.003  # G_j = 0.003 (paper, section 5)
     # Q_w(T_rec) = 0.0187 (e^4 - 1) = 1.0023: the sweep ends at w_max (0.3 + 1.0023 * 11.7 = 12.03 rad/s)
     assert w[-1] == pytest.approx(0.3 + 0.0187 * np.expm1(4.0) * 11.7, rel=1e-12)
     sw = FrequencySweep([("eta_eps", "rad/s2"), ("eta_phi", "rad/s2")], intervals=[(1.0, 2.0), (3.0, np.inf)])
