@@ -48,7 +48,8 @@ CONCEPTS = ("stabilizable", "detectable", "kalman_decomposition", "separation_pr
 CONCEPT_ITEMS: dict[str, tuple[str, ...]] = {
     "stabilizable": ("concepts.stabilizable", "concepts.not_stabilizable"),
     "detectable": ("concepts.detectable", "concepts.not_detectable"),
-    "kalman_decomposition": ("concepts.kalman_decomposition", "tab.structure.modes"),
+    "kalman_decomposition": ("concepts.kalman_decomposition", "concepts.decomposition_vs_pbh",
+                             "tab.concepts.kalman_decomposition", "tab.structure.modes"),
     "separation_principle": ("concepts.separation",),
     "lqr_margins": ("concepts.lqr_margins", "tab.concepts.lqr_margins", "fig.concepts.return_difference"),
     "ltr": ("concepts.ltr", "tab.concepts.ltr", "fig.concepts.ltr"),
