@@ -718,6 +718,10 @@ def render_html(doc: Document, *, media: str = "screen") -> str:
     str
         The HTML text.
     """
+    if media not in ("screen", "print"):
+        from labsuite.errors import InputError
+
+        raise InputError(f"media {media!r}: expected 'screen' or 'print'")
     global _ENV
     if _ENV is None:
         _ENV = _environment()
