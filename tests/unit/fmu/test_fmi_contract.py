@@ -14,7 +14,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
-from fmu_cases import CASES
+from fmu_cases import CASES, step_inputs
 
 from labsuite.fmu import default_fmu_dir, ensure_fmu
 from labsuite.fmu.capi import RawFMU2
@@ -253,3 +253,43 @@ def test_raw_capi_state_functions_refuse_null_state(fmus):
         raw.lib.fmi2SetFMUstate.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
         assert raw.lib.fmi2SetFMUstate(raw.c, None) == ERROR  # no crash on a NULL snapshot
         assert any(s == ERROR for s, _, _ in raw.messages)
+
+
+@pytest.mark.parametrize(("plant", "version"), CASES)
+def test_model_structure_in_the_xml_is_the_table_of_true_dependencies(fmus, models, plant, version):
+    # tests/unit/fmu/test_codegen.py checks the table against numeric Jacobians; here the written XML is the table
+    from labsuite.fmu import variable_table
+
+    md = read_model_description(str(fmus[plant, version]))
+    table = variable_table(models[plant])
+
+    def as_vrs(unknowns):
+        return {u.variable.valueReference: {d.valueReference for d in (u.dependencies or [])} for u in unknowns}
+
+    assert as_vrs(md.derivatives) == {k: set(v) for k, v in table.derivative_deps.items()}
+    assert as_vrs(md.outputs) == {k: set(v) for k, v in table.output_deps.items()}
+    assert as_vrs(md.initialUnknowns) == {k: set(v) for k, v in table.initial_deps.items()}
+
+
+def test_fmi3_rebuilt_from_its_sources_gives_the_same_trajectory(fmus, models, tmp_path):
+    import zipfile
+
+    import fmpy
+
+    from labsuite.fmu.build import compile_sources
+
+    m = models["helicopter-3dof"]
+    original, rebuilt = tmp_path / "original", tmp_path / "rebuilt"
+    for d in (original, rebuilt):
+        with zipfile.ZipFile(fmus["helicopter-3dof", 3]) as zf:
+            zf.extractall(d)
+    so = rebuilt / "binaries" / "x86_64-linux" / "helicopter_3dof.so"
+    so.unlink()
+    compile_sources(rebuilt / "sources", so, fmi_version=3)  # the sources and buildDescription travel in the FMU
+    start = step_inputs(m)  # the voltage-step scenario of fmu_cases.py
+    runs = [fmpy.simulate_fmu(str(d), fmi_type="CoSimulation", stop_time=2.0, step_size=1e-3, output_interval=1e-3,
+                              start_values=start) for d in (original, rebuilt)]
+    for name in m.output_names:
+        # same compiler and flags on the same sources: identical IEEE arithmetic, equal to round-off
+        np.testing.assert_allclose(runs[1][name], runs[0][name], rtol=1e-12, atol=1e-15)
+        assert np.ptp(runs[0][name]) > 1e-3  # the voltage step moves the angles (the comparison is not trivial)
