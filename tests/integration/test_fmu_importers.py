@@ -19,7 +19,8 @@ import pytest
 from labsuite.fmu import build_fmu
 from labsuite.models import get_plant
 
-#: Voltage step from hover (V): v_theta = 0.3, v_phi = u0 + 0.5.
+#: Voltage steps (V) on top of the operating point (the scenario of tests/unit/fmu/fmu_cases.py).
+VOLTAGE_STEPS = {"twin-rotor": {"v_theta": 0.3, "v_phi": 0.5}, "helicopter-3dof": {"V_f": 0.05, "V_t": -0.03}}
 STEP_S = 1.0
 DT_S = 1e-3
 
@@ -32,14 +33,13 @@ def all_fmus(tmp_path_factory):
             for p in ("twin-rotor", "helicopter-3dof") for v in (2, 3)}
 
 
-@pytest.fixture(scope="module")
-def twin_fmus(all_fmus):
-    return get_plant("twin-rotor"), {v: all_fmus["twin-rotor", v] for v in (2, 3)}
+def _plant(all_fmus, plant):
+    return get_plant(plant), {v: all_fmus[plant, v] for v in (2, 3)}
 
 
 def _inputs(m) -> dict[str, float]:
     op = m.default_operating_point()
-    return {"v_theta": float(op.u0[0]) + 0.3, "v_phi": float(op.u0[1]) + 0.5}
+    return {k: float(op.u0[m.input_names.index(k)]) + dv for k, dv in VOLTAGE_STEPS[m.name].items()}
 
 
 def _fmpy_at(path: Path, m, t_s: float) -> dict[str, float]:
@@ -49,9 +49,10 @@ def _fmpy_at(path: Path, m, t_s: float) -> dict[str, float]:
 
 
 @pytest.mark.parametrize("version", [2, 3])
-def test_ecospy_matches_fmpy(twin_fmus, version):
+@pytest.mark.parametrize("plant", ["twin-rotor", "helicopter-3dof"])
+def test_ecospy_matches_fmpy(all_fmus, plant, version):
     ecospy = pytest.importorskip("ecospy")
-    m, fmus = twin_fmus
+    m, fmus = _plant(all_fmus, plant)
     ss = ecospy.EcosSimulationStructure()
     ss.add_model("plant", str(fmus[version]))
     ss.add_parameter_set("step", {f"plant::{k}": v for k, v in _inputs(m).items()})
@@ -67,10 +68,12 @@ def test_ecospy_matches_fmpy(twin_fmus, version):
         # same FMU binary, same fixed communication grid: equal to the interpolation of fmpy's
         # output at ecos's final time (rounding of the accumulated time, < 1e-12 s)
         assert got[n] == pytest.approx(ref[n], rel=1e-9, abs=1e-9), n
-    assert abs(got["phi"]) > 1e-3
+    assert max(abs(got[n] - ref0) for n, ref0 in zip(m.output_names, m.default_operating_point().x0[
+        [m.state_names.index(o) for o in m.output_names]], strict=True)) > 1e-3  # the step moved the angles
 
 
-def test_libcosimpy_matches_fmpy(twin_fmus):
+@pytest.mark.parametrize("plant", ["twin-rotor", "helicopter-3dof"])
+def test_libcosimpy_matches_fmpy(all_fmus, plant):
     pytest.importorskip("libcosimpy")
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -78,7 +81,7 @@ def test_libcosimpy_matches_fmpy(twin_fmus):
     from libcosimpy.CosimSlave import CosimLocalSlave
 
     log_output_level(CosimLogLevel.WARNING)
-    m, fmus = twin_fmus
+    m, fmus = _plant(all_fmus, plant)
     ex = CosimExecution.from_step_size(step_size=int(round(DT_S * 1e9)))  # nanoseconds
     idx = ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path=str(fmus[2]), instance_name="plant"))
     obs = CosimObserver.create_last_value()
