@@ -261,7 +261,8 @@ class Simulation:
             Final time in s; ``(t_final_s - t0_s) / dt_s`` must be an integer (within 1e-9).
         seed : int, optional
             Seed of the run; each discrete block gets its own generator spawned from it (in the
-            order the blocks were given), so adding a block does not change the others' noise.
+            order the discrete blocks were given), so appending a block after the others does not
+            change their noise (inserting one earlier shifts the streams of the blocks after it).
             ``None`` draws fresh entropy (recorded in the metadata).
         engine : {"auto", "python", "c"}
             ``"c"``: the compiled step loop (:mod:`labsuite.cosim.cengine`; every block must have

@@ -229,3 +229,15 @@ def test_result_csv_and_npz_round_trip(tmp_path):
     assert lines[0].startswith("# {") and lines[1] == "time [s],src.y [rad],g.y [rad]"
     row = [float(v) for v in lines[3].split(",")]
     np.testing.assert_allclose(row, [0.1, np.sin(0.1), 2 * np.sin(0.1)], rtol=1e-15, atol=0)  # repr round trip
+
+
+def test_appending_a_block_keeps_the_other_blocks_noise():
+    # SeedSequence(seed).spawn in the order the discrete blocks are given: child i is the same whatever
+    # comes after it (the documented guarantee), so the first two streams are bit-identical
+    two = Simulation([Noisy("a"), Noisy("b")], [], dt_s=0.1).run(t_final_s=2.0, seed=5)
+    three = Simulation([Noisy("a"), Noisy("b"), Noisy("c")], [], dt_s=0.1).run(t_final_s=2.0, seed=5)
+    np.testing.assert_array_equal(two["a.w"], three["a.w"])
+    np.testing.assert_array_equal(two["b.w"], three["b.w"])
+    # each block's stream is the spawned child's, independently recomputed here
+    child = np.random.SeedSequence(5).spawn(3)[2]
+    np.testing.assert_array_equal(three["c.w"], np.random.default_rng(child).standard_normal(21))

@@ -293,3 +293,14 @@ def test_fmi3_rebuilt_from_its_sources_gives_the_same_trajectory(fmus, models, t
         # same compiler and flags on the same sources: identical IEEE arithmetic, equal to round-off
         np.testing.assert_allclose(runs[1][name], runs[0][name], rtol=1e-12, atol=1e-15)
         assert np.ptp(runs[0][name]) > 1e-3  # the voltage step moves the angles (the comparison is not trivial)
+
+
+def test_null_arrays_are_refused_not_dereferenced(fmus):
+    with RawFMU2(fmus["twin-rotor", 2]) as raw:
+        raw.initialize()
+        L = raw.lib
+        assert L.fmi2GetReal(raw.c, None, 1, None) == ERROR
+        assert "null value-reference or value array" in raw.messages[-1][2]
+        assert L.fmi2SetReal(raw.c, None, 1, None) == ERROR
+        assert L.fmi2GetReal(raw.c, None, 0, None) == 0  # nothing asked: nothing read, OK
+        assert raw.lib.fmi2DoStep(raw.c, 0.0, 1e-3, 1) == 0  # still usable

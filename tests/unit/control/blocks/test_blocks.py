@@ -263,3 +263,23 @@ def test_kalman_discrete_starts_from_xhat0_and_p0(tr, rng):
     assert np.max(np.abs(got1 - got0)) > 1e-4  # the update moved the estimate (the check is not trivial)
     with pytest.raises(InputError, match="P0 is only used by mode='discrete'"):
         KalmanFilter.from_model(m, lin, op, sample_time_s=Ts, L=np.zeros((8, 2)), P0=P0)
+
+
+def test_delayed_pi_zero_history_and_no_delay(rng):
+    h = get_plant("helicopter-3dof")
+    op = h.default_operating_point()
+    K0, K1 = np.zeros((2, 8)), np.zeros((2, 8))
+    K1[0, 0] = 1.0  # u1 - u0 = eps(t - h)
+    eps = 0.1 + rng.uniform(size=8)  # > 0: a zero in the output can only come from the history
+    for history, delay_s, expected in (("zero", 0.02, [0.0, 0.0, *eps[:6]]),  # z = 0 before t0 + h
+                                       ("initial", 0.0, list(eps))):  # h = 0: z(t - 0) = z(t)
+        pi = DelayedPI.from_model(h, K0, K1, op, delay_s=delay_s, sample_time_s=0.01, saturate=False,
+                                  history=history)
+        pi.reset(rng=rng, t0_s=0.0)
+        got = []
+        for k in range(8):
+            x = op.x0.copy()
+            x[0] = eps[k]
+            got.append(pi.step(k * 0.01, np.concatenate([x, [eps[k], 0.0]]))[0] - op.u0[0])
+        # a buffered copy of eps plus and minus u0: exact up to the rounding of u0
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-14, err_msg=history)
