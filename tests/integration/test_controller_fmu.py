@@ -1,12 +1,19 @@
 """FMU-to-FMU closed loop: the Twin Rotor plant FMU and labsuite's exported LQG controller FMU.
 
-The controller FMU integrates the *continuous* observer inside ``doStep`` (Radau IIA), with its own
-continuous output ``u(t) = sat(u0 - K xhat(t))`` as the observer input, while the plant holds the
-sampled ``u(t_k)`` over the master step. labsuite's Python ``KalmanFilter`` block uses the exact ZOH
-discretization of the same observer with the *held* ``u`` and ``y``. The two loops therefore differ
-by a first-order sample-and-hold effect, O(dt): measured 2.3e-4 rad on phi at dt = 1 ms (4.5e-4 at
-2 ms, 1.1e-4 at 0.5 ms) over a 0.3 rad transient, so the comparison allows 1e-3 rad and checks the
-factor 2 per halving of dt.
+Why the FMU loop and labsuite's Python-block loop differ, and by how much (phi, 0.3 rad transient):
+
+* The controller FMU integrates the *continuous* observer inside ``doStep`` (Radau IIA), with its own
+  continuous output ``u(t) = sat(u0 - K xhat(t))`` as the observer input, while the plant holds the
+  sampled ``u(t_k)`` over the step. labsuite's ``KalmanFilter`` block uses the exact ZOH
+  discretization of the same observer with the *held* ``u`` and ``y``. Measured with a plain Jacobi
+  loop (both FMUs read at ``t_k``, then both stepped, written here with fmpy): 1.9e-4 rad at dt = 1 ms,
+  3.8e-4 rad at 2 ms.
+* ``labsuite.cosim.Simulation`` advances two directly wired FMUs one after the other (the second sees
+  the first one's outputs at ``t_{k+1}``), another O(dt) effect: 4.0e-4 rad from the Jacobi loop at
+  1 ms. Together, Simulation vs the Python blocks: 2.3e-4 rad at 1 ms, 4.5e-4 at 2 ms, 1.1e-4 at 0.5 ms.
+
+Both are first order in dt, so the comparisons allow 1e-3 rad at 1 ms and check the factor 2 per
+halving of dt. An independent master (libcosim, Jacobi) reproduces the fmpy Jacobi loop to round-off.
 """
 
 from __future__ import annotations
@@ -46,6 +53,51 @@ def _fmu_loop(plant, plant_fmu, ctrl_fmu, dt_s: float, t_final_s: float):
     return Simulation(blocks, wires, dt_s=dt_s).run(t_final_s=t_final_s, seed=0)
 
 
+def _jacobi_loop(plant, plant_fmu, ctrl_fmu, dt_s: float, t_final_s: float) -> np.ndarray:
+    """A plain Jacobi master with fmpy (FMI 2 CS): read both at t_k, set, step both; returns phi(t_k)."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    slaves, dirs = [], []
+    try:
+        for path, name, start in ((plant_fmu, "plant", {"phi": PHI0_RAD}), (ctrl_fmu, "ctrl", {})):
+            md = read_model_description(str(path))
+            dirs.append(extract(str(path)))
+            s = FMU2Slave(guid=md.guid, unzipDirectory=dirs[-1], modelIdentifier=md.coSimulation.modelIdentifier,
+                          instanceName=name)
+            s.instantiate()
+            vr = {v.name: v.valueReference for v in md.modelVariables}
+            s.setReal([vr[k] for k in start], list(start.values()))
+            s.setupExperiment(startTime=0.0)
+            s.enterInitializationMode()
+            s.exitInitializationMode()
+            slaves.append((s, vr))
+        (p, rp), (c, rc) = slaves
+        controls = [plant.input_names[i] for i in plant.control_indices]
+        y_vr = [rp[o] for o in plant.output_names]
+        n = int(round(t_final_s / dt_s))
+        phi = np.empty(n + 1)
+        for k in range(n + 1):
+            y, u = p.getReal(y_vr), c.getReal([rc[n_] for n_ in controls])
+            phi[k] = y[plant.output_names.index("phi")]
+            if k == n:
+                break
+            c.setReal([rc[f"y_{o}"] for o in plant.output_names], y)
+            p.setReal([rp[n_] for n_ in controls], u)
+            c.doStep(currentCommunicationPoint=k * dt_s, communicationStepSize=dt_s)
+            p.doStep(currentCommunicationPoint=k * dt_s, communicationStepSize=dt_s)
+        for s, _ in slaves:
+            s.terminate()
+        return phi
+    finally:
+        import shutil
+
+        for s, _ in slaves:
+            s.freeInstance()
+        for d in dirs:
+            shutil.rmtree(d, ignore_errors=True)
+
+
 def _python_loop(plant, plant_fmu, dt_s: float, t_final_s: float):
     loop = build_loop(plant, plant_fmu, controller="lqg", dt_s=dt_s, initial_state={"phi": PHI0_RAD},
                       process_noise=False, measurement_noise=False, interface="cs")
@@ -72,9 +124,13 @@ def test_fmu_to_fmu_loop_stabilizes_and_matches_the_python_blocks(plant, fmus, f
     # the same design on both sides: rtol 1e-12, the identical computation (round-off only)
     np.testing.assert_allclose(controller_design(plant).K, loop.designs["lqr"].K, rtol=1e-12)
     np.testing.assert_allclose(controller_design(plant).L, loop.designs["kalman"].L, rtol=1e-12)
-    # tolerance: the O(dt) sample-and-hold difference of the module docstring (2.3e-4 rad measured at 1 ms)
+    # tolerance: the O(dt) sample-and-hold differences of the module docstring (2.3e-4 rad measured at 1 ms)
     for name in ("plant.phi", "plant.theta"):
         assert _max_diff(res, ref, name) < 1e-3, name
+    if fmi_version == 2:  # and a plain Jacobi master (4.0e-4 rad measured: the master's sequential FMU steps)
+        jac = _jacobi_loop(plant, plant_fmu, ctrl_fmu, 1e-3, 20.0)
+        assert float(np.max(np.abs(jac - np.asarray(res["plant.phi"])))) < 1e-3
+        assert float(np.max(np.abs(jac - np.asarray(ref["plant.phi"])))) < 1e-3  # 1.9e-4 measured
     assert _max_diff(res, ref, "plant.v_phi") < 2e-3  # V; 3.5e-4 V measured on a 4.9 V peak
     assert _max_diff(res, ref, "plant.v_theta") < 1e-6  # V; both ~0 (this offset excites only v_phi)
     # the estimates agree as well (the FMU's states are deviations, the block's absolute values)
@@ -92,6 +148,59 @@ def test_loop_difference_is_first_order_in_the_step(plant, fmus):
         diffs.append(_max_diff(res, ref, "plant.phi"))
     # first order: ratio 2 (measured 1.997); the band 1.8..2.2 excludes both O(1) and O(dt^2) behaviour
     assert 1.8 < diffs[0] / diffs[1] < 2.2, diffs
+
+
+def test_libcosim_closes_the_same_loop(plant, fmus):
+    """An independent master (libcosim, DNV's OSP): plant + controller FMUs connected by value reference."""
+    pytest.importorskip("libcosimpy")
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    log_output_level(CosimLogLevel.ERROR)
+    plant_fmu, ctrl_fmu = fmus[2]
+    dt_s, t_final_s = 1e-3, 3.0
+    ex = CosimExecution.from_step_size(step_size=int(round(dt_s * 1e9)))  # nanoseconds
+    ip = ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path=str(plant_fmu), instance_name="plant"))
+    ic = ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path=str(ctrl_fmu), instance_name="ctrl"))
+
+    def refs(i):
+        return {v.name.decode() if isinstance(v.name, bytes) else v.name: v.reference for v in ex.slave_variables(i)}
+
+    rp, rc = refs(ip), refs(ic)
+    for o in plant.output_names:
+        assert ex.connect_real_variables(ip, rp[o], ic, rc[f"y_{o}"]) == 0  # libcosim C status: 0 = success
+    for i in plant.control_indices:
+        c = plant.input_names[i]
+        assert ex.connect_real_variables(ic, rc[c], ip, rp[c]) == 0
+    assert ex.real_initial_value(ip, rp["phi"], PHI0_RAD)
+    obs = CosimObserver.create_last_value()
+    ex.add_observer(observer=obs)
+    assert ex.simulate_until(target_time=int(round(t_final_s * 1e9)))
+    (phi,) = obs.last_real_values(ip, [rp["phi"]])
+    jac = _jacobi_loop(plant, plant_fmu, ctrl_fmu, dt_s, t_final_s)
+    # the same binaries on the same 1 ms grid with the same (Jacobi) exchange: round-off only
+    assert phi == pytest.approx(jac[-1], rel=1e-10, abs=1e-12)
+    assert abs(jac[-1] - PHI0_RAD) > 0.1  # the loop really moved the rotor
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_fmutool_check_passes_for_the_controller(fmus, version):
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    pytest.importorskip("fmu_manipulation_toolbox")
+    exe = shutil.which("fmutool") or str(Path(sys.executable).with_name("fmutool"))
+    if not Path(exe).exists():
+        pytest.skip("fmutool not on PATH")
+    proc = subprocess.run([exe, "-input", str(fmus[version][1]), "-check"], capture_output=True, text=True,
+                          check=False)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out
+    assert f"No semantic error against the FMI-{version} standard" in out and "ERROR" not in out, out
 
 
 def _submission(tmp_path, *, xhat0: bool):
