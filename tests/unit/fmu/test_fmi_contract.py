@@ -304,3 +304,31 @@ def test_null_arrays_are_refused_not_dereferenced(fmus):
         assert L.fmi2SetReal(raw.c, None, 1, None) == ERROR
         assert L.fmi2GetReal(raw.c, None, 0, None) == 0  # nothing asked: nothing read, OK
         assert raw.lib.fmi2DoStep(raw.c, 0.0, 1e-3, 1) == 0  # still usable
+
+
+@pytest.mark.parametrize(("plant", "version"), CASES)
+def test_every_variable_by_value_reference(fmus, models, plant, version):
+    # every input, parameter and (before initialization) state can be set by value reference and reads back
+    # bit for bit; every variable can be read, and the values are finite
+    m = models[plant]
+    s = _Slave(fmus[plant, version], version)
+    try:
+        settable = [v for v in s.md.modelVariables if v.causality in ("input", "parameter")
+                    or (v.name in m.state_names)]
+        new = {v.name: float(v.start) * 1.01 + (0.01 if float(v.start) == 0.0 else 0.0) for v in settable}
+        if version == 2:
+            s.fmu.setupExperiment(startTime=0.0)
+        for k, val in new.items():
+            s.set(k, val)
+        if version == 2:
+            s.fmu.enterInitializationMode()
+        else:
+            s.fmu.enterInitializationMode(startTime=0.0)
+        s.fmu.exitInitializationMode()
+        got = s.get(list(new))
+        np.testing.assert_array_equal(got, list(new.values()))  # stored and returned, no arithmetic
+        every = s.get([v.name for v in s.md.modelVariables])
+        assert every.shape == (len(s.md.modelVariables),) and np.all(np.isfinite(every))
+        assert s.get(["time"])[0] == 0.0
+    finally:
+        s.close()
