@@ -150,6 +150,9 @@ def test_shared_library_needs_only_libc_and_libm(fmus, tmp_path):
     out = subprocess.run(["ldd", str(tmp_path / "binaries/x86_64-linux/twin_rotor.so")], capture_output=True,
                          text=True, check=True).stdout
     assert "libm.so" in out and "not found" not in out
+    libs = {line.split()[0] for line in out.splitlines() if line.strip()}
+    allowed = ("linux-vdso.so", "libm.so", "libc.so", "/lib64/ld-linux", "ld-linux")
+    assert all(lib.startswith(allowed) for lib in libs), libs  # nothing but libc, libm and the loader
 
 
 def test_ensure_fmu_with_a_model_names_non_default_variants(tmp_path):
