@@ -165,3 +165,36 @@ def test_cli_writes_the_fmu(tmp_path, capsys):
     assert design["Q"][0][0] == 20.0 and design["measurement_prefix"] == "" and design["xhat0"] == {"phi": 0.2}
     assert main(["export-controller", "twin-rotor", "--controller", "pid", "--out", str(tmp_path / "x.fmu")]) == 2
     assert "pid" in capsys.readouterr().err
+
+
+def test_computed_outputs_refuse_set_and_have_derivatives(plant, ctrl_fmus, tmp_path):
+    """The runtime's computed-output paths: set refused, directional derivatives from dh/dx and dh/du."""
+    from fmpy import extract, instantiate_fmu, read_model_description
+    from fmpy.fmi1 import FMICallException
+
+    d = controller_design(plant)
+    path = ctrl_fmus[2]
+    md = read_model_description(str(path))
+    vr = {x.name: x.valueReference for x in md.modelVariables}
+    unzip = extract(str(path), unzipdir=tmp_path / "fmi2")
+    fmu = instantiate_fmu(unzip, md, fmi_type="ModelExchange")
+    try:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        with pytest.raises(FMICallException):  # a calculated output cannot be set
+            fmu.setReal([vr["v_phi"]], [1.0])
+        outs = [vr[c] for c in d.control_names]
+        u_start = list(fmu.getReal(outs))  # the refused set changed nothing
+        np.testing.assert_array_equal(u_start, d.u0)  # exact: u0 - K 0, clipped inside the limits
+        # at xhat = 0 no limit is active: d u / d xhat = -K; rtol 1e-12, the compiled CasADi Jacobian
+        for j, s in enumerate(plant.state_names):
+            col = fmu.getDirectionalDerivative(vUnknown_ref=outs, vKnown_ref=[vr[f"xhat_{s}"]], dvKnown=[1.0])
+            np.testing.assert_allclose(col, -d.K[:, j], rtol=1e-12, atol=1e-15, err_msg=s)
+        # the outputs do not depend on the measurements (no direct feedthrough)
+        col = fmu.getDirectionalDerivative(vUnknown_ref=outs, vKnown_ref=[vr["y_phi"]], dvKnown=[1.0])
+        assert list(col) == [0.0, 0.0]
+        fmu.terminate()
+    finally:
+        fmu.freeInstance()
+        shutil.rmtree(unzip, ignore_errors=True)
