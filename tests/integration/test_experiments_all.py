@@ -168,3 +168,45 @@ def test_reaction_torque_effect(results):
     assert abs(r["lqg.on.theta_offset_rad"]) > 10 * abs(r["lqg.off.theta_offset_rad"])
     assert r["lqg.on.J"] > r["lqg.off.J"]
     assert r["tau_react_at_op_N_m"] < 0  # -c G_phi i_phi cos(phi) with i_phi > 0
+
+
+def test_kalman_decomposition_and_structured_linearization(results):
+    c = results["guide-3.1-concepts"].numbers
+    # design point phi0 = 0.2 rad: one controllable-observable part; hover: the idle tail motor
+    # (w_theta, i_theta) is controllable but unobservable (zero thrust slope)
+    assert [c[f"kalman_decomposition.{p}"] for p in ("co", "c_no", "nc_o", "nc_no")] == [8, 0, 0, 0]
+    assert [c[f"kalman_decomposition.hover.{p}"] for p in ("co", "c_no", "nc_o", "nc_no")] == [6, 2, 0, 0]
+    assert c["kalman_decomposition.structure_residual"] < 1e-12  # block pattern to round-off
+    # PBH counts the two electrical modes (index ~1e-15) as unobservable: the disagreement is reported
+    keys = [f for f in results["guide-3.1-concepts"].findings if f.key == "concepts.decomposition_vs_pbh"]
+    assert len(keys) == 2 and all(f.params["max_pbh_index"] < 1e-12 for f in keys)
+    tables = {t.caption_key for t in results["guide-3.1-concepts"].tables}
+    assert "tab.concepts.kalman_decomposition" in tables
+    lin = results["guide-3.2.4-linearization"]
+    assert lin.numbers["structured.max_rel_error"] < 1e-12  # required agreement with the numeric Jacobian
+    assert lin.numbers["structured.max_entry_chars"] < 600  # every entry printable
+    ent = next(t for t in lin.tables if t.caption_key == "tab.twin.structured_entries")
+    # every entry non-zero at the point (numbers A.row.col, B.row.col) has a structured expression
+    at_point = {tuple(k.split(".")) for k in lin.numbers if k[:2] in ("A.", "B.")}
+    assert at_point and at_point <= {tuple(r[:3]) for r in ent.rows}
+    assert all("@long_expression" not in str(cell) for row in ent.rows for cell in row)
+
+
+def test_structure_sweep_discriminates(results):
+    s = results["guide-3.2.5-structure"].numbers
+    # the band-limited observability index spans > 1 decade over the grid; the best point is not the
+    # guide's phi0 = 0 (tail rotor idle: score 0)
+    assert s["sweep.band_modal_obsv_decades"] > 1.0
+    assert s["best.phi0_rad"] != 0.0 and s["best.score"] > 0
+    best = next(f for f in results["guide-3.2.5-structure"].findings if f.key == "structure.best_point")
+    assert best.params["score_here"] == 0.0
+
+
+def test_noise_convention_is_recorded_and_matters(results):
+    k = results["guide-3.2.8-kalman"].numbers
+    for name in ("guide-3.2.8-kalman", "guide-3.2.9-lqg", "guide-3.3.2-rig-kalman"):
+        r = results[name].numbers
+        assert r["noise.W_convention"] == "psd" and r["noise.V_convention"] == "variance"
+    # W as a PSD: 10x stronger noise clearly raises the rate-estimation error (it barely moved, +7 %, when
+    # W was drawn as a per-sample variance); 2x is far below the ~sqrt(10) of a noise-dominated error
+    assert k["est_noise10.rms_err_dphi"] > 2.0 * k["est_noise1.rms_err_dphi"]

@@ -5,7 +5,9 @@ filter and its exact discrete equivalent, the performance index J and LQR margin
 the helicopter paper. Every result is a frozen dataclass.
 
 Modules: :mod:`~labsuite.control.design.trim` (``trim``, ``trim_point``), :mod:`~labsuite.control.design.linear`
-(``linearize``, ``symbolic_linearization``), :mod:`~labsuite.control.design.structure` (``analyze_structure``,
+(``linearize``, ``symbolic_linearization``), :mod:`~labsuite.control.design.structured` (``structured_linearization``:
+the Twin Rotor's A, B through named intermediates), :mod:`~labsuite.control.design.decomposition`
+(``kalman_decomposition``), :mod:`~labsuite.control.design.structure` (``analyze_structure``,
 ``sweep_structure``), :mod:`~labsuite.control.design.lqr`, :mod:`~labsuite.control.design.kalman` (``kalman``,
 ``discretize_observer``), :mod:`~labsuite.control.design.cost` (``cost_J``, ``theoretical_cost``,
 ``lqr_margins``), :mod:`~labsuite.control.design.delay_lmi` (``theorem1``, ``proposition1``, ``minimize_mu``,
@@ -34,6 +36,7 @@ from labsuite.control.design.cost import (
     lqr_margins,
     theoretical_cost,
 )
+from labsuite.control.design.decomposition import KalmanDecomposition, kalman_decomposition
 from labsuite.control.design.delay_lmi import (
     Certificate,
     DelaySpectrum,
@@ -72,6 +75,7 @@ from labsuite.control.design.structure import (
     state_scaling,
     sweep_structure,
 )
+from labsuite.control.design.structured import Intermediate, StructuredLinearization, structured_linearization
 from labsuite.control.design.trim import TrimResult, trim, trim_point
 
 __all__ = [
@@ -85,6 +89,11 @@ __all__ = [
     "linearize",
     "SymbolicLinearization",
     "symbolic_linearization",
+    "Intermediate",
+    "StructuredLinearization",
+    "structured_linearization",
+    "KalmanDecomposition",
+    "kalman_decomposition",
     "TrimResult",
     "trim",
     "trim_point",

@@ -45,6 +45,19 @@ def diag_matrix(name: str, values: Sequence[float], n: int) -> np.ndarray:
     return np.diag(v)
 
 
+def record_noise_convention(ctx, ctrl_dt_s: float) -> None:
+    """Numbers ``noise.W_convention`` ("psd"), ``noise.V_convention`` ("variance"), ``noise.sample_time_s``.
+
+    The simulations draw the process noise ``W`` as an intensity (per-sample variance ``W / Ts``) and the
+    measurement noise ``V`` as a per-sample variance, as ``labsuite.control.blocks`` does.
+    """
+    from labsuite.experiments.library._cosim_adapter import V_KIND, W_KIND
+
+    ctx.number("noise.W_convention", W_KIND)
+    ctx.number("noise.V_convention", V_KIND)
+    ctx.number("noise.sample_time_s", float(ctrl_dt_s))
+
+
 def require(module: str, names: Sequence[str], *, purpose: str):
     """Import ``names`` from ``module`` or raise a clear error saying which layer API is missing.
 

@@ -11,7 +11,13 @@ import numpy as np
 from labsuite.experiments.library._common import require
 from labsuite.experiments.library._sim import HeliRun, Traj, TwinRun
 
-__all__ = ["fmu_path", "run_twin_cosim", "run_heli_cosim"]
+__all__ = ["fmu_path", "run_twin_cosim", "run_heli_cosim", "W_KIND", "V_KIND"]
+
+#: Noise convention of the simulations, the same as ``labsuite.control.blocks`` and the continuous Kalman
+#: design: the process noise ``W`` is an intensity (PSD), drawn as per-sample variance ``W / ctrl_dt_s``;
+#: the measurement noise ``V`` is the per-sample variance (the sensor's precision).
+W_KIND = "psd"
+V_KIND = "variance"
 
 
 @lru_cache(maxsize=16)
@@ -90,7 +96,7 @@ def run_twin_cosim(model, run: TwinRun) -> Traj:
     y_src = {o: f"plant.{o}" for o in outs}
     if run.V is not None:
         blocks.append(MeasurementNoise(list(zip(outs, ounits, strict=True)), np.asarray(run.V, float),
-                                       sample_time_s=run.ctrl_dt_s, kind="variance", name="meas_noise"))
+                                       sample_time_s=run.ctrl_dt_s, kind=V_KIND, name="meas_noise"))
         wires += [f"{y_src[o]} -> meas_noise.{o}" for o in outs]
         y_src = {o: f"meas_noise.{o}" for o in outs}
     if run.quant_rad:
@@ -100,7 +106,7 @@ def run_twin_cosim(model, run: TwinRun) -> Traj:
         y_src = {o: f"encoder.{o}" for o in outs}
     if run.W is not None:
         blocks.append(WhiteNoise([(d, model.inputs[model.index("inputs", d)].unit) for d in dist],
-                                 np.asarray(run.W, float), sample_time_s=run.ctrl_dt_s, kind="variance",
+                                 np.asarray(run.W, float), sample_time_s=run.ctrl_dt_s, kind=W_KIND,
                                  name="proc_noise"))
         wires += [f"proc_noise.{d} -> plant.{d}" for d in dist]
     if run.controller == "open":

@@ -105,10 +105,11 @@ class TwinRun:
     ctrl_dt_s : float
         Controller/estimator sample time (multiple of ``dt_s``).
     W, V : arrays or None
-        Covariance of the zero-mean Gaussian noise samples drawn every ``ctrl_dt_s`` and held:
-        process noise on the disturbance torques (N.m)^2, measurement noise on the angles rad^2.
-        This is the guide's Simulink reading of its V and W ("white noise of low variance"), while
-        the Kalman filter is designed with the same numbers as intensities (MATLAB ``kalman``).
+        Noise drawn every ``ctrl_dt_s`` and held (the convention of ``labsuite.control.blocks``):
+        ``W`` is the intensity (PSD) of the process noise on the disturbance torques, (N.m)^2 s, drawn
+        with per-sample variance ``W / ctrl_dt_s`` (the same integrated effect as continuous white noise of
+        intensity ``W``: what the continuous Kalman design assumes); ``V`` is the per-sample variance of the
+        measurement noise on the angles, rad^2 (the sensor's precision, as the guide describes ``V``).
     quant_rad : float or None
         Encoder quantization step of both angles.
     saturate : bool

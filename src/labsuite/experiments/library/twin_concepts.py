@@ -44,9 +44,53 @@ def _modes_table(ctx: Context, key: str, rep, label: str) -> None:
               units=("1/s", "rad/s", "", "", "1", "1", "", ""), label=label)
 
 
+def _pbh_dims(rep) -> dict[str, int]:
+    """(co, c_no, nc_o, nc_no) dimensions counted from the PBH verdicts of the modes."""
+    dims = {"co": 0, "c_no": 0, "nc_o": 0, "nc_no": 0}
+    for m in rep.modes:
+        key = {(True, True): "co", (True, False): "c_no", (False, True): "nc_o", (False, False): "nc_no"}[
+            (m.controllable, m.observable)]
+        dims[key] += m.multiplicity
+    return dims
+
+
+def _fmt_eig(z: complex) -> str:
+    return f"{z.real:.4g}" if abs(z.imag) < 1e-9 * max(1.0, abs(z)) else f"{z.real:.4g}{z.imag:+.4g}j"
+
+
+def _kalman_decomposition(ctx: Context, prefix: str, lm, rep, model) -> dict[str, int]:
+    """Kalman decomposition of ``lm``: numbers, a table of the four subspaces, the PBH cross-check."""
+    from labsuite.control.design.decomposition import PARTS, kalman_decomposition
+
+    kd = kalman_decomposition(lm, input_limits=model.input_limits)
+    pbh = _pbh_dims(rep)
+    for p in PARTS:
+        ctx.number(f"{prefix}.{p}", kd.dims[p])
+        ctx.number(f"{prefix}.pbh_{p}", pbh[p])
+    ctx.number(f"{prefix}.structure_residual", kd.structure_residual)
+    ctx.number(f"{prefix}.T_condition", kd.T_condition)
+    ctx.number(f"{prefix}.rtol", kd.rtol)
+    rows = [(p, kd.dims[p], ", ".join(kd.dominant_states[p]) or "-",
+             ", ".join(_fmt_eig(z) for z in kd.eigenvalues[p]) or "-", pbh[p]) for p in PARTS]
+    ctx.table(prefix.replace(".", "_"), "tab.concepts.kalman_decomposition",
+              ("part", "dimension", "dominant states", "eigenvalues", "PBH count"), rows,
+              units=("", "", "", "1/s", ""), label=lm.label)
+    for test, n_st, n_pbh, modes, attr in (
+            ("ctrb", kd.dims["nc_o"] + kd.dims["nc_no"], pbh["nc_o"] + pbh["nc_no"], rep.uncontrollable_modes,
+             "pbh_ctrb"),
+            ("obsv", kd.dims["c_no"] + kd.dims["nc_no"], pbh["c_no"] + pbh["nc_no"], rep.unobservable_modes,
+             "pbh_obsv")):
+        if n_st != n_pbh:
+            idx = [getattr(m, attr) for m in modes]
+            ctx.finding("concepts.decomposition_vs_pbh", test=test, label=lm.label, n_staircase=n_st, n_pbh=n_pbh,
+                        max_pbh_index=float(max(idx)) if idx else None, rtol=kd.rtol)
+    return dict(kd.dims)
+
+
 @kind("twin.structure", plant="twin-rotor",
       defaults={"phi0_rad": 0.0, "theta0_rad": 0.0, "dtheta0_rad_s": 0.0,
-                "positions_rad": [-0.4, -0.2, 0.0, 0.2, 0.4], "rates_rad_s": [0.0, 0.5, 1.0]})
+                "positions_rad": [-0.4, -0.2, 0.0, 0.2, 0.4], "rates_rad_s": [0.0, 0.5, 1.0],
+                "bandwidth_rad_s": 100.0})
 def structure(ctx: Context) -> None:
     """Guide §3.2 item 5: controllability/observability with y = [phi, theta]; other points; iterate."""
     from labsuite.control.design import linearize
@@ -60,22 +104,30 @@ def structure(ctx: Context) -> None:
     _modes_table(ctx, "modes", rep, lm.label)
     for note in rep.notes:
         ctx.finding(note.key, **dict(note.params))
-    sw = sweep_structure(model, positions=P["positions_rad"], rates=P["rates_rad_s"])
+    band = float(P["bandwidth_rad_s"])
+    sw = sweep_structure(model, positions=P["positions_rad"], rates=P["rates_rad_s"], bandwidth_rad_s=band)
     ind = sw.indicators
     gl = grid(sw.rates, sw.positions)
+    # Band-limited indices (modes with |lambda| <= band): the all-mode minimum is set by the electrical modes
+    # (~1e-11 observability at every point) and does not discriminate between operating points.
     ctx.figure("sweep", "fig.structure.sweep", [
-        panel([gl], "dθ0/dt [rad/s]", "φ0 [rad]", kind="heatmap", z=np.asarray(ind["min_modal_ctrb"], float),
-              title="min modal ctrb [1]"),
-        panel([gl], "dθ0/dt [rad/s]", "φ0 [rad]", kind="heatmap", z=np.asarray(ind["min_modal_obsv"], float),
-              title="min modal obsv [1]"),
-    ], ncols=2, positions=list(map(float, sw.positions)), rates=list(map(float, sw.rates)))
+        panel([gl], "dθ0/dt [rad/s]", "φ0 [rad]", kind="heatmap", z=np.asarray(ind["band_modal_ctrb"], float),
+              title=f"min modal ctrb, |λ| ≤ {band:g} 1/s [1]"),
+        panel([gl], "dθ0/dt [rad/s]", "φ0 [rad]", kind="heatmap", z=np.asarray(ind["band_modal_obsv"], float),
+              title=f"min modal obsv, |λ| ≤ {band:g} 1/s [1]"),
+    ], ncols=2, positions=list(map(float, sw.positions)), rates=list(map(float, sw.rates)), bandwidth_rad_s=band)
+    for k in ("min_modal_obsv", "band_modal_ctrb", "band_modal_obsv"):
+        v = np.asarray(ind[k], float)
+        v = v[np.isfinite(v) & (v > 0)]
+        ctx.number(f"sweep.{k}_decades", float(np.log10(v.max() / v.min())) if v.size else None)
     rows = []
     for r in sw.ranking:
-        rows.append((r[sw.position_name], r[sw.rate_name], r["score"], r["min_modal_ctrb"], r["min_modal_obsv"],
-                     r["gramian_ctrb_cond"], r["kalman_ctrb_rank"], r["kalman_obsv_rank"]))
-    ctx.table("ranking", "tab.structure.ranking", ("φ0", "dθ0/dt", "score", "min modal ctrb", "min modal obsv",
-                                                   "cond Wc", "rank ctrb", "rank obsv"), rows,
-              units=("rad", "rad/s", "1", "1", "1", "1", "", ""))
+        rows.append((r[sw.position_name], r[sw.rate_name], r["score"], r["band_modal_ctrb"], r["band_modal_obsv"],
+                     r["min_modal_obsv"], r["gramian_ctrb_cond"], r["kalman_ctrb_rank"], r["kalman_obsv_rank"]))
+    ctx.table("ranking", "tab.structure.ranking", ("φ0", "dθ0/dt", "score", "band modal ctrb", "band modal obsv",
+                                                   "min modal obsv (all modes)", "cond Wc", "rank ctrb",
+                                                   "rank obsv"), rows,
+              units=("rad", "rad/s", "1", "1", "1", "1", "1", "", ""), bandwidth_rad_s=band)
     ctx.number("sweep.n_points", int(sw.positions.size * sw.rates.size))
     ctx.number("sweep.n_failures", len(sw.failures))
     if sw.ranking:
@@ -107,14 +159,8 @@ def concepts(ctx: Context) -> None:
     rep = analyze_structure(lm, input_limits=model.input_limits)
     _structure_numbers(ctx, "design_op", rep)
     _modes_table(ctx, "modes", rep, lm.label)
-    # Kalman decomposition by modes: (co, c-no, nc-o, nc-no) dimensions.
-    dims = {"co": 0, "c_no": 0, "nc_o": 0, "nc_no": 0}
-    for m in rep.modes:
-        k = ("c" if m.controllable else "nc") + ("o" if m.observable else "_no")
-        k = {"co": "co", "c_no": "c_no", "nco": "nc_o", "nc_no": "nc_no"}[k]
-        dims[k] += m.multiplicity
-    for k, v in dims.items():
-        ctx.number(f"kalman_decomposition.{k}", v)
+    # Kalman decomposition (orthogonal staircases on the scaled model), cross-checked by PBH mode counts.
+    dims = _kalman_decomposition(ctx, "kalman_decomposition", lm, rep, model)
     ctx.finding("concepts.stabilizable" if rep.stabilizable else "concepts.not_stabilizable",
                 n_uncontrollable=len(rep.uncontrollable_modes))
     ctx.finding("concepts.detectable" if rep.detectable else "concepts.not_detectable",
@@ -124,6 +170,7 @@ def concepts(ctx: Context) -> None:
     lm0 = linearize(model, twin_op_kwargs(P) | {"phi0_rad": 0.0})
     rep0 = analyze_structure(lm0, input_limits=model.input_limits)
     _structure_numbers(ctx, "hover_op", rep0)
+    _kalman_decomposition(ctx, "kalman_decomposition.hover", lm0, rep0, model)
     Q = diag_matrix("Q_diag", P["Q_diag"], lm.n_states)
     R = diag_matrix("R_diag", P["R_diag"], len(lm.control_names))
     V = diag_matrix("V_diag", P["V_diag"], len(lm.output_names))

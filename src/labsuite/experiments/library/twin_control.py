@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from labsuite.experiments.context import Context, grid, line, panel
-from labsuite.experiments.library._common import diag_matrix, pct_change, twin_op_kwargs
+from labsuite.experiments.library._common import diag_matrix, pct_change, record_noise_convention, twin_op_kwargs
 from labsuite.experiments.library._metrics import cost_J, rms, settling_time_s
 from labsuite.experiments.library._sim import Traj, TwinRun
 from labsuite.experiments.library.twin_sim import run_point
@@ -207,6 +207,7 @@ def kalman_filter(ctx: Context) -> None:
     lm, Q, R = design_point(P, model)
     V = diag_matrix("V_diag", P["V_diag"], len(lm.output_names))
     W = diag_matrix("W_diag", P["W_diag"], len(lm.disturbance_names))
+    record_noise_convention(ctx, float(P["ctrl_dt_s"]))
     K = lqr(lm.A, lm.B, Q, R).K
     kf = kalman(lm.A, lm.C, lm.G, W, V)
     ctx.table("L", "tab.kalman.L", ("", *lm.output_names),
@@ -284,6 +285,7 @@ def lqg(ctx: Context) -> None:
     lm, Q, R = design_point(P, model)
     V = diag_matrix("V_diag", P["V_diag"], len(lm.output_names))
     W = diag_matrix("W_diag", P["W_diag"], len(lm.disturbance_names))
+    record_noise_convention(ctx, float(P["ctrl_dt_s"]))
     K = lqr(lm.A, lm.B, Q, R).K
     seed = ctx.point_seeds(1)[0]
     runs = [("lqr", closed_loop_run(lm, P, K=K, W=W, V=V, seed=seed))]

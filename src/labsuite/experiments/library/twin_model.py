@@ -112,6 +112,34 @@ def operating_point(ctx: Context) -> None:
         ctx.finding("op.tail_rotor_idle", phi0_rad=float(op.x0[0]))
 
 
+def _structured(ctx: Context, model, op_kw, limit: int) -> None:
+    """The structured symbolic form of A, B: entries through named intermediates, each printed separately."""
+    from labsuite.control.design.structured import structured_linearization
+
+    sl = structured_linearization(model, op_kw)
+    rows = [(q.name, q.latex, q.expr, q.expr_latex, float(f"{q.value:.6g}"), q.unit, q.description)
+            for q in sl.intermediates]
+    ctx.table("intermediates", "tab.twin.structured_intermediates",
+              ("name", "symbol", "expression", "latex", "value", "unit", "description"), rows, label=sl.label)
+    rows = []
+    for mat in ("A", "B"):
+        cols = sl.state_names if mat == "A" else sl.control_names
+        for (r, c), expr in sl.entries[mat].items():
+            val = sl.values[mat][sl.state_names.index(r), cols.index(c)]
+            rows.append((mat, r, c, expr, sl.latex[mat][(r, c)], sl.entries_op[mat].get((r, c), "0"),
+                         sl.latex_op[mat].get((r, c), "0"), float(f"{val:.6g}")))
+    ctx.table("structured", "tab.twin.structured_entries",
+              ("matrix", "row", "column", "expression", "latex", "expression at the point", "latex at the point",
+               "value"), rows, label=sl.label)
+    ctx.number("structured.max_rel_error", sl.max_rel_error)
+    ctx.number("structured.max_entry_chars", sl.max_entry_chars)
+    ctx.number("structured.max_intermediate_chars", max(len(q.expr) for q in sl.intermediates))
+    ctx.number("structured.n_intermediates", len(sl.intermediates))
+    ctx.number("structured.n_entries_over_limit", sum(len(e) > limit for d in sl.entries.values() for e in d.values()))
+    ctx.finding("lin.structured_matches_numeric", max_rel_error=sl.max_rel_error,
+                n_intermediates=len(sl.intermediates), max_entry_chars=sl.max_entry_chars)
+
+
 def _unit_tag(unit: str) -> str:
     return {"rad": "rad", "rad/s": "rad_s", "A": "A", "V": "V", "N.m": "N_m"}.get(unit, unit.replace("/", "_"))
 
@@ -162,6 +190,7 @@ def linearization(ctx: Context) -> None:
     if pend:
         ctx.number("pendulum_wn_rad_s", float(abs(pend[0])))
         ctx.finding("lin.pendulum_mode", wn_rad_s=float(abs(pend[0])), zeta=float(-pend[0].real / abs(pend[0])))
+    _structured(ctx, model, kw, limit)
     ctx.number("n_nonzero_A", len(sym_op.entries["A"]))
     ctx.number("n_nonzero_B", len(sym_op.entries["B"]))
     ctx.finding("lin.symbolic_matches_numeric", max_diff=max_diff)

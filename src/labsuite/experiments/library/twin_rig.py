@@ -24,7 +24,7 @@ import numpy as np
 
 from labsuite.errors import InputError, suggest
 from labsuite.experiments.context import Context, line, panel
-from labsuite.experiments.library._common import diag_matrix, pct_change
+from labsuite.experiments.library._common import diag_matrix, pct_change, record_noise_convention
 from labsuite.experiments.library._metrics import rms, settling_time_s
 from labsuite.experiments.library._sim import RIG_VARIANT, Traj, TwinRun
 from labsuite.experiments.library.twin_control import (
@@ -82,6 +82,7 @@ def rig_parameters(ctx: Context, model) -> dict[str, float]:
 def label_virtual(ctx: Context, virtual: bool = True) -> None:
     """Record that the data come from the virtual rig (or from measured CSV data)."""
     ctx.number("rig.virtual", virtual)
+    record_noise_convention(ctx, float(ctx.params["ctrl_dt_s"]))
     if virtual:
         ctx.finding("rig.virtual_label", mismatch=dict(ctx.params["rig_mismatch"]), c_react=ctx.params["rig_c_react"],
                     quant_rad=ctx.params["rig_quant_rad"])
