@@ -239,6 +239,13 @@ def test_ensure_fmu_honours_labsuite_fmu_dir(monkeypatch, tmp_path):
     assert p.parent == tmp_path / "here" and p.name == "helicopter-3dof-fmi2.fmu"
     q = ensure_fmu("helicopter-3dof", fmi_version=2, parameters={"K_f": 0.12})  # a non-default model too
     assert q.parent == tmp_path / "here"
+    from labsuite.cli import main
+
+    # `labsuite build-fmus` without --out: the same folder (cached here, so nothing is rebuilt)
+    mtime = p.stat().st_mtime_ns
+    assert main(["build-fmus", "--plant", "helicopter-3dof", "--fmi", "2"]) == 0
+    assert p.stat().st_mtime_ns == mtime and sorted(f.name for f in (tmp_path / "here").glob("*.fmu")) == sorted(
+        [p.name, q.name])
     monkeypatch.delenv("LABSUITE_FMU_DIR")
     # without the variable: the committed fmus/ of the checkout for default models (path only, nothing written)
     assert default_fmu_dir() == REPO / "fmus"
