@@ -32,6 +32,8 @@ W, V, operating point) in ``resources/labsuite-controller.json``. See docs/contr
 from __future__ import annotations
 
 import json
+import os
+import tempfile
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -357,17 +359,25 @@ def export_controller(plant: PlantModel, *, fmi_version: int = 2, out_dir: str |
     design = controller_design(plant, kind=kind, Q=Q, R=R, W=W, V=V, op=op)
     model = controller_model(plant, design=design, measurement_prefix=measurement_prefix, xhat0=xhat0)
     ident = model_identifier or model.name.replace("-", "_")
-    path = build_fmu(model, fmi_version=fmi_version, out_dir=out_dir, model_identifier=ident,
-                     file_name=file_name or f"{model.name}-fmi{fmi_version}.fmu")
+    name = file_name or f"{model.name}-fmi{fmi_version}.fmu"
+    if Path(name).name != name or not name.endswith(".fmu"):
+        raise InputError(f"file_name = {name!r}: expected a bare file name ending in .fmu")
     info = design.to_dict() | {"measurement_prefix": measurement_prefix,
                                "xhat0": {k: float(v) for k, v in (xhat0 or {}).items()},
                                "plant_parameters": dict(plant.parameter_values), "plant_variant": dict(plant.variant)}
-    with zipfile.ZipFile(path, "a", compression=zipfile.ZIP_DEFLATED) as zf:
-        zinfo = zipfile.ZipInfo(CONTROLLER_RESOURCE, date_time=(1980, 1, 1, 0, 0, 0))
-        zinfo.compress_type = zipfile.ZIP_DEFLATED
-        zinfo.external_attr = 0o644 << 16
-        zf.writestr(zinfo, json.dumps(info, indent=2, sort_keys=True) + "\n")
-    return path
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    # built in a scratch folder: build_fmu's manifest.json stays out of the user's folder (e.g. a submission)
+    with tempfile.TemporaryDirectory(prefix="labsuite-ctrl-", dir=out) as tmp:
+        path = build_fmu(model, fmi_version=fmi_version, out_dir=tmp, model_identifier=ident, file_name=name)
+        with zipfile.ZipFile(path, "a", compression=zipfile.ZIP_DEFLATED) as zf:
+            zinfo = zipfile.ZipInfo(CONTROLLER_RESOURCE, date_time=(1980, 1, 1, 0, 0, 0))
+            zinfo.compress_type = zipfile.ZIP_DEFLATED
+            zinfo.external_attr = 0o644 << 16
+            zf.writestr(zinfo, json.dumps(info, indent=2, sort_keys=True) + "\n")
+        final = out / name
+        os.replace(path, final)  # same file system (the scratch folder is inside out_dir): atomic
+    return final
 
 
 def read_controller_design(path: str | Path) -> dict | None:

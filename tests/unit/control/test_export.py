@@ -163,6 +163,7 @@ def test_cli_writes_the_fmu(tmp_path, capsys):
     assert validate_fmu(str(out)) == []
     design = read_controller_design(out)
     assert design["Q"][0][0] == 20.0 and design["measurement_prefix"] == "" and design["xhat0"] == {"phi": 0.2}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ctrl.fmu"]  # no manifest or scratch left behind
     assert main(["export-controller", "twin-rotor", "--controller", "pid", "--out", str(tmp_path / "x.fmu")]) == 2
     assert "pid" in capsys.readouterr().err
 
