@@ -349,6 +349,10 @@ def _caption(cat: Catalog, key: str, params: Mapping[str, Any]) -> Markup:
     return cat.html(key, params)
 
 
+#: A header or cell ``"@key"`` is a message key only when it looks like one (CasADi prints shared
+#: subexpressions as ``"@1=(...)"``; those are shown as they are).
+_KEY_REF = re.compile(r"^@[A-Za-z_][A-Za-z0-9_.\-]*$")
+
 #: Plain-English cell words some experiments emit, translated like message keys.
 _CELL_WORDS = {"yes": "word.yes", "no": "word.no", "infeasible": "word.infeasible"}
 
@@ -356,7 +360,7 @@ _CELL_WORDS = {"yes": "word.yes", "no": "word.no", "infeasible": "word.infeasibl
 def _table_view(cat: Catalog, t: Table, *, id_: str, number: int) -> TableView:
     header = []
     for i, col in enumerate(t.columns):
-        text = cat.html(col[1:]) if col.startswith("@") else Markup(html.escape(col))
+        text = cat.html(col[1:]) if _KEY_REF.match(col) else Markup(html.escape(col))
         unit = t.units[i] if i < len(t.units) else ""
         if unit:
             text = Markup("{} <span class=\"unit\">[{}]</span>").format(text, unit)
@@ -365,7 +369,7 @@ def _table_view(cat: Catalog, t: Table, *, id_: str, number: int) -> TableView:
     for r in t.rows:
         cells = []
         for i, v in enumerate(r):
-            if isinstance(v, str) and v.startswith("@"):
+            if isinstance(v, str) and _KEY_REF.match(v):
                 cells.append(cat.html(v[1:]))
             elif isinstance(v, str) and v in _CELL_WORDS:
                 cells.append(cat.html(_CELL_WORDS[v]))

@@ -189,3 +189,16 @@ def test_a_figure_that_cannot_be_drawn_is_reported_in_place(catalog_with_test_ke
     html_text = render_html(doc)
     assert 'class="figure-error">bad: InputError' in html_text and "expected equal 1-D shapes" in html_text
     assert "could not be drawn" in caplog.text
+
+
+def test_only_key_like_at_strings_are_message_keys(catalog_with_test_keys):
+    from labsuite.experiments.results import ExperimentResult, Table
+
+    t = Table(key="e", caption_key="test.tab.sweep", columns=("@test.col.settling", "expr"),
+              rows=(("@test.col.settling", "@1=(L_t*F_theta), (@1+2)"),))
+    res = ExperimentResult(name="x", title_key="test.title.lqr", section="guide-3.2.4", tables=(t,))
+    cat = catalog_with_test_keys("en")
+    tv = next(t for t in build_document({"x": res}, lang="en", catalog=cat, generated_utc="x").tables if t.key == "e")
+    assert str(tv.header[0]) == "settling time" and str(tv.rows[0][0]) == "settling time"
+    assert str(tv.rows[0][1]) == "@1=(L_t*F_theta), (@1+2)"  # CasADi's shared subexpressions stay as they are
+    assert not cat.missing
