@@ -138,6 +138,22 @@ def test_fmu_to_fmu_loop_stabilizes_and_matches_the_python_blocks(plant, fmus, f
     np.testing.assert_allclose(np.asarray(res["ctrl.xhat_phi"]) + x0_phi, ref["kalman.phi_hat"], rtol=0, atol=1e-3)
 
 
+def test_controller_model_exchange_matches_co_simulation(plant, fmus):
+    """The controller FMU's ME interface, integrated by the master (scipy Radau), gives the CS loop's result."""
+    plant_fmu, ctrl_fmu = fmus[2]
+    controls = [plant.input_names[i] for i in plant.control_indices]
+    wires = [f"plant.{o} -> ctrl.y_{o}" for o in plant.output_names] + [f"ctrl.{c} -> plant.{c}" for c in controls]
+    runs = {}
+    for itf in ("cs", "me"):
+        blocks = [FMUBlock(plant_fmu, name="plant", start_values={"phi": PHI0_RAD}, interface="cs"),
+                  FMUBlock(ctrl_fmu, name="ctrl", interface=itf)]
+        runs[itf] = Simulation(blocks, wires, dt_s=1e-3).run(t_final_s=2.0, seed=0)
+    # 1e-7 rad / 1e-6 V: the master's solve_ivp tolerances (rtol 1e-6, atol 1e-9) vs the FMU's Radau IIA at
+    # Newton tolerance 1e-10; measured 1.1e-10 rad and 4.0e-10 V
+    assert _max_diff(runs["cs"], runs["me"], "plant.phi") < 1e-7
+    assert _max_diff(runs["cs"], runs["me"], "ctrl.v_phi") < 1e-6
+
+
 def test_loop_difference_is_first_order_in_the_step(plant, fmus):
     """Halving dt halves the FMU-vs-blocks difference: it is the sample-and-hold effect, not a modelling error."""
     plant_fmu, ctrl_fmu = fmus[2]
