@@ -104,7 +104,8 @@ class KalmanDecomposition:
     eigenvalues : dict
         Part -> eigenvalues of its diagonal block (1/s).
     dominant_states : dict
-        Part -> states carrying most (>= 80 %) of the squared weight of its basis, largest first.
+        Part -> states whose scaled unit vector lies at least half in that part (squared norm of its
+        orthogonal projection >= 0.5), heaviest first; the heaviest state when none reaches 0.5.
     T_condition : float
         Condition number of ``T_scaled`` (1 when all four bases are mutually orthogonal).
     structure_residual : float
@@ -171,17 +172,17 @@ class KalmanDecomposition:
 
 
 def _dominant(names, basis: np.ndarray) -> tuple[str, ...]:
+    """States whose (scaled) unit vector lies at least half in the span of ``basis``, by weight.
+
+    The weight of state i is ``||basis' e_i||^2`` (diagonal of the orthogonal projector, in [0, 1]); when no
+    state reaches 0.5 the heaviest one is named.
+    """
     if basis.shape[1] == 0:
         return ()
     w = np.sum(np.abs(basis) ** 2, axis=1)
-    w = w / w.sum()
-    picked, acc = [], 0.0
-    for i in np.argsort(-w):
-        picked.append(names[i])
-        acc += w[i]
-        if acc >= 0.8 - 1e-12:
-            break
-    return tuple(picked)
+    order = [int(i) for i in np.argsort(-w, kind="stable")]
+    picked = [names[i] for i in order if w[i] >= 0.5]
+    return tuple(picked or [names[order[0]]])
 
 
 def kalman_decomposition(lm: LinearModel, *, state_scale: Mapping[str, float] | np.ndarray | None = None,
