@@ -138,6 +138,26 @@ def test_fmu_to_fmu_loop_stabilizes_and_matches_the_python_blocks(plant, fmus, f
     np.testing.assert_allclose(np.asarray(res["ctrl.xhat_phi"]) + x0_phi, ref["kalman.phi_hat"], rtol=0, atol=1e-3)
 
 
+def test_helicopter_controller_fmu_loop(tmp_path):
+    """The export is generic: the 3-DOF helicopter's LQG FMU closes the loop too (eps(0) = 0.1 rad)."""
+    heli = get_plant("helicopter-3dof")
+    plant_fmu = ensure_fmu(heli, fmi_version=2)
+    ctrl_fmu = export_controller(heli, fmi_version=2, out_dir=tmp_path)
+    start = {"eps": float(heli.default_operating_point().x0[heli.index("states", "eps")]) + 0.1}
+    controls = [heli.input_names[i] for i in heli.control_indices]
+    wires = [f"plant.{o} -> ctrl.y_{o}" for o in heli.output_names] + [f"ctrl.{c} -> plant.{c}" for c in controls]
+    blocks = [FMUBlock(plant_fmu, name="plant", start_values=start, interface="cs"),
+              FMUBlock(ctrl_fmu, name="ctrl", interface="cs")]
+    res = Simulation(blocks, wires, dt_s=1e-3).run(t_final_s=20.0, seed=0)
+    ref = build_loop(heli, plant_fmu, controller="lqg", dt_s=1e-3, initial_state=start, process_noise=False,
+                     measurement_noise=False, interface="cs").run(t_final_s=20.0, seed=0)
+    late = np.asarray(res.time_s) >= 18.0
+    x0_eps = heli.default_operating_point().x0[heli.index("states", "eps")]
+    assert np.max(np.abs(res["plant.eps"][late] - x0_eps)) < 5e-3  # settled (1.9e-4 rad measured at 20 s)
+    # the O(dt) sample-and-hold differences of the module docstring: 4.3e-5 rad measured at 1 ms
+    assert _max_diff(res, ref, "plant.eps") < 5e-4
+
+
 def test_controller_model_exchange_matches_co_simulation(plant, fmus):
     """The controller FMU's ME interface, integrated by the master (scipy Radau), gives the CS loop's result."""
     plant_fmu, ctrl_fmu = fmus[2]
