@@ -124,14 +124,24 @@ def _cmd_analyze(args) -> int:
         if not (args.sweep_positions and args.sweep_rates):
             raise InputError("--sweep-positions and --sweep-rates must be given together")
         return _cmd_sweep(args)
+    from labsuite.control.design.decomposition import PARTS, kalman_decomposition
+
     model, tr, lm = _plant_and_point(args)
     rep = analyze_structure(lm, input_limits=model.input_limits)
+    kd = kalman_decomposition(lm, input_limits=model.input_limits)
     sym = symbolic_linearization(model, tr.op) if args.symbolic else None
+    structured = None
+    if args.structured:
+        from labsuite.control.design.structured import structured_linearization
+
+        structured = structured_linearization(model, tr.op)
     if args.json:
         out = {"plant": model.name, "operating_point": tr.to_dict(model), "linearization": lm.to_dict(),
-               "structure": rep.to_dict()}
+               "structure": rep.to_dict(), "kalman_decomposition": kd.to_dict()}
         if sym is not None:
             out["symbolic"] = sym.to_dict()
+        if structured is not None:
+            out["structured"] = structured.to_dict()
         _print_json(out)
         return 0
     print(f"{model.title} [{model.name}]")
@@ -151,6 +161,14 @@ def _cmd_analyze(args) -> int:
         for k, entries in sym.entries.items():
             for (r, c), e in entries.items():
                 print(f"  {k}[{r}, {c}] = {e}")
+    if structured is not None:
+        print("\nstructured symbolic linearization (entries through named intermediates; max rel. error vs the "
+              f"numeric Jacobian {structured.max_rel_error:.1e}):")
+        for q in structured.intermediates:
+            print(f"  {q.name} = {q.expr}   [= {q.value:.6g} {q.unit}]")
+        for k, entries in structured.entries.items():
+            for (r, c), e in entries.items():
+                print(f"  {k}[{r}, {c}] = {e}")
     print(f"\nKalman rank tests (tol = max(size) eps sigma_max): ctrb rank {rep.kalman_ctrb.rank}/{lm.n_states} "
           f"(cond {rep.kalman_ctrb.condition:.2e}), obsv rank {rep.kalman_obsv.rank}/{lm.n_states} "
           f"(cond {rep.kalman_obsv.condition:.2e})")
@@ -163,6 +181,10 @@ def _cmd_analyze(args) -> int:
           f"obsv {rep.gramian_obsv_cond:.2e}")
     print("input effect (relative Hankel norm): "
           + ", ".join(f"{k} {v:.2e}" for k, v in rep.input_effect.items()))
+    print(f"Kalman decomposition (orthogonal staircases, scaled model, rtol {kd.rtol:g}):")
+    for part in PARTS:
+        print(f"  {part:6s} dim {kd.dims[part]}  states {', '.join(kd.dominant_states[part]) or '-'}  "
+              f"eigenvalues {', '.join(_fmt_z(z) for z in kd.eigenvalues[part]) or '-'}")
     print("findings:")
     for n in rep.notes:
         print(f"  - {n.text}")
@@ -315,6 +337,8 @@ def register(sub) -> None:
     p = sub.add_parser("analyze", help="operating point, linearization, controllability/observability report")
     _add_point_args(p)
     p.add_argument("--symbolic", action="store_true", help="also print the symbolic Jacobian entries")
+    p.add_argument("--structured", action="store_true",
+                   help="also print A, B through named intermediates (twin-rotor only)")
     p.add_argument("--sweep-positions", default=None, metavar="LIST",
                    help="sweep: comma-separated positions (phi0_rad / eps0_rad) instead of one point")
     p.add_argument("--sweep-rates", default=None, metavar="LIST",

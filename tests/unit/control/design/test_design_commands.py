@@ -64,3 +64,18 @@ def test_analyze_sweep_json(capsys):
 def test_lmi_map_text(capsys):
     assert main(["lmi", "helicopter-3dof", "--map", "--map-sigmas", "0.3", "--map-hs", "0.01"]) == 0
     assert "minimal certified mu" in capsys.readouterr().out
+
+
+def test_analyze_kalman_decomposition_and_structured(capsys):
+    out = _json(capsys, ["analyze", "twin-rotor", "--structured", "--json"])
+    kd = out["kalman_decomposition"]
+    # hover: the idle tail motor is controllable but unobservable (zero thrust slope)
+    assert kd["dims"] == {"co": 6, "c_no": 2, "nc_o": 0, "nc_no": 0}
+    assert sorted(kd["dominant_states"]["c_no"]) == ["i_theta", "w_theta"]
+    st = out["structured"]
+    assert st["max_rel_error"] < 1e-12  # the structured form equals the numeric Jacobian
+    assert {q["name"] for q in st["intermediates"]} >= {"I_yy", "det_J", "kF_phi", "dT_g_dphi"}
+    assert main(["analyze", "twin-rotor", "--structured"]) == 0
+    text = capsys.readouterr().out
+    assert "det_J = ((I_yy*I_zz)-sq(I_yz))" in text and "c_no   dim 2" in text
+    assert main(["analyze", "helicopter-3dof", "--structured"]) == 2  # twin-rotor only: a user error
