@@ -86,3 +86,37 @@ def test_missing_layer_api_fails_cleanly(tmp_path):
         require("labsuite.cosim", ["NoSuchThing"], purpose="test")
     with pytest.raises(MissingAPIError, match="no_such_module"):
         require("labsuite.no_such_module", ["x"], purpose="test")
+
+
+@kind("test.fmu", plant="twin-rotor", uses_fmu=True, defaults={"value": 1.0})
+def _fmu_kind(ctx):
+    """A test kind declared as simulating the FMU (its cache key includes the FMU fingerprints)."""
+    ctx.number("value", ctx.params["value"])
+
+
+def test_cache_key_depends_on_model_parameters_and_fmu(monkeypatch):
+    import labsuite.experiments.runner as runner
+
+    base = _spec("k")
+    over = parse_spec({"name": "k", "kind": "test.ok", "section": "test", "title_key": "t", "seed": 5,
+                       "plant": "twin-rotor", "params": {}, "parameters": {"K_phi": 1.6e-4}})
+    assert cache_key(base)[0] != cache_key(over)[0]  # a parameter override changes the model summary
+    fmu = parse_spec({"name": "k", "kind": "test.fmu", "section": "test", "title_key": "t", "seed": 5,
+                      "plant": "twin-rotor", "params": {}})
+    monkeypatch.setattr(runner, "fmu_fingerprints", lambda spec: {"plant": "a" * 64})
+    k1, ing = cache_key(fmu)
+    assert ing["fmu_sha256"] == {"plant": "a" * 64}
+    monkeypatch.setattr(runner, "fmu_fingerprints", lambda spec: {"plant": "b" * 64})
+    assert cache_key(fmu)[0] != k1  # a rebuilt FMU invalidates the cache
+
+
+def test_sweep_points_do_not_depend_on_parallelism(tmp_path):
+    """A real experiment's sweep points (FMU runs with seeded noise) give the same numbers serially and on
+    two processes: the seeds come from (seed, stream), not from the order of execution."""
+    from labsuite.experiments.registry import get_spec
+
+    spec = get_spec("guide-3.2.9-lqg").with_params(t_final_s=1.0, vw_changes_pct=[-50.0, 100.0])
+    serial = run_experiment(spec, use_cache=False, workers=1).result
+    parallel = run_experiment(spec, use_cache=False, workers=2).result
+    assert serial.status == parallel.status == "ok"
+    assert serial.numbers == parallel.numbers  # bitwise: same FMU, same seeds, same arithmetic
