@@ -127,9 +127,10 @@ def test_fmu_to_fmu_loop_stabilizes_and_matches_the_python_blocks(plant, fmus, f
     # tolerance: the O(dt) sample-and-hold differences of the module docstring (2.3e-4 rad measured at 1 ms)
     for name in ("plant.phi", "plant.theta"):
         assert _max_diff(res, ref, name) < 1e-3, name
-    if fmi_version == 2:  # and a plain Jacobi master (4.0e-4 rad measured: the master's sequential FMU steps)
+    if fmi_version == 2:  # and a plain Jacobi master: the same coupling, so round-off only
         jac = _jacobi_loop(plant, plant_fmu, ctrl_fmu, 1e-3, 20.0)
-        assert float(np.max(np.abs(jac - np.asarray(res["plant.phi"])))) < 1e-3
+        # both step the same FMUs with the same held inputs; 1e-9 rad allows for summation-order round-off
+        assert float(np.max(np.abs(jac - np.asarray(res["plant.phi"])))) < 1e-9
         assert float(np.max(np.abs(jac - np.asarray(ref["plant.phi"])))) < 1e-3  # 1.9e-4 measured
     assert _max_diff(res, ref, "plant.v_phi") < 2e-3  # V; 3.5e-4 V measured on a 4.9 V peak
     assert _max_diff(res, ref, "plant.v_theta") < 1e-6  # V; both ~0 (this offset excites only v_phi)
@@ -287,3 +288,18 @@ def test_default_weights_are_the_blocks(plant):
     d = controller_design(plant)
     for k in ("Q", "R", "W", "V"):
         np.testing.assert_array_equal(getattr(d, k), w[k])  # exact: the same arrays' values
+
+
+def test_fmu_to_fmu_coupling_does_not_depend_on_the_block_order(plant, fmus):
+    """Jacobi coupling: every FMU's inputs are sampled at t_k before any FMU advances."""
+    plant_fmu, ctrl_fmu = fmus[2]
+    controls = [plant.input_names[i] for i in plant.control_indices]
+    wires = [f"plant.{o} -> ctrl.y_{o}" for o in plant.output_names] + [f"ctrl.{c} -> plant.{c}" for c in controls]
+    runs = []
+    for order in (("plant", "ctrl"), ("ctrl", "plant")):
+        make = {"plant": lambda: FMUBlock(plant_fmu, name="plant", start_values={"phi": PHI0_RAD}, interface="cs"),
+                "ctrl": lambda: FMUBlock(ctrl_fmu, name="ctrl", interface="cs")}
+        runs.append(Simulation([make[n]() for n in order], wires, dt_s=1e-3).run(t_final_s=3.0, seed=0))
+    for name in ("plant.phi", "plant.theta", "ctrl.v_phi"):
+        # identical arithmetic in either order: exact equality up to round-off (1e-12)
+        assert _max_diff(runs[0], runs[1], name) < 1e-12, name

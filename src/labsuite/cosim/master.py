@@ -350,7 +350,10 @@ class Simulation:
                     opened.append(blk)
                     a, b = slices[blk.name]
                     idx = np.array([index[self._src[(blk.name, nm)]] for nm in wired], dtype=np.intp)
-                    contiguous = idx.size > 0 and bool(np.all(np.diff(idx) == 1))
+                    # With several continuous blocks every one gets a private input buffer, gathered from the bus
+                    # for all of them before any advances (Jacobi coupling: each sees the others' outputs at t_k).
+                    contiguous = (idx.size > 0 and bool(np.all(np.diff(idx) == 1))
+                                  and len(self.continuous) == 1)
                     ubuf = bus[idx[0]:idx[0] + idx.size] if contiguous else np.zeros(idx.size)
                     blk.bind(ubuf, bus[a:b])
                     blk.read_outputs(self.t0_s)
@@ -552,16 +555,18 @@ class Simulation:
             for o in ops:
                 o["period"] = r
             dops += ops
-        cdicts: list[dict] = []
-        for _adv, idx, ubuf, name in cplan:
+        gathers: list[dict] = []
+        advances: list[dict] = []
+        for _adv, idx, ubuf, name in cplan:  # all inputs sampled before any continuous block advances (Jacobi)
             ops = self.blocks[name].c_ops()
             if ops is None:
                 return None, f"block '{name}' has no compiled form"
             if idx is not None:
-                cdicts.append({"kind": "gather", "n": idx.size, "c": ubuf, "vr_in": idx, "block": name})
+                gathers.append({"kind": "gather", "n": idx.size, "c": ubuf, "vr_in": idx, "block": name})
             for o in ops:
                 o["block"] = name
-            cdicts += ops
+            advances += ops
+        cdicts: list[dict] = gathers + advances
         keep: list = []
         return (cengine.build_ops(dops, keep), len(dops), cengine.build_ops(cdicts, keep), len(cdicts), keep,
                 cdicts), ""
@@ -591,13 +596,13 @@ class Simulation:
         body += [f"cur = {D}", "rec[k] = bus",
                  "if k - last >= CHECK or k == n:", "    if check_rows(last, k):", "        state['k'] = k",
                  "        return -1", "    last = k + 1", "if k == n:", "    break"]
-        for j, (adv, idx, ubuf, name) in enumerate(cplan):
+        for j, (adv, idx, ubuf, name) in enumerate(cplan):  # sample every continuous block's inputs first ...
             env.update({f"a{j}": adv, f"ci{j}": idx, f"cu{j}": ubuf})
             names.append(name)
-            body.append(f"cur = {D + 1 + j}")
             if idx is not None:
-                body.append(f"take(ci{j}, out=cu{j})")
-            body.append(f"a{j}(t, dt)")
+                body += [f"cur = {D + 1 + j}", f"take(ci{j}, out=cu{j})"]
+        for j in range(len(cplan)):  # ... then advance them all (Jacobi)
+            body += [f"cur = {D + 1 + j}", f"a{j}(t, dt)"]
         src = "\n".join([
             "def run(n, t0, dt, bus, rec, state, check_rows):",
             "    take = bus.take",
