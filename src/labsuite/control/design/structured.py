@@ -141,6 +141,25 @@ def _d_tex(q: str) -> str:
     return rf"\frac{{d{_TEX[q]}}}{{d\varphi}}"
 
 
+def _constant_in_phi(exprs: Mapping[str, ca.SX], phi: ca.SX, P: ca.SX, p_nominal: np.ndarray) -> set[str]:
+    """Names whose derivative in ``phi`` vanishes (to round-off) at 7 x 4 deterministic points of
+    ``phi`` in [-3, 3] rad and of the parameters (nominal values scaled by factors in [0.7, 1.3])."""
+    phis = np.linspace(-3.0, 3.0, 7)
+    k = np.arange(p_nominal.size)
+    p_sets = [p_nominal * (1.0 + 0.3 * np.sin((j + 1) * (k + 1.0))) for j in range(4)]
+    out = set()
+    for name, e in exprs.items():
+        f = ca.Function("q", [phi, P], [e, ca.jacobian(e, phi)])
+        worst, scale = 0.0, 0.0
+        for pv in p_sets:
+            for x in phis:
+                val, der = (float(v) for v in f(x, pv))
+                worst, scale = max(worst, abs(der)), max(scale, abs(val))
+        if worst <= 1e-13 * max(scale, 1e-300):
+            out.add(name)
+    return out
+
+
 def structured_linearization(model, op=None, *, parameters: Mapping[str, float] | None = None
                              ) -> StructuredLinearization:
     """Entries of ``A`` and ``B`` of the Twin Rotor through named intermediates (see the module docstring).
@@ -206,9 +225,17 @@ def structured_linearization(model, op=None, *, parameters: Mapping[str, float] 
     det_in_q = S["I_yy"] * S["I_zz"] - S["I_yz"] ** 2
     ddet_in_q = d_sym["I_yy"] * S["I_zz"] + S["I_yy"] * d_sym["I_zz"] - 2 * S["I_yz"] * d_sym["I_yz"]
 
+    # intermediates that do not depend on phi (e.g. I_yy: the elevation inertia is the same at every angle):
+    # their derivative is identically zero, checked at deterministic sample points of phi and of the
+    # parameters (nominal values scaled by 0.7 ... 1.3); they are written at phi = 0 and drop out of the chain
+    constant = _constant_in_phi({q: expr_of[q] for q in (*_INERTIA, "T_g")}, phi, Pv, np.asarray(p_num, float))
+    for q in constant:
+        expr_of[q] = ca.simplify(ca.substitute(expr_of[q], phi, ca.DM(0.0)))
+        ddet_in_q = ca.substitute(ddet_in_q, d_sym[q], ca.DM(0.0))
+
     ci = list(model.control_indices)
     controls = tuple(model.input_names[i] for i in ci)
-    phi_dep = [*_INERTIA, "T_g", "det_J"]
+    phi_dep = [q for q in (*_INERTIA, "T_g", "det_J") if q not in constant]
     structured: dict[str, dict[tuple[str, str], ca.SX]] = {"A": {}, "B": {}}
     for row, a in acc.items():
         for col in model.state_names:
@@ -272,7 +299,11 @@ def structured_linearization(model, op=None, *, parameters: Mapping[str, float] 
              "I_zx": "product of inertia (centrifugal term of the elevation torque)"}
     for q in _INERTIA:
         e = expr_of[q]
-        inter.append(Intermediate(q, _TEX[q], str(e), casadi_to_latex(e, symbols), val[q], units_I, descr[q]))
+        extra = " (independent of phi)" if q in constant else ""
+        inter.append(Intermediate(q, _TEX[q], str(e), casadi_to_latex(e, symbols), val[q], units_I,
+                                  descr[q] + extra))
+        if q in constant:
+            continue
         de = ca.jacobian(e, phi)
         inter.append(Intermediate(_d_name(q), _d_tex(q), str(de), casadi_to_latex(de, symbols), dval[q],
                                   units_I + "/rad", f"derivative of {q} with respect to phi"))
@@ -296,6 +327,8 @@ def structured_linearization(model, op=None, *, parameters: Mapping[str, float] 
                                   f"thrust slope dF/dw = 2 K |w| of the {'main' if F == 'F_phi' else 'tail'} rotor"))
 
     # --- evaluate the structured form and compare with the numeric Jacobian ------------------------------------
+    for q in constant:
+        dval[q] = 0.0
     all_syms = [*q_sym.values(), *d_sym.values(), *k_sym.values()]
     all_vals = [val[q] for q in q_sym] + [dval[q] for q in d_sym] + [kval[q] for q in k_sym]
     values: dict[str, np.ndarray] = {}

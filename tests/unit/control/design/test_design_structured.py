@@ -79,8 +79,16 @@ def test_intermediates_are_what_their_names_say():
     up, dn = inertia_terms(phi0 + h, P, model.variant), inertia_terms(phi0 - h, P, model.variant)
     for k in ("I_yy", "I_yz", "I_zz", "I_xy", "I_zx"):
         np.testing.assert_allclose(q[k], float(inert[k]), rtol=1e-14)  # same function, same point
-        # derivative by central differences: O(h^2) truncation, rtol 1e-7 (atol for a vanishing derivative)
-        np.testing.assert_allclose(q[f"d{k}_dphi"], (float(up[k]) - float(dn[k])) / (2 * h), rtol=1e-7, atol=1e-10)
+        fd = (float(up[k]) - float(dn[k])) / (2 * h)
+        if f"d{k}_dphi" in q:
+            # derivative by central differences: O(h^2) truncation, rtol 1e-7 (atol for a tiny derivative)
+            np.testing.assert_allclose(q[f"d{k}_dphi"], fd, rtol=1e-7, atol=1e-10)
+        else:  # reported as independent of phi: the quotient is round-off, eps * 0.06 / 2e-6 ~ 7e-12
+            assert abs(fd) < 1e-9
+    # I_yy (elevation inertia) does not depend on the elevation angle: same value at another angle, rtol 1e-13
+    desc = {i.name: i.description for i in sl.intermediates}
+    assert "independent of phi" in desc["I_yy"] and "dI_yy_dphi" not in q
+    np.testing.assert_allclose(q["I_yy"], float(inertia_terms(1.1, P, model.variant)["I_yy"]), rtol=1e-13)
     np.testing.assert_allclose(q["det_J"], q["I_yy"] * q["I_zz"] - q["I_yz"] ** 2, rtol=1e-14)
     lm = linearize(model, {"phi0_rad": phi0})
     w = lm.x0[lm.state_index("w_phi")]
