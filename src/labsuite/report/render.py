@@ -357,26 +357,39 @@ _KEY_REF = re.compile(r"^@[A-Za-z_][A-Za-z0-9_.\-]*$")
 _CELL_WORDS = {"yes": "word.yes", "no": "word.no", "infeasible": "word.infeasible"}
 
 
+#: Columns not displayed (kept in results.json): raw LaTeX sources, which a self-contained report without
+#: a math renderer could only print as source code.
+HIDDEN_COLUMNS = ("latex",)
+
+#: String cells longer than this are shown as code (small monospace, broken anywhere).
+LONG_CELL_CHARS = 40
+
+
 def _table_view(cat: Catalog, t: Table, *, id_: str, number: int) -> TableView:
+    shown = [i for i, col in enumerate(t.columns) if col.strip().lower() not in HIDDEN_COLUMNS]
     header = []
-    for i, col in enumerate(t.columns):
+    for i in shown:
+        col = t.columns[i]
         text = cat.html(col[1:]) if _KEY_REF.match(col) else Markup(html.escape(col))
         unit = t.units[i] if i < len(t.units) else ""
         if unit:
             text = Markup("{} <span class=\"unit\">[{}]</span>").format(text, unit)
         header.append(text)
-    rows, numeric = [], [True] * len(t.columns)
+    rows, numeric = [], [True] * len(shown)
     for r in t.rows:
         cells = []
-        for i, v in enumerate(r):
+        for j, i in enumerate(shown):
+            v = r[i] if i < len(r) else None
             if isinstance(v, str) and _KEY_REF.match(v):
                 cells.append(cat.html(v[1:]))
             elif isinstance(v, str) and v in _CELL_WORDS:
                 cells.append(cat.html(_CELL_WORDS[v]))
+            elif isinstance(v, str) and len(v) > LONG_CELL_CHARS:
+                cells.append(Markup('<span class="expr">{}</span>').format(v))
             else:
                 cells.append(format_number(v))
-            if i < len(numeric) and not (v is None or (isinstance(v, int | float) and not isinstance(v, bool))):
-                numeric[i] = False
+            if not (v is None or (isinstance(v, int | float) and not isinstance(v, bool))):
+                numeric[j] = False
         rows.append(cells)
     return TableView(id=id_, number=number, key=t.key, caption=_caption(cat, t.caption_key, t.caption_params),
                      header=header, rows=rows, numeric=numeric, caption_key=t.caption_key)

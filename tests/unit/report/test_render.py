@@ -202,3 +202,17 @@ def test_only_key_like_at_strings_are_message_keys(catalog_with_test_keys):
     assert str(tv.header[0]) == "settling time" and str(tv.rows[0][0]) == "settling time"
     assert str(tv.rows[0][1]) == "@1=(L_t*F_theta), (@1+2)"  # CasADi's shared subexpressions stay as they are
     assert not cat.missing
+
+
+def test_latex_columns_are_hidden_and_long_strings_shown_as_code(catalog_with_test_keys):
+    from labsuite.experiments.results import ExperimentResult, Table
+
+    long_expr = "((m_tr*sq(L_t))+(m_ts*sq(L_t)))+(m_t*sq(L_t/2))/12"
+    t = Table(key="e", caption_key="test.tab.sweep", columns=("name", "expression", "latex", "value"),
+              rows=(("I_yy", long_expr, r"\\frac{a}{b}", 0.06142),), units=("", "", "", "kg.m2"))
+    res = ExperimentResult(name="x", title_key="test.title.lqr", section="guide-3.2.4", tables=(t,))
+    doc = build_document({"x": res}, lang="en", catalog=catalog_with_test_keys("en"), generated_utc="x")
+    tv = next(tb for tb in doc.tables if tb.key == "e")
+    assert [str(h) for h in tv.header] == ["name", "expression", 'value <span class="unit">[kg.m2]</span>']
+    assert str(tv.rows[0][1]) == f'<span class="expr">{long_expr}</span>'
+    assert tv.numeric == [False, False, True]
