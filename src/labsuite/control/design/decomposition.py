@@ -210,6 +210,8 @@ def kalman_decomposition(lm: LinearModel, *, state_scale: Mapping[str, float] | 
     ------
     InputError
         Bad scaling or tolerance (every problem listed).
+    DesignError
+        The rank decisions are inconsistent (the four bases do not span the state space), naming ``rtol``.
     """
     from labsuite.control.design.structure import state_scaling
 
