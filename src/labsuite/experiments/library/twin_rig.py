@@ -348,11 +348,103 @@ def _designs(ctx: Context, *, q: float = 1.0, r: float = 1.0, w: float = 1.0, v:
     return model, lm, Q, R, lqr(lm.A, lm.B, q * Q, r * R).K, kalman(lm.A, lm.C, lm.G, w * W, v * V).L
 
 
-@kind("twin.rig_kalman", plant="twin-rotor", uses_fmu=True, cost=2.0, defaults=RIG_CL_DEFAULTS)
+#: Columns of a measured closed-loop log (guide §3.3 item 2 on a real rig): time, applied voltages, angles.
+LOG_COLUMNS = ("t_s", "v_theta_V", "v_phi_V", "phi_rad", "theta_rad")
+
+
+def load_log_csv(path: str | Path) -> dict[str, np.ndarray]:
+    """Read a measured log with the columns :data:`LOG_COLUMNS` (others ignored), uniformly sampled.
+
+    Raises
+    ------
+    InputError
+        Missing file or columns, non-numeric values, fewer than 10 samples or a non-uniform time axis.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"log CSV '{path}' does not exist")
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(row for row in fh if not row.lstrip().startswith("#")))
+    cols = rows[0].keys() if rows else []
+    problems = [f"{path.name}: missing column '{c}'{suggest(c, list(cols))} (expected columns "
+                f"{', '.join(LOG_COLUMNS)})" for c in LOG_COLUMNS if c not in cols]
+    if problems:
+        raise InputError(problems)
+    try:
+        data = {c: np.array([float(r[c]) for r in rows]) for c in LOG_COLUMNS}
+    except ValueError as exc:
+        raise InputError(f"{path.name}: non-numeric value ({exc})") from None
+    dt = np.diff(data["t_s"])
+    if data["t_s"].size < 10 or np.any(dt <= 0) or np.ptp(dt) > 1e-6 * np.mean(dt):
+        raise InputError(f"{path.name}: t_s must be uniformly sampled (to 1e-6 of the step) and increasing, "
+                         "with at least 10 samples")
+    return data
+
+
+def write_log_csv(path: str | Path, t_s, v_theta_V, v_phi_V, phi_rad, theta_rad) -> Path:
+    """Write a closed-loop log in the format :func:`load_log_csv` reads."""
+    path = Path(path)
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(LOG_COLUMNS)
+        for row in zip(t_s, v_theta_V, v_phi_V, phi_rad, theta_rad, strict=True):
+            w.writerow([f"{v:.17g}" for v in row])
+    return path
+
+
+def observer_offline(lm, L, t_s, u, y) -> np.ndarray:
+    """The continuous observer of the runtime block, run on logged data: absolute estimates, shape (N, n).
+
+    Exact zero-order-hold discretization (``discretize_observer``) at the log's step, predictor form
+    (``xhat[k]`` uses the data before ``t_k``), started at the operating point: the same recursion as
+    ``KalmanFilter(mode="continuous")`` in ``labsuite.control.blocks``.
+    """
+    from labsuite.control.design import discretize_observer
+
+    t_s = np.asarray(t_s, float)
+    obs = discretize_observer(lm.A, lm.B, lm.C, lm.D, L, float(t_s[1] - t_s[0]))
+    du = np.asarray(u, float) - np.asarray(u_op_of(lm), float)[None, :]
+    y0 = lm.x0[[lm.state_index(o) for o in lm.output_names]]
+    dy = np.asarray(y, float) - y0[None, :]
+    e = np.zeros(lm.n_states)
+    out = np.empty((t_s.size, lm.n_states))
+    for k in range(t_s.size):
+        out[k] = e
+        e = obs.Ad @ e + obs.Bu @ du[k] + obs.By @ dy[k]
+    return lm.x0[None, :] + out
+
+
+def _rig_kalman_measured(ctx: Context, lm, L) -> None:
+    data = load_log_csv(ctx.params["csv_path"])
+    label_virtual(ctx, False)
+    t = data["t_s"]
+    u = np.column_stack([data[f"{c}_V"] for c in lm.control_names])
+    y = np.column_stack([data[f"{o}_rad"] for o in lm.output_names])
+    xhat = observer_offline(lm, L, t, u, y)
+    k = t >= t[0] + float(ctx.params["transient_s"])
+    innov = {o: rms(y[k, j] - xhat[k, lm.state_index(o)]) for j, o in enumerate(lm.output_names)}
+    for o, v in innov.items():
+        ctx.number(f"measured.innov_rms_{o}_rad", v)
+    ctx.number("measured.n_samples", int(t.size))
+    ctx.number("measured.dt_s", float(t[1] - t[0]))
+    ctx.finding("rig.kalman_on_measured", innov_rms_phi_rad=innov["phi"], innov_rms_theta_rad=innov["theta"],
+                n_samples=int(t.size))
+    i_phi, i_dphi = lm.state_index("phi"), lm.state_index("dphi")
+    ctx.figure("estimate", "fig.rig.kalman", [
+        panel([line(t, y[:, 0], "φ measured", "."), line(t, xhat[:, i_phi], "φ_hat")], "t [s]", "φ [rad]"),
+        panel([line(t, xhat[:, i_dphi], "dφ_hat")], "t [s]", "dφ/dt [rad/s]"),
+    ], ncols=2, virtual=False)
+
+
+@kind("twin.rig_kalman", plant="twin-rotor", uses_fmu=True, cost=2.0, defaults=RIG_CL_DEFAULTS | {"csv_path": ""})
 def rig_kalman(ctx: Context) -> None:
-    """Guide §3.3 item 2: the continuous-time Kalman filter designed in 3.2, running on the (virtual) rig."""
-    label_virtual(ctx)
+    """Guide §3.3 item 2: the continuous-time Kalman filter designed in 3.2, running on the (virtual) rig,
+    or offline on a measured closed-loop log (``params.csv_path``, columns :data:`LOG_COLUMNS`)."""
     model, lm, Q, R, K, L = _designs(ctx)
+    if ctx.params["csv_path"]:
+        _rig_kalman_measured(ctx, lm, L)
+        return
+    label_virtual(ctx)
     rig, = run_on_rig(ctx, [rig_run(ctx, lm, model, K=K, L=L)])
     sim, = run_on_model(ctx, [replace(rig_run(ctx, lm, model, K=K, L=L), parameters={}, quant_rad=None)])
     m_rig = _metrics(ctx, "rig", rig, lm, Q, R)
