@@ -5,14 +5,16 @@ a specific line and zero for the task. Tolerances are relative and scaled to the
 
 * vectors: ``|s_i - r_i| <= rtol |r_i| + 1e-9 (1 + ||r||_inf)`` per entry;
 * ``A``, ``B``, ``C``: compared entry by entry *in the balanced coordinates* of the reference ``A``
-  (``scipy.linalg.matrix_balance``; the stiff twin-rotor model spans 1e-3 .. 1e4), with an entry floor
+  (``labsuite.control.design.state_scaling``, the design layer's diagonal balancing; the stiff twin-rotor
+  model spans 1e-3 .. 1e4), with an entry floor
   of ``1e-6`` times the balanced matrix's largest entry;
 * gains are compared through invariants, not entries: the closed-loop eigenvalues (multiset match,
   ``|ds| <= eig_rtol max(|s|, 1e-6 rho(A))``) and the relative excess cost of the student's gain
   (``tr X(K) / tr P - 1`` with the Lyapunov cost matrix ``X(K)``; zero exactly at the optimum) or of the
   student's observer (``tr S(L) / tr S* - 1``);
-* the delay LMI certificate is re-verified (Theorem 1 with the student's own gains and matrices) instead
-  of being matched against a reference solution, which is not unique.
+* the delay LMI certificate is re-verified (Theorem 1 with the student's own gains and matrices, the LMI
+  matrix built by the design layer's ``delay_lmi``) instead of being matched against a reference solution,
+  which is not unique; the bound (16) is ``PracticalStability.mu_bound``.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
+from labsuite.control.design import PracticalStability, state_scaling
+from labsuite.control.design.delay_lmi import _lmi_matrix
 from labsuite.grading.reference import Reference, lyap_cost
 
 __all__ = ["FieldError", "read_matrix", "read_vector", "read_int", "read_number", "read_modes", "grade_numeric",
@@ -127,11 +131,6 @@ def _fmt_c(z: complex) -> str:
     return f"{z.real:.6g}" if abs(z.imag) < 1e-12 * max(1.0, abs(z)) else f"{z.real:.6g}{z.imag:+.6g}j"
 
 
-def _balance(A: np.ndarray) -> np.ndarray:
-    _, (d, _) = sla.matrix_balance(A, permute=False, separate=True)
-    return d
-
-
 def _compare_scaled(S: np.ndarray, R: np.ndarray, rows: Sequence[str], cols: Sequence[str], r_scale, c_scale,
                     rtol: float, what: str, reveal: bool = True) -> tuple[bool, str]:
     Sb = S / r_scale[:, None] * c_scale[None, :]
@@ -191,7 +190,7 @@ def _matrix(task, ans, ref, spec):
     rtol = float(task.option("rtol", 1e-3))
     R = ref[q]
     S = read_matrix(ans, q, R.shape)
-    d = _balance(ref["A"])
+    d = state_scaling(ref.linear)
     controls = [m.input_names[i] for i in m.control_indices]
     if q == "A":
         ok, line = _compare_scaled(S, R, m.state_names, m.state_names, d, d, rtol, "A", spec.reveal_expected)
@@ -325,8 +324,10 @@ def verify_delay_certificate(A_hat, B_hat, K0, K1, P, Q, *, sigma: float, h_s: f
         return False, lines
     P, Q = mats["P"], mats["Q"]
     A0, A1 = A_hat + B_hat @ K0, B_hat @ K1
-    M = np.block([[P @ A0 + A0.T @ P + Q + 2 * sigma * P, P @ A1], [A1.T @ P, -math.exp(-2 * sigma * h_s) * Q]])
-    lam = float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T))))
+    # M(P, Q) + 2 sigma N(P) of Theorem 1 (eq. 7, 10, 11), symmetrized, as the design layer builds it for its
+    # own numpy re-verification of theorem1 / minimize_mu
+    M = _lmi_matrix(P @ A0, P @ A1, P, Q, sigma, h_s)
+    lam = float(np.max(np.linalg.eigvalsh(M)))
     margin = eig_tol * float(np.linalg.norm(M, 2))
     if lam >= -margin:
         return False, [f"the LMI M(P, Q) + 2 sigma N(P) < 0 fails with your K0, K1: largest eigenvalue "
@@ -347,8 +348,8 @@ def _delay_lmi(task, ans, ref, spec):
     if not ok:
         return 0.0, [*lines, "mu cannot be credited without a valid certificate; 0 points"]
     score = 0.75 * task.points
-    lam = np.linalg.eigvalsh(0.5 * (P + P.T))
-    bound = d["gamma"] * lam[-1] / (d["sigma"] * lam[0])
+    bound = PracticalStability(P=0.5 * (P + P.T), Q=0.5 * (Q + Q.T), sigma=d["sigma"], h_s=d["h_s"]).mu_bound(
+        d["gamma"])
     mu_rtol = float(task.option("mu_rtol", 1e-3))
     mu_max = d.get("mu_max", math.inf)
     limit, why = mu_max, f"mu_max = {mu_max:g}"

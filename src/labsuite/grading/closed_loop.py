@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from labsuite.control.design import cost_J
 from labsuite.grading.sandbox import ControllerFailure, ControllerSession, SandboxLimits
 
 __all__ = ["Trace", "run_closed_loop", "grade_closed_loop"]
@@ -265,10 +266,10 @@ def grade_closed_loop(task, ref, spec, submission_controller, *, limits: Sandbox
         elif key == "cost":
             Q, R = spec.design["Q"], spec.design["R"]
             if complete:
-                dt = float(task.option("sample_time_s"))
-                xq = np.einsum("ki,ij,kj->k", dx, Q, dx)
+                # the guide's index on the sampled trajectory (design layer's cost_J, trapezoid rule as in the
+                # experiments); the control commanded at t_k is held, so at t_N it is still the last command
                 du = nominal.u - ref["u0"]
-                J = float(np.trapezoid(xq, nominal.t_s) + dt * np.sum(np.einsum("ki,ij,kj->k", du, R, du)))
+                J = cost_J(dx, np.vstack([du, du[-1:]]), Q, R, t_s=nominal.t_s).J
             else:
                 J = float("inf")
             ok = J <= (1 + float(c["margin"])) * ref["J"]

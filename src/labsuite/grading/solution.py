@@ -8,69 +8,30 @@ PI law). It is never called by ``labsuite assignment make``: handouts never cont
 from __future__ import annotations
 
 import json
-import math
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-from labsuite.errors import DesignError
+from labsuite.control.design import discretize_observer, minimize_mu
 from labsuite.grading.reference import Reference, compute_reference
 from labsuite.grading.variants import student_parameters
 
-__all__ = ["reference_answers", "write_reference_submission", "solve_delay_lmi", "reference_delay_design"]
+__all__ = ["reference_answers", "write_reference_submission", "reference_delay_design"]
 
 
-def solve_delay_lmi(A_hat: np.ndarray, B_hat: np.ndarray, *, sigma: float, h_s: float, eps: float = 1e-4) -> dict:
-    """Proposition 1 of the paper with the smallest certified mu, on the augmented plant ``(A^, B^)``.
-
-    Minimizes the condition-number bound ``kappa`` (``I <= Q0 <= kappa I``), hence ``mu = gamma kappa / sigma``
-    of (16), with strictness margins ``eps``; the Theorem-1 certificate is ``P = Q0^-1``, ``Q = P Q1 P``. For
-    the paper's data (sigma = 0.3, h = 0.01 s, gamma = 0.003) this gives kappa = 49.6, i.e. mu = 0.496,
-    against the paper's reported mu = 0.49, and gains close to the printed K0. (The design layer's
-    ``minimize_mu`` solves the same SDP from ``(A, B, C)``; :func:`reference_delay_design` uses it.)
+def reference_delay_design(spec, ref) -> dict:
+    """The smallest-mu delayed-PI design for a student: ``labsuite.control.design.minimize_mu`` (Proposition 1
+    of the paper minimizing the condition number ``kappa`` of ``Q0``, hence ``mu = gamma kappa / sigma`` of (16)).
 
     Returns
     -------
     dict
-        ``K0``, ``K1``, ``P``, ``Q`` (arrays) and ``kappa``.
+        ``K0``, ``K1`` (m x (n+p)), the Theorem-1 certificate ``P = Q0^-1``, ``Q = P Q1 P`` and ``kappa``.
     """
-    import cvxpy as cp
-
-    nz, m = B_hat.shape
-    Q0 = cp.Variable((nz, nz), symmetric=True)
-    Q1 = cp.Variable((nz, nz), symmetric=True)
-    Y0, Y1 = cp.Variable((m, nz)), cp.Variable((m, nz))
-    kappa = cp.Variable()
-    top = A_hat @ Q0 + B_hat @ Y0 + (A_hat @ Q0 + B_hat @ Y0).T + Q1 + 2 * sigma * Q0
-    M = cp.bmat([[top, B_hat @ Y1], [(B_hat @ Y1).T, -math.exp(-2 * sigma * h_s) * Q1]])
-    I = np.eye(nz)
-    cons = [Q0 >> I, Q0 << kappa * I, Q1 >> eps * I, 0.5 * (M + M.T) << -eps * np.eye(2 * nz)]
-    prob = cp.Problem(cp.Minimize(kappa), cons)
-    prob.solve(solver=cp.CLARABEL)
-    if prob.status not in (cp.OPTIMAL,):
-        raise DesignError(f"delay LMI (Proposition 1): solver status '{prob.status}'")
-    return _certificate_from(Q0.value, Q1.value, Y0.value, Y1.value, float(kappa.value))
-
-
-def _certificate_from(Q0, Q1, Y0, Y1, kappa: float) -> dict:
-    Q0 = 0.5 * (Q0 + Q0.T)
-    P = np.linalg.inv(Q0)
-    P = 0.5 * (P + P.T)
-    Qc = P @ Q1 @ P
-    return {"K0": Y0 @ P, "K1": Y1 @ P, "P": P, "Q": 0.5 * (Qc + Qc.T), "kappa": kappa}
-
-
-def reference_delay_design(spec, ref) -> dict:
-    """The smallest-mu design for a student: ``labsuite.control.design.minimize_mu`` when available (the
-    design layer), else :func:`solve_delay_lmi`. Returns ``K0``, ``K1``, ``P``, ``Q``, ``kappa``."""
     d = spec.design
-    try:
-        from labsuite.control.design.delay_lmi import minimize_mu
-    except ImportError:  # pragma: no cover - design layer not installed
-        return solve_delay_lmi(ref["A_hat"], ref["B_hat"], sigma=d["sigma"], h_s=d["h_s"])
     r = minimize_mu(ref["A"], ref["B"], ref["C"], d["h_s"], d["sigma"])
-    return _certificate_from(r.Q0, r.Q1, r.Y0, r.Y1, float(r.kappa))
+    return {"K0": r.K0, "K1": r.K1, "P": r.stability.P, "Q": r.stability.Q, "kappa": float(r.kappa)}
 
 
 def _modes(z: np.ndarray) -> list:
@@ -122,8 +83,10 @@ def _controller_source(spec, ref, task) -> str:
                 "outputs": list(m.output_names), "controls": [m.input_names[i] for i in m.control_indices]}
         template = "delay_controller.py.tmpl"
     else:
-        data = {"A": ref["A"].tolist(), "B": ref["B"].tolist(), "C": ref["C"].tolist(), "K": ref["K"].tolist(),
-                "L": ref["L"].tolist(), "x0": ref["x0"].tolist(), "u0": ref["u0"].tolist(),
+        lm = ref.linear
+        obs = discretize_observer(lm.A, lm.B, lm.C, lm.D, ref["L"], float(task.option("sample_time_s")))
+        data = {"Ad": obs.Ad.tolist(), "Bu": obs.Bu.tolist(), "By": obs.By.tolist(), "C": ref["C"].tolist(),
+                "K": ref["K"].tolist(), "x0": ref["x0"].tolist(), "u0": ref["u0"].tolist(),
                 "states": list(m.state_names), "outputs": list(m.output_names),
                 "controls": [m.input_names[i] for i in m.control_indices]}
         template = "lqg_controller.py.tmpl"

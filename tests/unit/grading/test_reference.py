@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import scipy.linalg as sla
 
-from labsuite.grading.reference import compute_reference, lyap_cost, subspace_dimension
+from labsuite.control.design import analyze_structure
+from labsuite.grading.reference import compute_reference, lyap_cost
+from labsuite.grading.spec import load_assignment, parse_assignment
 from labsuite.grading.variants import student_parameters
 
 
@@ -32,17 +36,42 @@ def test_twin_rotor_hover_tail_unobservable(twin_numeric, secret):
     np.testing.assert_allclose(np.sort(ref["unobservable_modes"].real), np.sort(other.real), rtol=1e-6)
 
 
-def test_subspace_dimension_full_rank_off_hover(twin_numeric):
-    m = twin_numeric.plant_model()
-    op = m.operating_point(phi0_rad=0.3)
-    lin = m.linearize(op.x0, op.u0)
-    assert subspace_dimension(lin["A"].T, lin["C"].T)[0] == 8
-    # a structurally deficient pair: the second input column is zero and the state 2 is decoupled
-    A = np.diag([-1.0, -2.0, -3.0])
-    B = np.array([[1.0], [1.0], [0.0]])
-    r, modes = subspace_dimension(A, B)
-    assert r == 2
-    np.testing.assert_allclose(modes.real, [-3.0], rtol=1e-12)  # exact decoupled mode
+def test_ranks_full_off_hover(twin_raw, secret):
+    raw = copy.deepcopy(twin_raw)
+    raw["tasks"] = [t for t in raw["tasks"] if t["kind"] == "ranks"]
+    raw["operating_point"] = {"phi0_rad": 0.3}
+    spec = parse_assignment(raw, source="off-hover.toml")
+    ref = compute_reference(spec, student_parameters(spec, "s001", secret))
+    # off hover the tail modes are seen through the pitch coupling: nothing is lost (staircase ranks)
+    assert (ref["ctrb_rank"], ref["obsv_rank"]) == (8, 8) and ref["unobservable_modes"].size == 0
+    # (the PBH test of analyze_structure calls the nearly repeated current pair -9301.92457/-9301.92456
+    # unobservable here, index ~1e-15: the case the ambiguity band and the staircase are for)
+
+
+def test_ranks_agree_with_pbh_on_the_helicopter(secret):
+    """Staircase ranks (kalman_decomposition) against the PBH verdicts per eigenvalue (analyze_structure)."""
+
+    heli = load_assignment("helicopter-delay")
+    ref = compute_reference(heli, student_parameters(heli, "s004", secret))
+    sr = analyze_structure(ref.linear, input_limits=ref.model.input_limits)
+    n = ref["A"].shape[0]
+    assert ref["ctrb_rank"] == n - sum(mm.multiplicity for mm in sr.uncontrollable_modes)
+    assert ref["obsv_rank"] == n - sum(mm.multiplicity for mm in sr.unobservable_modes)
+    assert ref["unobservable_modes"].size == 0 and ref["uncontrollable_modes"].size == 0
+
+
+def test_twin_rotor_ranks_agree_with_pbh_at_hover(twin_numeric, secret):
+    ref = compute_reference(twin_numeric, student_parameters(twin_numeric, "s005", secret))
+    sr = analyze_structure(ref.linear, input_limits=ref.model.input_limits)
+    pbh = np.sort_complex(np.array([mm.eigenvalue for mm in sr.unobservable_modes for _ in range(mm.multiplicity)]))
+    # the PBH test (rtol 1e-9) also calls the stiff, weakly visible main-motor current mode unobservable; the
+    # staircase does not: exactly that mode is the ambiguous one (modal index ~1e-11) the grader accepts both ways
+    amb = ref["ambiguous_unobservable_modes"]
+    assert amb.size == 1
+    assert np.min(np.abs(ref["unobservable_modes"] - amb[0])) > 1.0
+    both = np.sort(np.concatenate([ref["unobservable_modes"], amb]).real)
+    # rtol 1e-6: the same eigenvalues from two computations (staircase compression vs full eig + PBH)
+    np.testing.assert_allclose(both, np.sort(pbh.real), rtol=1e-6)
 
 
 def test_lqr_cost_matrix_equals_riccati_solution(twin_numeric, secret):
