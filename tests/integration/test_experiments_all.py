@@ -200,6 +200,8 @@ def test_structure_sweep_discriminates(results):
     assert s["best.phi0_rad"] != 0.0 and s["best.score"] > 0
     best = next(f for f in results["guide-3.2.5-structure"].findings if f.key == "structure.best_point")
     assert best.params["score_here"] == 0.0
+    # the refinement never loses the best point found so far (it only accepts a higher score)
+    assert s["best.score"] <= s["iterate.1.score"] <= s["iterate.2.score"]
 
 
 def test_noise_convention_is_recorded_and_matters(results):

@@ -87,10 +87,43 @@ def _kalman_decomposition(ctx: Context, prefix: str, lm, rep, model) -> dict[str
     return dict(kd.dims)
 
 
+def _iterate(ctx: Context, model, sw, band: float) -> None:
+    """Guide §3.2 item 5, "iterate towards better indicators": grids of the same size centred on the best
+    point so far with half the spacing, ``n_iterations`` times (positions within ``iterate_bounds_rad``,
+    rates within the first grid's span)."""
+    from labsuite.control.design.structure import sweep_structure
+
+    P = ctx.params
+    lo, hi = (float(v) for v in P["iterate_bounds_rad"])
+    pos, rat = np.asarray(sw.positions, float), np.asarray(sw.rates, float)
+    r_lo, r_hi = float(rat.min()), float(rat.max())
+    dp = float(np.ptp(pos)) / max(pos.size - 1, 1)
+    dr = float(np.ptp(rat)) / max(rat.size - 1, 1)
+    best = sw.ranking[0]
+    first = best["score"]
+    rows = [(0, best[sw.position_name], best[sw.rate_name], best["score"], dp, dr)]
+    for it in range(1, int(P["n_iterations"]) + 1):
+        dp, dr = dp / 2, dr / 2
+        c_p, c_r = best[sw.position_name], best[sw.rate_name]
+        new_p = np.unique(np.clip(c_p + dp * (np.arange(pos.size) - (pos.size - 1) / 2), lo, hi))
+        new_r = np.unique(np.clip(c_r + dr * (np.arange(rat.size) - (rat.size - 1) / 2), r_lo, r_hi))
+        swi = sweep_structure(model, positions=new_p, rates=new_r, bandwidth_rad_s=band)
+        if swi.ranking and (swi.ranking[0]["score"] or 0.0) > (best["score"] or 0.0):
+            best = swi.ranking[0]
+        rows.append((it, best[sw.position_name], best[sw.rate_name], best["score"], dp, dr))
+        ctx.number(f"iterate.{it}.phi0_rad", best[sw.position_name])
+        ctx.number(f"iterate.{it}.dtheta0_rad_s", best[sw.rate_name])
+        ctx.number(f"iterate.{it}.score", best["score"])
+    ctx.table("iterations", "tab.structure.iterations", ("iteration", "φ0", "dθ0/dt", "score", "Δφ0", "Δ(dθ0/dt)"),
+              rows, units=("", "rad", "rad/s", "1", "rad", "rad/s"))
+    ctx.finding("structure.iteration", n_iterations=int(P["n_iterations"]), phi0_rad=best[sw.position_name],
+                dtheta0_rad_s=best[sw.rate_name], score=best["score"], score_first=first)
+
+
 @kind("twin.structure", plant="twin-rotor",
       defaults={"phi0_rad": 0.0, "theta0_rad": 0.0, "dtheta0_rad_s": 0.0,
                 "positions_rad": [-0.4, -0.2, 0.0, 0.2, 0.4], "rates_rad_s": [0.0, 0.5, 1.0],
-                "bandwidth_rad_s": 100.0})
+                "bandwidth_rad_s": 100.0, "n_iterations": 2, "iterate_bounds_rad": [-0.8, 0.8]})
 def structure(ctx: Context) -> None:
     """Guide §3.2 item 5: controllability/observability with y = [phi, theta]; other points; iterate."""
     from labsuite.control.design import linearize
@@ -139,6 +172,7 @@ def structure(ctx: Context) -> None:
                 and abs(r[sw.rate_name] - float(P["dtheta0_rad_s"])) < 1e-12]
         ctx.finding("structure.best_point", phi0_rad=best[sw.position_name], dtheta0_rad_s=best[sw.rate_name],
                     score=best["score"], score_here=here[0]["score"] if here else None)
+        _iterate(ctx, model, sw, band)
     ctx.meta["op_label"] = lm.label
 
 
