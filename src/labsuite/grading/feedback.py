@@ -1,50 +1,68 @@
-"""Per-student feedback HTML: scores, feedback lines and plots of the student's closed loop (inline SVG)."""
+"""Per-student feedback HTML: scores, feedback lines and plots of the student's closed loop (inline SVG).
+
+The plots are declared as :class:`~labsuite.experiments.results.FigureSpec` (one column per episode, the
+deviations from the operating point above and the commanded controls with their limits below) and drawn by
+the report layer's :func:`labsuite.report.figures.render_figure`, so the feedback looks like the report's
+figures (same style, palette and SVG settings). The SVG is inlined: the page needs no other file.
+"""
 
 from __future__ import annotations
 
-import io
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["render_feedback", "write_feedback"]
+from labsuite.experiments.results import FigureSpec, Line, Panel
+
+__all__ = ["closed_loop_figure", "render_feedback", "write_feedback"]
 
 
-def _figure_svg(task_id: str, traces: dict, ref) -> str:
-    import matplotlib
+def closed_loop_figure(task_id: str, traces: dict, ref) -> FigureSpec:
+    """The declarative figure of one closed-loop task.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Parameters
+    ----------
+    task_id : str
+        Task id (the figure's key is ``closed-loop-<task_id>``).
+    traces : dict
+        Episode label (``"nominal"``, ``"noisy"``) -> :class:`~labsuite.grading.closed_loop.Trace` with at
+        least two samples.
+    ref : Reference
+        The student's reference (model, operating point, offset states).
 
+    Returns
+    -------
+    FigureSpec
+        Two panels per episode (columns): the deviations ``x - x0`` of the offset states (or the outputs) in
+        their units, and the commanded controls in their units with the input limits as reference lines.
+    """
     m = ref.model
     names = ref["x0_offset_names"] or list(m.output_names)
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
-    try:
-        for label, tr in traces.items():
-            for s in names:
-                i = tr.state_names.index(s)
-                unit = m.states[i].unit
-                axes[0].plot(tr.t_s, tr.x[:, i] - ref["x0"][i], label=f"{s} - {s}0 [{unit}] ({label})")
-            for j, c in enumerate(tr.control_names):
-                if tr.u.size:
-                    axes[1].step(tr.t_s[:len(tr.u)], tr.u[:, j], where="post", label=f"{c} [V] ({label})")
-        for c, (lo, hi) in m.input_limits.items():
-            if c in traces[next(iter(traces))].control_names:
-                axes[1].axhline(lo, color="k", lw=0.6, ls="--")
-                axes[1].axhline(hi, color="k", lw=0.6, ls="--")
-        axes[0].set_ylabel("deviation")
-        axes[1].set_ylabel("control")
-        axes[1].set_xlabel("t [s]")
-        for ax in axes:
-            ax.grid(True, alpha=0.3)
-            ax.legend(fontsize=7, ncol=2)
-        axes[0].set_title(f"task {task_id}: your closed loop")
-        buf = io.StringIO()
-        fig.savefig(buf, format="svg")
-    finally:
-        plt.close(fig)
-    svg = buf.getvalue()
+    units = {v.name: v.unit for v in (*m.states, *m.inputs)}
+    top, bottom = [], []
+    for label, tr in traces.items():
+        t_s = np.asarray(tr.t_s, float)
+        lines = tuple(Line(x=t_s, y=tr.x[:, tr.state_names.index(s)] - ref["x0"][m.state_names.index(s)],
+                           label=f"{s} − {s}0 [{units[s]}]") for s in names)
+        top.append(Panel(lines=lines, xlabel="t [s]", ylabel="deviation", title=f"{task_id}: {label}"))
+        controls = []
+        if tr.u.size:
+            # the command issued at t_k is held until t_k+1: repeat the last one at the final sample time
+            u = np.vstack([tr.u, tr.u[-1:]])
+            controls = [Line(x=t_s[:len(u)], y=u[:, j], label=f"{c} [{units[c]}]",
+                             style="step") for j, c in enumerate(tr.control_names)]
+        limits = sorted({v for c in tr.control_names for v in m.input_limits.get(c, ())})
+        bottom.append(Panel(lines=tuple(controls), xlabel="t [s]", ylabel="control",
+                            hlines=tuple((float(v), "limit" if k == 0 else "") for k, v in enumerate(limits))))
+    return FigureSpec(key=f"closed-loop-{task_id}", caption_key="grading.closed_loop", panels=(*top, *bottom),
+                      ncols=len(traces))
+
+
+def _svg(spec: FigureSpec) -> str:
+    from labsuite.report.figures import render_figure
+
+    svg = render_figure(spec, fmt="svg").decode("utf-8")
     return svg[svg.index("<svg"):]
 
 
@@ -58,7 +76,7 @@ def render_feedback(result, spec, ref) -> str:
     for task_id, traces in result.traces.items():
         usable = {k: t for k, t in traces.items() if len(t.t_s) > 1}
         if usable:
-            figures.append({"svg": _figure_svg(task_id, usable, ref),
+            figures.append({"svg": _svg(closed_loop_figure(task_id, usable, ref)),
                             "caption": f"{task_id}: deviations from the operating point and controls "
                                        "(nominal = no noise; noisy = process and measurement noise)"})
     m = ref.model
