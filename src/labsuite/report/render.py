@@ -193,6 +193,11 @@ class TableView:
     rows: list[list[Markup]]
     numeric: list[bool]
     caption_key: str = ""
+    widths: list[float] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if not self.widths:
+            self.widths = column_widths(self.header, self.rows, self.numeric)
 
 
 @dataclass
@@ -355,6 +360,34 @@ _KEY_REF = re.compile(r"^@[A-Za-z_][A-Za-z0-9_.\-]*$")
 
 #: Plain-English cell words some experiments emit, translated like message keys.
 _CELL_WORDS = {"yes": "word.yes", "no": "word.no", "infeasible": "word.infeasible"}
+
+
+def column_widths(header: Sequence[Any], rows: Sequence[Sequence[Any]],
+                  numeric: Sequence[bool] = ()) -> list[float]:
+    """Column widths in % of the table, from the length of the text each column holds.
+
+    The tables use ``table-layout: fixed`` (WeasyPrint does not measure every cell, which halves its layout
+    time); these widths keep text columns wide and number columns narrow. Weight of a column: the 90th
+    percentile of its cells' text lengths or its header's length (up to 16 characters), clamped to
+    [5, 36] characters, plus 3 for the padding.
+    """
+    def length(v: Any) -> int:
+        return len(html.unescape(re.sub(r"<[^>]+>", "", str(v))))
+
+    n = len(header)
+    if n == 0:
+        return []
+    weights = []
+    for j in range(n):
+        lens = sorted(length(r[j]) for r in rows if j < len(r)) or [0]
+        p90 = lens[min(len(lens) - 1, int(0.9 * len(lens)))]
+        head = min(16, length(header[j]))  # short headers stay on one line; long ones may wrap
+        # + 3 characters for the cell padding; headers are bold sans (wider): x 1.35
+        # numbers (right-aligned, never wrapped, with ×10 exponents) get 20 % more room
+        cells = 1.2 * p90 if j < len(numeric) and numeric[j] else float(p90)
+        weights.append(min(36.0, max(5.0, cells, 1.35 * head)) + 3.0)
+    total = sum(weights)
+    return [round(100.0 * w / total, 2) for w in weights]
 
 
 #: Columns not displayed (kept in results.json): raw LaTeX sources, which a self-contained report without

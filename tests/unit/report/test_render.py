@@ -216,3 +216,13 @@ def test_latex_columns_are_hidden_and_long_strings_shown_as_code(catalog_with_te
     assert [str(h) for h in tv.header] == ["name", "expression", 'value <span class="unit">[kg.m2]</span>']
     assert str(tv.rows[0][1]) == f'<span class="expr">{long_expr}</span>'
     assert tv.numeric == [False, False, True]
+
+
+def test_column_widths_follow_the_content():
+    from labsuite.report.render import column_widths
+
+    w = column_widths(["name", "value", "description"], [["J_m_phi", "1.272e-4", "inertia " * 10]] * 3,
+                      [False, True, False])
+    assert sum(w) == pytest.approx(100.0, abs=0.05)  # percentages, rounded to 0.01 each
+    assert w[2] > w[1] > 0 and w[2] > w[0]
+    assert column_widths([], []) == []
