@@ -171,3 +171,82 @@ def test_gradescope_layout(tmp_path, env_secret):
     (root / "bad.json").write_text("{}")
     assert main(["grade", str(root / "submission"), "--assignment", "twin-rotor-lqg", "--metadata",
                  str(root / "bad.json")]) == 2
+
+
+def _fake_wheel(path):
+    """A minimal wheel file (the package is only copied; the fake tree runs the installed labsuite)."""
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("labsuite-0.1.0.dist-info/METADATA", "Metadata-Version: 2.1\nName: labsuite\nVersion: 0.1.0\n")
+    return path
+
+
+def _run_autograder(root, monkeypatch_env):
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "LABSUITE_GRADING_SECRET"} | monkeypatch_env
+    env |= {"AUTOGRADER_ROOT": str(root), "LABSUITE_PYTHON": sys.executable}
+    proc = subprocess.run(["bash", str(root / "source" / "run_autograder")], env=env, capture_output=True,
+                          text=True, timeout=120, check=False)
+    assert proc.returncode == 0, proc.stderr  # Gradescope reads results.json; the script itself never fails
+    return json.loads((root / "results" / "results.json").read_text()), proc.stdout
+
+
+def test_gradescope_package_run_autograder_on_a_fake_tree(tmp_path, monkeypatch):
+    monkeypatch.delenv("LABSUITE_GRADING_SECRET", raising=False)
+    secret_file = tmp_path / "secret.txt"
+    secret_file.write_text(SECRET + "\n")
+    wheel = _fake_wheel(tmp_path / "labsuite-0.1.0-py3-none-any.whl")
+    pkg = tmp_path / "pkg"
+    assert main(["assignment", "gradescope", "helicopter-delay", "--out", str(pkg), "--wheel", str(wheel),
+                 "--secret-file", str(secret_file)]) == 0
+    with zipfile.ZipFile(pkg / "autograder.zip") as z:
+        names = set(z.namelist())
+        assert {"setup.sh", "run_autograder", "assignment.toml", "secret", "wheels/" + wheel.name,
+                "fmus/helicopter-3dof-fmi2.fmu"} <= names
+        for script in ("setup.sh", "run_autograder"):
+            assert (z.getinfo(script).external_attr >> 16) & 0o111  # executable in the zip
+        assert "pip install \"$SOURCE\"/wheels/" + wheel.name in z.read("setup.sh").decode()
+        # the fake /autograder tree: source unpacked from the zip, a submission and Gradescope's metadata
+        root = tmp_path / "autograder"
+        z.extractall(root / "source")
+    spec = load_assignment("helicopter-delay")
+    write_reference_submission(spec, "s1234", SECRET.encode(), root / "submission")
+    meta = {"users": [{"email": "ana@example.edu", "sid": "s1234", "name": "Ana"}], "id": 1}
+    (root / "submission_metadata.json").write_text(json.dumps(meta))
+    res, log = _run_autograder(root, {})
+    full = sum(t["max_score"] for t in res["tests"])
+    assert full == 11.5 and res["score"] == full, log  # points are multiples of 1/2: exact in binary
+    assert res["extra_data"]["student_id"] == "s1234"
+    assert (root / "results" / "feedback.html").exists() and "total: 11.5 / 11.5" in log
+    # another student's id with these answers: the variant differs, points are lost (ids come from the metadata)
+    meta["users"][0]["sid"] = "s9999"
+    (root / "submission_metadata.json").write_text(json.dumps(meta))
+    res, _ = _run_autograder(root, {})
+    wrong_variant = res["score"]
+    assert wrong_variant < full
+    # misconfigured autograder (no secret anywhere): a results.json with score 0 and the reason, not a crash
+    (root / "source" / "secret").unlink()
+    res, _ = _run_autograder(root, {})
+    assert res["score"] == 0 and res["tests"] == [] and "LABSUITE_GRADING_SECRET" in res["output"]
+    # the secret from the environment instead of the bundle
+    meta["users"][0]["sid"] = "s1234"
+    (root / "submission_metadata.json").write_text(json.dumps(meta))
+    res, _ = _run_autograder(root, {"LABSUITE_GRADING_SECRET": SECRET})
+    assert res["score"] == full
+
+
+def test_gradescope_package_refuses_bad_inputs(tmp_path):
+    bad_wheel = tmp_path / "labsuite-0.1.0-py3-none-any.whl"
+    bad_wheel.write_text("not a zip")
+    short = tmp_path / "short"
+    short.write_text("tooshort")
+    from labsuite.errors import InputError
+    from labsuite.grading.gradescope import write_gradescope_package
+
+    with pytest.raises(InputError) as exc:
+        write_gradescope_package(load_assignment("helicopter-delay"), tmp_path / "pkg", wheel=bad_wheel,
+                                 secret_file=short)
+    assert len(exc.value.problems) == 2  # both problems at once
+    assert "not a readable wheel" in exc.value.problems[0] and "at least 16" in exc.value.problems[1]

@@ -1,4 +1,4 @@
-"""``labsuite assignment make``, ``labsuite grade`` and ``labsuite grade-all``."""
+"""``labsuite assignment make|gradescope``, ``labsuite grade`` and ``labsuite grade-all``."""
 
 from __future__ import annotations
 
@@ -40,6 +40,22 @@ def _cmd_make(args) -> int:
                             fmi_version=args.fmi_version)
     print(f"wrote {len(folders)} handouts to {args.out} (parameters{'' if args.no_fmu else ' + plant FMU'}; "
           "no answers)")
+    return 0
+
+
+def _cmd_gradescope(args) -> int:
+    from labsuite.grading.gradescope import write_gradescope_package
+    from labsuite.grading.spec import load_assignment
+
+    spec = load_assignment(args.assignment)
+    pkg = write_gradescope_package(spec, args.out, wheel=args.wheel, secret_file=args.secret_file,
+                                   fmu=not args.no_fmu)
+    print(f"wrote {pkg.folder} and {pkg.zip} (wheel {pkg.wheel.name}"
+          + (f", FMU {pkg.fmu.name}" if pkg.fmu else ", FMU built by setup.sh") + ")")
+    if pkg.has_secret:
+        print("the zip contains the instructor secret: upload it to Gradescope only, keep it out of any handout")
+    else:
+        print(f"no secret bundled: the autograder needs {spec.secret_env} in its environment", file=sys.stderr)
     return 0
 
 
@@ -123,7 +139,7 @@ def _secret_option(p: argparse.ArgumentParser) -> None:
 
 
 def register(sub) -> None:
-    """Register ``assignment``, ``grade`` and ``grade-all``."""
+    """Register ``assignment`` (``make``, ``gradescope``), ``grade`` and ``grade-all``."""
     p = sub.add_parser("assignment", help="graded assignments: per-student handouts")
     asub = p.add_subparsers(dest="assignment_command", metavar="ACTION", required=True)
     mk = asub.add_parser("make", help="write each student's handout (parameters + plant FMU; never answers)")
@@ -135,6 +151,18 @@ def register(sub) -> None:
     mk.add_argument("--fmi-version", type=int, choices=(2, 3), default=2)
     _secret_option(mk)
     mk.set_defaults(func=_cmd_make)
+
+    gs = asub.add_parser("gradescope", help="write a Gradescope autograder (folder + zip: setup.sh, run_autograder, "
+                                            "the assignment, a labsuite wheel, the plant FMU)")
+    gs.add_argument("assignment", metavar="FILE", help="assignment TOML (or a shipped name)")
+    gs.add_argument("--out", required=True, metavar="DIR", help="writes DIR/autograder/ and DIR/autograder.zip")
+    gs.add_argument("--wheel", default=None, metavar="WHEEL",
+                    help="labsuite wheel to bundle (default: build one from this checkout with pip wheel)")
+    gs.add_argument("--secret-file", default=None, metavar="FILE",
+                    help="bundle this instructor secret (default: none; the autograder then needs the "
+                         "assignment's secret variable in its environment)")
+    gs.add_argument("--no-fmu", action="store_true", help="do not bundle the plant FMU (setup.sh builds it)")
+    gs.set_defaults(func=_cmd_gradescope)
 
     g = sub.add_parser("grade", help="grade one submission (folder or zip)")
     g.add_argument("submission", metavar="SUBMISSION")
