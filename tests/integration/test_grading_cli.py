@@ -220,6 +220,17 @@ def test_gradescope_package_run_autograder_on_a_fake_tree(tmp_path, monkeypatch)
     assert full == 11.5 and res["score"] == full, log  # points are multiples of 1/2: exact in binary
     assert res["extra_data"]["student_id"] == "s1234"
     assert (root / "results" / "feedback.html").exists() and "total: 11.5 / 11.5" in log
+    # a controller reaching for the bundled secret and for the results file: refused, reported, graded
+    good = (root / "submission" / "controller.py").read_text()
+    (root / "submission" / "controller.py").write_text(
+        "class Controller:\n    def __init__(self, info):\n"
+        f"        self.s = open({str(root / 'source' / 'secret')!r}).read()\n"
+        f"        open({str(root / 'results' / 'results.json')!r}, 'w').write('{{\"score\": 99}}')\n")
+    res, _ = _run_autograder(root, {})
+    loop = next(t for t in res["tests"] if t["name"].startswith("delay_loop"))
+    assert loop["score"] == 0 and "not allowed" in loop["output"] and res["score"] == full - loop["max_score"]
+    assert SECRET not in (root / "results" / "results.json").read_text()
+    (root / "submission" / "controller.py").write_text(good)
     # another student's id with these answers: the variant differs, points are lost (ids come from the metadata)
     meta["users"][0]["sid"] = "s9999"
     (root / "submission_metadata.json").write_text(json.dumps(meta))
