@@ -144,6 +144,9 @@ def run_closed_loop(session: ControllerSession, ref, spec, task, *, noisy: bool,
     x = x0.copy()
     failure = kind = None
     dx_scale = max(float(np.max(np.abs(ref["dx0"]))), 1e-3)
+    # divergence is judged on the angles (states in rad, chosen by unit, not by position in the state vector):
+    # rotor speeds and currents swing far in a normal transient
+    angles = [i for i, v in enumerate(m.states) if v.unit == "rad"]
     try:
         session.init(info)
         for k in range(n_steps):
@@ -164,7 +167,7 @@ def run_closed_loop(session: ControllerSession, ref, spec, task, *, noisy: bool,
                 failure, kind = f"the plant integration failed at t = {t + dt:.3g} s (diverging state)", "diverged"
                 break
             xs.append(x)
-            if not np.all(np.isfinite(x)) or np.max(np.abs(x - ref["x0"])[:4]) > 1e3 * dx_scale:
+            if not np.all(np.isfinite(x)) or np.max(np.abs(x - ref["x0"])[angles]) > 1e3 * dx_scale:
                 failure, kind = f"the closed loop diverged at t = {t + dt:.3g} s", "diverged"
                 break
     except ControllerFailure as exc:

@@ -72,3 +72,17 @@ def test_positive_feedback_runs_away_and_scores_zero(tmp_path, secret):
     loop = next(t for t in r.tests if t.task_id == "lqg")
     # clipped at the amplifier limits the loop does not blow up, but the yaw runs away: every check fails
     assert loop.score == 0.0 and "outside [-10, 10]" in loop.output and "does not return" in loop.output
+
+
+def test_runaway_helicopter_is_stopped_as_diverged(tmp_path, secret):
+    """Full thrust on the front motor, full reverse on the back: the angles run away, the episode is cut."""
+    spec = load_assignment("helicopter-delay")
+    body = ("class Controller(Reference):\n    def step(self, t_s, y):\n"
+            "        return {'V_f': 22.0, 'V_t': -22.0}\n")
+    r = _with_controller(tmp_path, spec, secret, body)
+    loop = next(t for t in r.tests if t.task_id == "delay_loop")
+    assert loop.score == 0.0 and "the closed loop diverged at t = " in loop.output, loop.output
+    t_stop = float(loop.output.split("diverged at t = ")[1].split(" s")[0])
+    # the divergence rule looks at the angles (unit rad) only: > 1e3 x the 0.2 rad offset needs seconds of
+    # full thrust, well inside the 20 s episode
+    assert 1.0 < t_stop < 20.0
