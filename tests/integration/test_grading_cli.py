@@ -211,6 +211,17 @@ def test_gradescope_package_run_autograder_on_a_fake_tree(tmp_path, monkeypatch)
         # the fake /autograder tree: source unpacked from the zip, a submission and Gradescope's metadata
         root = tmp_path / "autograder"
         z.extractall(root / "source")
+    import subprocess
+
+    for script in ("setup.sh", "run_autograder"):  # both parse as bash (setup.sh itself needs apt and PyPI)
+        assert subprocess.run(["bash", "-n", str(root / "source" / script)], check=False).returncode == 0
+    # the FMU check of setup.sh: the bundled FMU is current (model hash), so nothing is rebuilt on Gradescope
+    from labsuite.fmu import ensure_fmu
+
+    bundled = root / "source" / "fmus" / "helicopter-3dof-fmi2.fmu"
+    before = bundled.stat().st_mtime_ns
+    assert ensure_fmu("helicopter-3dof", fmi_version=2, out_dir=bundled.parent) == bundled
+    assert bundled.stat().st_mtime_ns == before
     spec = load_assignment("helicopter-delay")
     write_reference_submission(spec, "s1234", SECRET.encode(), root / "submission")
     meta = {"users": [{"email": "ana@example.edu", "sid": "s1234", "name": "Ana"}], "id": 1}
