@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from labsuite.control.blocks import MeasurementNoise, WhiteNoise
 from labsuite.control.design import cost_J
 from labsuite.grading.sandbox import ControllerFailure, ControllerSession, SandboxLimits
 
@@ -137,7 +138,10 @@ def run_closed_loop(session: ControllerSession, ref, spec, task, *, noisy: bool,
     controls = [m.input_names[i] for i in ci]
     x0 = ref["x0"] + ref["dx0"]
     u_op = ref["u0_all"].copy()
-    meas_std, dist_std = _noise(m, spec, task, dt) if noisy else ({}, np.zeros(len(di)))
+    meas_blocks, proc_block = _noise_blocks(m, spec, task, dt) if noisy else ((), None)
+    for block, child in zip((*meas_blocks, *([proc_block] if proc_block else [])),
+                            rng.spawn(len(meas_blocks) + 1), strict=False):
+        block.reset(rng=child, t0_s=0.0)
     plant = make_plant(m, spec, task, x0, dt)
     lim = m.input_limits
     xs, us = [x0], []
@@ -153,14 +157,16 @@ def run_closed_loop(session: ControllerSession, ref, spec, task, *, noisy: bool,
             t = k * dt
             y_all = dict(zip(m.state_names, x.tolist(), strict=True))
             y_all.update(zip(m.output_names, m.eval_h(x, u_op).tolist(), strict=True))
-            y = {name: float(y_all[name] + (rng.normal(0.0, meas_std[name]) if name in meas_std else 0.0))
-                 for name in measured}
+            y = {name: float(y_all[name]) for name in measured}
+            for block in meas_blocks:
+                names = [sig.name for sig in block.inputs]
+                y.update(zip(names, map(float, block.step(t, np.array([y[n] for n in names]))), strict=True))
             u_cmd = session.step(t, y)
             u_vec = np.array([u_cmd[c] for c in controls])
             us.append(u_vec)
             u_full = u_op.copy()
             u_full[ci] = [np.clip(v, *lim.get(c, (-np.inf, np.inf))) for c, v in zip(controls, u_vec, strict=True)]
-            u_full[di] = rng.normal(0.0, 1.0, len(di)) * dist_std
+            u_full[di] = proc_block.step(t, np.zeros(0)) if proc_block is not None else 0.0
             try:
                 x = plant.advance(t, u_full)
             except RuntimeError:
@@ -179,20 +185,32 @@ def run_closed_loop(session: ControllerSession, ref, spec, task, *, noisy: bool,
                  failure, kind)
 
 
-def _noise(m, spec, task, dt: float) -> tuple[dict[str, float], np.ndarray]:
-    """Standard deviations of the sampled noises: white noise of intensity (PSD) ``q`` held over ``dt`` has
-    variance ``q / dt``. Defaults: ``[design] V`` on the outputs and ``W`` on the disturbance inputs;
-    the task's ``measurement_psd`` / ``process_psd`` tables (by name) override them."""
-    di = list(m.disturbance_indices)
-    meas: dict[str, float] = {}
-    V, W = spec.design.get("V"), spec.design.get("W")
-    if V is not None:
-        meas.update({name: float(np.sqrt(V[i, i] / dt)) for i, name in enumerate(m.output_names)})
-    meas.update({k: float(np.sqrt(v / dt)) for k, v in task.option("measurement_psd", {}).items()})
-    dist = np.sqrt(np.diag(W) / dt) if W is not None else np.zeros(len(di))
+def _noise_blocks(m, spec, task, dt: float) -> tuple[tuple[MeasurementNoise, ...], WhiteNoise | None]:
+    """The noise of the noisy episode as ``labsuite.control.blocks`` noise blocks (the project's conventions).
+
+    Measurement noise on the measured signals: ``[design] V`` on the outputs as the per-sample variance of the
+    measurement (``MeasurementNoise`` default ``kind="variance"``, as in the experiments); a task's
+    ``measurement_psd`` entry (by name) is an intensity instead (``kind="psd"``: per-sample variance
+    ``PSD / dt``) and replaces ``V`` for that signal. Process noise on the disturbance inputs: ``[design] W``
+    or the task's ``process_psd`` (by name) as intensities (``WhiteNoise`` ``kind="psd"``).
+    """
+    units = {v.name: v.unit for v in (*m.states, *m.outputs, *m.inputs)}
+    measured = list(task.option("measured"))
+    psd = {k: float(v) for k, v in task.option("measurement_psd", {}).items() if k in measured}
+    V = spec.design.get("V")
+    var = {name: float(V[i, i]) for i, name in enumerate(m.output_names)
+           if V is not None and name in measured and name not in psd}
+    blocks = tuple(MeasurementNoise([(n, units[n]) for n in table], [table[n] for n in table], sample_time_s=dt,
+                                    kind=kind, name=f"measurement_noise_{kind}")
+                   for kind, table in (("variance", var), ("psd", psd)) if table)
+    dist = [m.input_names[i] for i in m.disturbance_indices]
+    W = spec.design.get("W")
+    w = np.diag(W).astype(float) if W is not None else np.zeros(len(dist))
     for k, v in task.option("process_psd", {}).items():
-        dist[[m.input_names[i] for i in di].index(k)] = np.sqrt(v / dt)
-    return meas, dist
+        w[dist.index(k)] = float(v)
+    proc = WhiteNoise([(n, units[n]) for n in dist], w, sample_time_s=dt, kind="psd", name="process_noise") \
+        if dist and np.any(w > 0) else None
+    return blocks, proc
 
 
 def _settling_time(t, e, band):
