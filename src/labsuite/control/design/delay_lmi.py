@@ -233,6 +233,10 @@ def _check_sigma_h(problems: list[str], sigma, h_s) -> None:
         problems.append(f"h_s: {h_s!r}, expected a delay >= 0 s")
 
 
+#: Options passed to the cvxpy solvers (see :func:`_solve`).
+_SOLVER_OPTIONS = {"CLARABEL": {"max_threads": 1}}
+
+
 def _solve(prob, solver: str | None):
     import cvxpy as cp
 
@@ -250,7 +254,10 @@ def _solve(prob, solver: str | None):
                 # cvxpy warns on inaccurate solutions; the status is checked explicitly by the caller and the
                 # certificate re-verified in numpy, so the warning carries no extra information.
                 warnings.simplefilter("ignore", UserWarning)
-                prob.solve(solver=s)
+                # Clarabel single-threaded: its default thread pool (max_threads = 0: all cores) does not
+                # survive fork(), so an experiment worker forked after an LMI solve in the parent would hang
+                # in its first solve; these SDPs are small (<= 24 x 24), a pool brings nothing.
+                prob.solve(solver=s, **_SOLVER_OPTIONS.get(s, {}))
         except cp.SolverError as exc:
             last = f"{s}: {exc}"
             failed.append(f"{s} failed: {str(exc).splitlines()[0]}")

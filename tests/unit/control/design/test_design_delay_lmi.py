@@ -139,3 +139,22 @@ def test_lmi_map_small_grid(heli):
     assert np.argmin(m.mu[:, 0]) == 1
     # The undelayed gain is free, so feasibility and mu hardly depend on h (rtol 1e-3: solver tolerance).
     np.testing.assert_allclose(m.mu[:, 0], m.mu[:, 1], rtol=1e-3)
+
+
+def test_clarabel_runs_single_threaded():
+    """Clarabel's default thread pool does not survive fork(): an experiment worker forked after an LMI solve
+    in the parent hung in its first solve (the combined test run of design + experiments). The LMIs are solved
+    with max_threads = 1."""
+    from labsuite.control.design import delay_lmi
+
+    seen = {}
+
+    class Prob:
+        status = "optimal"
+
+        def solve(self, **kw):
+            seen.update(kw)
+
+    name, status, _ = delay_lmi._solve(Prob(), "CLARABEL")
+    assert (name, status) == ("CLARABEL", "optimal")
+    assert seen == {"solver": "CLARABEL", "max_threads": 1}
