@@ -14,6 +14,8 @@ def _cmd_experiments(args) -> int:
     from labsuite.experiments.spec import load_spec
 
     load_kinds()
+    if args.copy:
+        return _copy_spec(args.copy, args.to)
     if args.kinds:
         rows = [{"kind": k.name, "plant": k.plant, "uses_fmu": k.uses_fmu, "doc": k.doc,
                  "params": dict(k.defaults)} for k in KINDS.values()]
@@ -34,7 +36,8 @@ def _cmd_experiments(args) -> int:
         for r in rows:
             print(f"{r['name']:40s} {r['section']:22s} {r['kind']}")
         print(f"\n{len(rows)} experiments; `labsuite run NAME` runs one, `labsuite run --all` runs them all; "
-              "copy a spec file (`labsuite experiments --json` gives the paths) and pass it with --spec.")
+              "`labsuite experiments --copy NAME` writes an editable copy of a spec; pass it with --spec to "
+              "`labsuite run` or `labsuite report`.")
     return 0
 
 
@@ -108,11 +111,32 @@ def _cmd_run(args) -> int:
     return 0 if r.status == "ok" else 1
 
 
+def _copy_spec(name: str, to: str | None) -> int:
+    """Write an editable copy of the shipped spec ``name`` (never overwrites a file)."""
+    from pathlib import Path
+
+    from labsuite.errors import InputError, suggest
+    from labsuite.experiments.registry import shipped_specs
+
+    specs = shipped_specs()
+    if name not in specs:
+        raise InputError(f"--copy '{name}': unknown experiment{suggest(name, specs)}; see `labsuite experiments`")
+    target = Path(to) if to else Path(f"{name}.toml")
+    if target.exists():
+        raise InputError(f"--to '{target}': the file exists already (choose another name or delete it)")
+    target.write_text(specs[name].read_text(encoding="utf-8"), encoding="utf-8")
+    print(f"wrote {target}: edit it (e.g. Q, R, V, W), then `labsuite run --spec {target}` or "
+          f"`labsuite report --spec {target}`")
+    return 0
+
+
 def register(sub) -> None:
     """Register ``experiments`` and ``run``."""
     p = sub.add_parser("experiments", help="list the experiments (guide 3.1-3.3, paper 4)")
     p.add_argument("--kinds", action="store_true", help="list the experiment kinds and their params instead")
     p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--copy", metavar="NAME", default=None, help="write an editable copy of the spec NAME")
+    p.add_argument("--to", metavar="FILE", default=None, help="with --copy: the file to write (default NAME.toml)")
     p.set_defaults(func=_cmd_experiments)
     p = sub.add_parser("run", help="run one experiment (NAME or --spec FILE) or all (--all), through the cache")
     p.add_argument("name", nargs="?", metavar="NAME", help="experiment name (see `labsuite experiments`)")

@@ -25,11 +25,13 @@ def default_out_dir(lang: str, only: Sequence[str] | None) -> Path:
 
 
 def reproduce_command(*, lang: str, only: Sequence[str] | None, out: str | None, no_cache: bool,
-                      no_pdf: bool = False, png: bool = False) -> str:
+                      no_pdf: bool = False, png: bool = False, specs: Sequence[str] = ()) -> str:
     """The exact ``labsuite report`` command line that regenerates this report."""
     argv = ["labsuite", "report", "--lang", lang]
     if only:
         argv += ["--only", *only]
+    for spec in specs:
+        argv += ["--spec", str(spec)]
     if out:
         argv += ["--out", out]
     if no_cache:
@@ -42,7 +44,7 @@ def reproduce_command(*, lang: str, only: Sequence[str] | None, out: str | None,
 
 
 def collect_results(names: Sequence[str] | None = None, *, cache: bool = True, cache_dir: str | Path | None = None,
-                    workers: int | None = None,
+                    workers: int | None = None, spec_files: Sequence[str | Path] = (),
                     progress: Callable[[int, int, object], None] | None = None) -> dict[str, ExperimentResult]:
     """Run (or load from the cache) the shipped experiments ``names`` (all when None), in spec order.
 
@@ -56,6 +58,9 @@ def collect_results(names: Sequence[str] | None = None, *, cache: bool = True, c
         Experiment cache directory (default: the experiments layer's).
     workers : int, optional
         Processes (default: the local cores).
+    spec_files : sequence of path
+        User spec files (e.g. edited copies from ``labsuite experiments --copy``); each replaces the shipped
+        experiment of the same name, or is added after them when its name is new.
     progress : callable, optional
         ``progress(done, total, run_report)``.
 
@@ -80,6 +85,12 @@ def collect_results(names: Sequence[str] | None = None, *, cache: bool = True, c
     else:
         selected = valid
     specs = [registry.get_spec(n) for n in selected]
+    if spec_files:
+        from labsuite.experiments.spec import load_spec
+
+        user = [load_spec(f) for f in spec_files]
+        by_name = {s.name: s for s in user}
+        specs = [by_name.pop(s.name, s) for s in specs] + list(by_name.values())
     reports = runner.run_many(specs, cache_dir=cache_dir, use_cache=cache, workers=workers, progress=progress)
     return {rep.result.name: rep.result for rep in reports}
 
@@ -99,11 +110,11 @@ def _cmd_report(args) -> int:
     t0 = time.perf_counter()
     results: Mapping[str, ExperimentResult] = collect_results(
         args.only or None, cache=not args.no_cache, cache_dir=args.cache_dir, workers=args.workers,
-        progress=None if args.quiet else _progress)
+        spec_files=args.spec, progress=None if args.quiet else _progress)
     t_exp = time.perf_counter() - t0
     out = Path(args.out) if args.out else default_out_dir(args.lang, args.only)
     command = reproduce_command(lang=args.lang, only=args.only, out=args.out, no_cache=args.no_cache,
-                                no_pdf=args.no_pdf, png=args.png)
+                                no_pdf=args.no_pdf, png=args.png, specs=args.spec)
     figure_cache = None if args.no_cache else out.parent / ".figure-cache"
     files = write_report(results, out, lang=args.lang, command=command, pdf=not args.no_pdf, png=args.png,
                          figure_cache=figure_cache)
@@ -132,6 +143,9 @@ def register(sub) -> None:
     p.add_argument("--out", default=None, metavar="DIR",
                    help="output directory (default: reports/lab-<lang>, or reports/<names>-<lang> with --only)")
     p.add_argument("--only", nargs="+", default=None, metavar="NAME", help="only these experiments")
+    p.add_argument("--spec", action="append", default=[], metavar="FILE",
+                   help="an edited spec (from `labsuite experiments --copy NAME`) replacing the shipped one of the "
+                        "same name; repeatable")
     p.add_argument("--no-cache", action="store_true", help="recompute every experiment and figure")
     p.add_argument("--no-pdf", action="store_true", help="skip report.pdf (HTML, JSON and figures only)")
     p.add_argument("--png", action="store_true", help="also write every figure as PNG")
