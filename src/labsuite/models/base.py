@@ -32,6 +32,7 @@ __all__ = [
     "validate_parameter_values",
     "resolve_variant",
     "check_overrides",
+    "make_symbols",
 ]
 
 
@@ -488,3 +489,11 @@ def check_overrides(parameters: Sequence[Parameter], overrides: Mapping[str, Any
         problems = validate_parameter_values(parameters, overrides, require_all=False)
         if problems:
             raise InputError(problems)
+
+
+def make_symbols(states: Sequence[Variable], inputs: Sequence[Variable], parameters: Sequence[Parameter]):
+    """CasADi column symbols ``x``, ``u``, ``p`` of a plant and the name -> parameter-symbol map ``P``."""
+    x = ca.SX.sym("x", len(states))
+    u = ca.SX.sym("u", len(inputs))
+    p = ca.SX.sym("p", len(parameters))
+    return x, u, p, {q.name: p[i] for i, q in enumerate(parameters)}

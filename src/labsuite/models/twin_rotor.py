@@ -28,7 +28,15 @@ from collections.abc import Mapping
 import casadi as ca
 import numpy as np
 
-from labsuite.models.base import Decision, OperatingPoint, Parameter, PlantModel, Variable, check_overrides
+from labsuite.models.base import (
+    Decision,
+    OperatingPoint,
+    Parameter,
+    PlantModel,
+    Variable,
+    check_overrides,
+    make_symbols,
+)
 from labsuite.models.base import resolve_variant as _resolve_variant
 
 NAME = "twin-rotor"
@@ -439,10 +447,7 @@ def build(*, variant: str | Mapping[str, str] | None = None,
     """
     choice = resolve_variant(variant)
     check_overrides(PARAMETERS, parameters)
-    x = ca.SX.sym("x", len(STATES))
-    u = ca.SX.sym("u", len(INPUTS))
-    p = ca.SX.sym("p", len(PARAMETERS))
-    P = {q.name: p[i] for i, q in enumerate(PARAMETERS)}
+    x, u, p, P = make_symbols(STATES, INPUTS, PARAMETERS)
     phidd, thetadd = matrix_form_accelerations(x, u, P, choice)
     xdot = ca.vertcat(x[1], phidd, x[3], thetadd, _motor_rhs(x, u, P, choice))
     y = ca.vertcat(x[0], x[2])
