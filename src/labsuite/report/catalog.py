@@ -39,7 +39,11 @@ class MessageFormatter(string.Formatter):
     """``str.format`` for report messages, tolerant of the values experiments emit.
 
     * ``None`` (NaN in JSON) -> an em dash, whatever the format spec;
-    * booleans -> the catalog's ``word.yes`` / ``word.no``;
+    * booleans -> the catalog's ``word.yes`` / ``word.no``, or, with a choice spec ``{flag:?text if true|text
+      if false}``, one of the two texts (so a sentence can read "with the sweep" / "without the sweep"
+      instead of "sweep: yes"); the false text may be empty, and ``None`` selects neither (an em dash);
+    * a spec ``@prefix`` translates a label through the catalog: ``{gains:@heli.gains}`` with ``"paper"``
+      prints the message ``heli.gains.paper`` (the label itself when that key is absent);
     * lists and tuples -> elements formatted with the spec and joined by ``", "``;
     * mappings -> ``"key = value"`` pairs (the spec applies to the values);
     * a spec ending in ``j`` formats a complex number (``complex``, ``[re, im]`` or ``{"re", "im"}``) as
@@ -47,11 +51,21 @@ class MessageFormatter(string.Formatter):
     * a minus sign is printed as U+2212 (typographic minus).
     """
 
-    def __init__(self, yes: str = "yes", no: str = "no"):
+    def __init__(self, yes: str = "yes", no: str = "no", *, messages: Mapping[str, str] | None = None):
         super().__init__()
         self.yes, self.no = yes, no
+        self.messages = messages or {}
 
     def format_field(self, value: Any, format_spec: str) -> str:
+        if format_spec.startswith("?"):
+            if value is None:
+                return "—"
+            if_true, _, if_false = format_spec[1:].partition("|")
+            return if_true if value else if_false
+        if format_spec.startswith("@"):
+            if value is None:
+                return "—"
+            return self.messages.get(f"{format_spec[1:]}.{value}", str(value))
         if format_spec.endswith("j"):
             z = _as_complex(value)
             if z is not None:
@@ -154,8 +168,8 @@ class Catalog:
             return key + (f" {params}" if params else "")
         template = self.messages[key]
         try:
-            return MessageFormatter(self.messages.get("word.yes", "yes"),
-                                    self.messages.get("word.no", "no")).vformat(template, (), params)
+            return MessageFormatter(self.messages.get("word.yes", "yes"), self.messages.get("word.no", "no"),
+                                    messages=self.messages).vformat(template, (), params)
         except (KeyError, IndexError, ValueError, TypeError) as exc:
             log.warning("catalog %s: message %r does not fit its parameters %r: %s", self.lang, key, params, exc)
             self.missing.add(key)

@@ -92,3 +92,19 @@ def test_formatter_handles_the_values_experiments_emit():
     out = cat.text("k", {"a": -1.23456, "b": True, "l": [1, 2.5], "d": {"x": 1.25, "y": 2},
                          "z": [-9301.9, 0.0], "n": None, "w": {"re": -1.0, "im": -2.0}})
     assert out == "−1.23|sí|1.00, 2.50|x = 1.2, y = 2.0|−9.3e+03 + 0j|—|−1 − 2j"
+
+
+def test_choice_spec_selects_wording_by_boolean():
+    cat = Catalog(lang="en", messages={"k": "Run {sweep:?with|without} the sweep{ok:?| (failed)}; {p:.1f}"})
+    assert cat.text("k", {"sweep": True, "ok": True, "p": 1.25}) == "Run with the sweep; 1.2"
+    assert cat.text("k", {"sweep": False, "ok": False, "p": 1.25}) == "Run without the sweep (failed); 1.2"
+    # None (NaN in JSON) selects neither text; numpy-like truthiness is accepted.
+    assert cat.text("k", {"sweep": None, "ok": 1, "p": 1.25}) == "Run — the sweep; 1.2"
+    assert format_fields(cat.messages["k"]) == {"sweep", "ok", "p"}
+
+
+def test_label_spec_translates_through_the_catalog():
+    cat = Catalog(lang="es", messages={"g.paper": "del artículo", "k": "Ganancias {g:@g}."})
+    assert cat.text("k", {"g": "paper"}) == "Ganancias del artículo."
+    assert cat.text("k", {"g": "other"}) == "Ganancias other."  # no key: the label itself
+    assert cat.text("k", {"g": None}) == "Ganancias —."
