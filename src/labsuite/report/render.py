@@ -362,6 +362,13 @@ _KEY_REF = re.compile(r"^@[A-Za-z_][A-Za-z0-9_.\-]*$")
 _CELL_WORDS = {"yes": "word.yes", "no": "word.no", "infeasible": "word.infeasible"}
 
 
+def _phrase(cat: Catalog, text: str) -> str:
+    """A verbatim English label of the lower layers (table header or cell, parameter source, equation
+    reference) in the report's language: the catalog entry ``"text.<label>"`` when there is one, else the
+    label itself. Only the Spanish catalog needs these entries (English falls back to the label)."""
+    return cat.messages.get(f"text.{text}", text)
+
+
 def column_widths(header: Sequence[Any], rows: Sequence[Sequence[Any]],
                   numeric: Sequence[bool] = ()) -> list[float]:
     """Column widths in % of the table, from the length of the text each column holds.
@@ -392,7 +399,7 @@ def column_widths(header: Sequence[Any], rows: Sequence[Sequence[Any]],
 
 #: Columns not displayed (kept in results.json): raw LaTeX sources, which a self-contained report without
 #: a math renderer could only print as source code.
-HIDDEN_COLUMNS = ("latex",)
+HIDDEN_COLUMNS = ("latex", "latex at the point")
 
 #: String cells longer than this are shown as code (small monospace, broken anywhere).
 LONG_CELL_CHARS = 40
@@ -403,7 +410,7 @@ def _table_view(cat: Catalog, t: Table, *, id_: str, number: int) -> TableView:
     header = []
     for i in shown:
         col = t.columns[i]
-        text = cat.html(col[1:]) if _KEY_REF.match(col) else Markup(html.escape(col))
+        text = cat.html(col[1:]) if _KEY_REF.match(col) else Markup(html.escape(_phrase(cat, col)))
         unit = t.units[i] if i < len(t.units) else ""
         if unit:
             text = Markup("{} <span class=\"unit\">[{}]</span>").format(text, unit)
@@ -417,6 +424,8 @@ def _table_view(cat: Catalog, t: Table, *, id_: str, number: int) -> TableView:
                 cells.append(cat.html(v[1:]))
             elif isinstance(v, str) and v in _CELL_WORDS:
                 cells.append(cat.html(_CELL_WORDS[v]))
+            elif isinstance(v, str) and _phrase(cat, v) != v:
+                cells.append(Markup(html.escape(_phrase(cat, v))))  # translated prose, never shown as code
             elif isinstance(v, str) and len(v) > LONG_CELL_CHARS:
                 cells.append(Markup('<span class="expr">{}</span>').format(v))
             else:
@@ -436,12 +445,12 @@ def _model_views(cat: Catalog, models: Sequence[Any]) -> list[dict[str, Any]]:
                                                                                 digits=5),
                    "value_si": float(m.parameter_values[q.name]), "unit": q.unit,
                    "description": cat.text(f"{pkey}.param.{q.name}", default=q.description),
-                   "source": q.source} for q in m.parameters]
+                   "source": _phrase(cat, q.source)} for q in m.parameters]
         decisions = []
         for d in m.decisions:
             dk = f"{pkey}.decision.{d.key}"
             decisions.append({
-                "key": d.key, "equations": d.equations, "selected": m.variant.get(d.key, d.default),
+                "key": d.key, "equations": _phrase(cat, d.equations), "selected": m.variant.get(d.key, d.default),
                 "default": d.default, "choices": d.choices,
                 "title": cat.text(f"{dk}.title", default=d.title),
                 "document_says": cat.text(f"{dk}.document_says", default=d.document_says),

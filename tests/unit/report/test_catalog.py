@@ -10,9 +10,10 @@ import pytest
 from labsuite.errors import InputError
 from labsuite.report.catalog import LANGUAGES, Catalog, MessageFormatter, format_fields, load_catalog
 
-# Texts of the model layer (parameter, variable and decision descriptions) are English in labsuite.models;
+# Texts of the model layer (parameter, variable and decision descriptions) are English in labsuite.models,
+# and verbatim labels of the lower layers ("text.<label>") fall back to the English label;
 # only the Spanish catalog overrides them, so they are exempt from the key-parity check.
-MODEL_TEXT = re.compile(r"^model\.[^.]+\.(param|state|input|output|decision)\.")
+MODEL_TEXT = re.compile(r"^(model\.[^.]+\.(param|state|input|output|decision)\.|text\.)")
 
 
 def test_languages_have_the_same_keys_and_parameters():

@@ -226,3 +226,22 @@ def test_column_widths_follow_the_content():
     assert sum(w) == pytest.approx(100.0, abs=0.05)  # percentages, rounded to 0.01 each
     assert w[2] > w[1] > 0 and w[2] > w[0]
     assert column_widths([], []) == []
+
+
+def test_verbatim_english_labels_are_translated_through_text_entries(catalog_with_test_keys):
+    from labsuite.experiments.results import ExperimentResult, Table
+
+    descr = "elevation (pitch) angle, positive lifts the main rotor"
+    t = Table(key="e", caption_key="test.tab.sweep", columns=("name", "description", "latex at the point"),
+              rows=(("phi", descr, r"\\phi"), ("psi", "not in the catalog", "x")))
+    res = ExperimentResult(name="x", title_key="test.title.lqr", section="guide-3.2.4", tables=(t,))
+    es = catalog_with_test_keys("es")
+    tv = next(tb for tb in build_document({"x": res}, lang="es", catalog=es, generated_utc="x").tables
+              if tb.key == "e")
+    assert [str(h) for h in tv.header] == [es.messages["text.name"], es.messages["text.description"]]
+    assert str(tv.rows[0][1]) == es.messages[f"text.{descr}"]  # translated prose is plain text, not code
+    assert str(tv.rows[1][1]) == "not in the catalog"  # no entry: the label itself
+    en = catalog_with_test_keys("en")
+    tv = next(tb for tb in build_document({"x": res}, lang="en", catalog=en, generated_utc="x").tables
+              if tb.key == "e")
+    assert str(tv.header[1]) == "description" and descr in str(tv.rows[0][1])
