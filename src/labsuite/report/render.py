@@ -369,6 +369,21 @@ def _phrase(cat: Catalog, text: str) -> str:
     return cat.messages.get(f"text.{text}", text)
 
 
+_SECTION = re.compile(r"(guide|paper) ([0-9.]+)(?: item ([0-9]+))?")
+
+
+def section_label(cat: Catalog, section: str) -> str:
+    """A spec's ``section`` (``"guide 3.2 item 1"``, ``"paper 4 item 2"``) in the report's language
+    (``section.guide``/``section.paper``/``section.item``); other forms via :func:`_phrase`."""
+    m = _SECTION.fullmatch(section.strip())
+    if m is None:
+        return _phrase(cat, section)
+    out = cat.text(f"section.{m[1]}", {"number": m[2]}, default=f"{m[1]} {m[2]}")
+    if m[3]:
+        out += cat.text("section.item", {"item": m[3]}, default=f" item {m[3]}")
+    return out
+
+
 def column_widths(header: Sequence[Any], rows: Sequence[Sequence[Any]],
                   numeric: Sequence[bool] = ()) -> list[float]:
     """Column widths in % of the table, from the length of the text each column holds.
@@ -794,8 +809,8 @@ def render_html(doc: Document, *, media: str = "screen") -> str:
 
     css = (template_dir() / "report.css").read_text(encoding="utf-8")
     return _ENV.get_template("report.html.j2").render(
-        doc=doc, t=t, tt=tt, css=Markup(css), concepts=CONCEPTS, fig_ref=_ref(doc, "figure"),
-        tab_ref=_ref(doc, "table"), media=media)
+        doc=doc, t=t, tt=tt, section=lambda v: section_label(cat, v), css=Markup(css), concepts=CONCEPTS,
+        fig_ref=_ref(doc, "figure"), tab_ref=_ref(doc, "table"), media=media)
 
 
 def _flatten(obj: Any, prefix: str = "") -> dict[str, Any]:

@@ -245,3 +245,14 @@ def test_verbatim_english_labels_are_translated_through_text_entries(catalog_wit
     tv = next(tb for tb in build_document({"x": res}, lang="en", catalog=en, generated_utc="x").tables
               if tb.key == "e")
     assert str(tv.header[1]) == "description" and descr in str(tv.rows[0][1])
+
+
+@pytest.mark.parametrize(("lang", "section", "text"), [
+    ("es", "guide 3.2 item 1", "guía 3.2, ítem 1"), ("es", "paper 4 item 2", "artículo 4, ítem 2"),
+    ("es", "guide 3.1", "guía 3.1"), ("en", "guide 3.3 item 8", "guide 3.3, item 8"),
+    ("es", "bonus section", "bonus section")])
+def test_section_labels_are_translated(lang, section, text):
+    from labsuite.report.catalog import load_catalog
+    from labsuite.report.render import section_label
+
+    assert section_label(load_catalog(lang), section) == text
