@@ -41,7 +41,9 @@ class MessageFormatter(string.Formatter):
     * ``None`` (NaN in JSON) -> an em dash, whatever the format spec;
     * booleans -> the catalog's ``word.yes`` / ``word.no``, or, with a choice spec ``{flag:?text if true|text
       if false}``, one of the two texts (so a sentence can read "with the sweep" / "without the sweep"
-      instead of "sweep: yes"); the false text may be empty, and ``None`` selects neither (an em dash);
+      instead of "sweep: yes"); the false text may be empty, and ``None`` selects neither (an em dash) unless
+      a third text is given, ``{x:?if true|if false|if None}``; the texts may hold nested fields, e.g.
+      ``{t_s:?{t_s:.3g} s|0 s|not reached}``;
     * a spec ``@prefix`` translates a label through the catalog: ``{gains:@heli.gains}`` with ``"paper"``
       prints the message ``heli.gains.paper`` (the label itself when that key is absent);
     * lists and tuples -> elements formatted with the spec and joined by ``", "``;
@@ -58,9 +60,10 @@ class MessageFormatter(string.Formatter):
 
     def format_field(self, value: Any, format_spec: str) -> str:
         if format_spec.startswith("?"):
+            if_true, _, rest = format_spec[1:].partition("|")
+            if_false, bar, if_none = rest.partition("|")
             if value is None:
-                return "—"
-            if_true, _, if_false = format_spec[1:].partition("|")
+                return if_none if bar else "—"
             return if_true if value else if_false
         if format_spec.startswith("@"):
             if value is None:

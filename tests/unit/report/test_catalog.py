@@ -109,3 +109,10 @@ def test_label_spec_translates_through_the_catalog():
     assert cat.text("k", {"g": "paper"}) == "Ganancias del artículo."
     assert cat.text("k", {"g": "other"}) == "Ganancias other."  # no key: the label itself
     assert cat.text("k", {"g": None}) == "Ganancias —."
+
+
+def test_choice_spec_has_an_optional_text_for_none_and_nested_fields():
+    cat = Catalog(lang="en", messages={"k": "settling time {t:?{t:.3g} s|{t:.3g} s|not reached}"})
+    assert cat.text("k", {"t": 1.2345}) == "settling time 1.23 s"
+    assert cat.text("k", {"t": 0.0}) == "settling time 0 s"
+    assert cat.text("k", {"t": None}) == "settling time not reached"
