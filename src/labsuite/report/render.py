@@ -21,7 +21,7 @@ import os
 import platform
 import re
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -369,6 +369,19 @@ def _phrase(cat: Catalog, text: str) -> str:
     return cat.messages.get(f"text.{text}", text)
 
 
+def localize_figure(cat: Catalog, spec: FigureSpec) -> FigureSpec:
+    """``spec`` with its axis labels, titles, legend labels and categories passed through :func:`_phrase`
+    (the figure cache is keyed by the labels, so each language gets its own rendering)."""
+    def tr(text: str) -> str:
+        return _phrase(cat, text) if text else text
+
+    panels = tuple(replace(p, xlabel=tr(p.xlabel), ylabel=tr(p.ylabel), title=tr(p.title),
+                           categories=tuple(tr(c) for c in p.categories),
+                           hlines=tuple((v, tr(lb)) for v, lb in p.hlines),
+                           lines=tuple(replace(ln, label=tr(ln.label)) for ln in p.lines)) for p in spec.panels)
+    return replace(spec, panels=panels)
+
+
 _SECTION = re.compile(r"(guide|paper) ([0-9.]+)(?: item ([0-9]+))?")
 
 
@@ -665,8 +678,8 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
     """
     cat = catalog if catalog is not None else load_catalog(lang)
     formats = ("svg", "png") if print_png else ("svg",)
-    rendered = iter(render_figures([s for r in results.values() for s in r.figures], formats=formats,
-                                   cache_dir=figure_cache, workers=workers))
+    rendered = iter(render_figures([localize_figure(cat, s) for r in results.values() for s in r.figures],
+                                   formats=formats, cache_dir=figure_cache, workers=workers))
     images = {(r.name, s.key): next(rendered) for r in results.values() for s in r.figures}
     models = list(models) if models is not None else _default_models()
     stamp = generated_utc or _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat().replace("+00:00", "Z")

@@ -256,3 +256,15 @@ def test_section_labels_are_translated(lang, section, text):
     from labsuite.report.render import section_label
 
     assert section_label(load_catalog(lang), section) == text
+
+
+def test_figure_labels_are_localized(results):
+    from labsuite.report.catalog import load_catalog
+    from labsuite.report.render import localize_figure
+
+    es = load_catalog("es")
+    spec = next(s for r in results.values() for s in r.figures)
+    out = localize_figure(es, spec)
+    assert out.panels[0].ylabel == es.messages["text.angle [rad]"]  # the fixture's "angle [rad]"
+    assert out.panels[0].xlabel == "t [s]"  # no entry: unchanged
+    assert localize_figure(load_catalog("en"), spec) == spec
