@@ -151,7 +151,7 @@ def _operating_point(model: PlantModel, p: np.ndarray, *, eps0_rad: float = 0.0,
     x0 = np.array([eps0_rad, 0.0, psi0_rad, 0.0, 0.0, 0.0])
     u0 = np.array([v_each, v_each, 0.0, 0.0, 0.0])
     res = float(np.max(np.abs(model.eval_f(x0, u0, p))))
-    return OperatingPoint(x0, u0, f"trim at eps0 = {eps0_rad:g} rad, phi0 = 0, psi0 = {psi0_rad:g} rad", res)
+    return OperatingPoint(x0, u0, f"eps0 = {eps0_rad:g} rad, phi0 = 0 rad, psi0 = {psi0_rad:g} rad", res)
 
 
 def build(*, variant: str | Mapping[str, str] | None = None,
