@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
+from labsuite.control.blocks.feedback import _matrix
 from labsuite.cosim import Block, Signal
 from labsuite.errors import InputError
 
@@ -70,17 +71,7 @@ class KalmanFilter(Block):
         n, m, p = len(state_names), len(control_names), len(output_names)
 
         def mat(label, value, shape):
-            try:
-                M = np.asarray(value, dtype=float)
-            except (TypeError, ValueError):
-                problems.append(f"block '{name}': {label} is not numeric")
-                return np.zeros(shape)
-            if M.shape != shape:
-                problems.append(f"block '{name}': {label} has shape {M.shape}, expected {shape}")
-                return np.zeros(shape)
-            if not np.all(np.isfinite(M)):
-                problems.append(f"block '{name}': {label} has non-finite entries")
-            return M
+            return _matrix(problems, f"block '{name}': {label}", value, shape)
 
         A, B, C, D = mat("A", A, (n, n)), mat("B", B, (n, m)), mat("C", C, (p, n)), mat("D", D, (p, m))
         self.x0, self.u0, self.y0 = mat("x0", x0, (n,)), mat("u0", u0, (m,)), mat("y0", y0, (p,))

@@ -213,24 +213,13 @@ def kalman_decomposition(lm: LinearModel, *, state_scale: Mapping[str, float] | 
     DesignError
         The rank decisions are inconsistent (the four bases do not span the state space), naming ``rtol``.
     """
-    from labsuite.control.design.structure import state_scaling
+    from labsuite.control.design.structure import resolve_state_scale
 
     n, m = lm.B.shape
     problems = []
     if not (isinstance(rtol, int | float) and 0.0 < float(rtol) < 1.0):
         problems.append(f"rtol: {rtol!r}, expected a number in (0, 1)")
-    if isinstance(state_scale, Mapping):
-        problems += [f"state_scale: unknown state '{k}'" for k in state_scale if k not in lm.state_names]
-        d = np.array([float(state_scale.get(k, 1.0)) for k in lm.state_names])
-    elif state_scale is None:
-        d = state_scaling(lm)
-    else:
-        d = np.asarray(state_scale, float).ravel()
-        if d.shape != (n,):
-            problems.append(f"state_scale: shape {d.shape}, expected ({n},)")
-            d = np.ones(n)
-    if np.any(~np.isfinite(d)) or np.any(d <= 0):
-        problems.append("state_scale: every scale must be finite and > 0")
+    d = resolve_state_scale(lm, state_scale, problems)
     if problems:
         raise InputError(problems)
     su = np.ones(m)

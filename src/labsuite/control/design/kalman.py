@@ -9,6 +9,7 @@ import scipy.linalg as sla
 
 from labsuite.control.design._checks import (
     as_matrix,
+    check_square,
     check_symmetric_definite,
     describe_modes,
     imaginary_axis_defects,
@@ -103,10 +104,7 @@ def kalman(A, C, G, W, V, *, H=None, N=None, state_names=None) -> KalmanDesign:
     1.0
     """
     problems: list[str] = []
-    A = as_matrix(problems, "A", A)
-    if A is not None and A.shape[0] != A.shape[1]:
-        problems.append(f"A: shape {A.shape}, expected a square matrix")
-        A = None
+    A = check_square(problems, "A", as_matrix(problems, "A", A))
     n = A.shape[0] if A is not None else None
     C = as_matrix(problems, "C", C, cols=n)
     p = C.shape[0] if C is not None else None
@@ -225,10 +223,7 @@ def discretize_observer(A, B, C, D, L, dt_s: float) -> DiscreteObserver:
         Wrong shapes, non-finite entries or ``dt_s <= 0`` (every problem listed).
     """
     problems: list[str] = []
-    A = as_matrix(problems, "A", A)
-    if A is not None and A.shape[0] != A.shape[1]:
-        problems.append(f"A: shape {A.shape}, expected a square matrix")
-        A = None
+    A = check_square(problems, "A", as_matrix(problems, "A", A))
     n = A.shape[0] if A is not None else None
     B = as_matrix(problems, "B", B, rows=n)
     m = B.shape[1] if B is not None else None

@@ -9,6 +9,7 @@ import scipy.linalg as sla
 
 from labsuite.control.design._checks import (
     as_matrix,
+    check_square,
     check_symmetric_definite,
     describe_modes,
     imaginary_axis_defects,
@@ -97,10 +98,7 @@ def lqr(A, B, Q, R, *, N=None, state_names=None) -> LQRDesign:
     [[1.0, 1.414214]]
     """
     problems: list[str] = []
-    A = as_matrix(problems, "A", A)
-    if A is not None and A.shape[0] != A.shape[1]:
-        problems.append(f"A: shape {A.shape}, expected a square matrix")
-        A = None
+    A = check_square(problems, "A", as_matrix(problems, "A", A))
     n = A.shape[0] if A is not None else None
     B = as_matrix(problems, "B", B, rows=n, cols=1 if (np.ndim(B) == 1 and n != 1) else None)
     m = B.shape[1] if B is not None else None

@@ -247,6 +247,25 @@ def _ctrb(A, B):
     return np.hstack(blocks)
 
 
+def resolve_state_scale(lm: LinearModel, state_scale, problems: list[str]) -> np.ndarray:
+    """The state scaling ``d`` from a user option: a mapping name -> scale (missing states 1), an array of
+    length n, or None (:func:`state_scaling`). Problems are appended to ``problems``."""
+    n = lm.A.shape[0]
+    if isinstance(state_scale, Mapping):
+        problems += [f"state_scale: unknown state '{k}'" for k in state_scale if k not in lm.state_names]
+        d = np.array([float(state_scale.get(k, 1.0)) for k in lm.state_names])
+    elif state_scale is None:
+        d = state_scaling(lm)
+    else:
+        d = np.asarray(state_scale, float).ravel()
+        if d.shape != (n,):
+            problems.append(f"state_scale: shape {d.shape}, expected ({n},)")
+            d = np.ones(n)
+    if np.any(~np.isfinite(d)) or np.any(d <= 0):
+        problems.append("state_scale: every scale must be finite and > 0")
+    return d
+
+
 def state_scaling(lm: LinearModel) -> np.ndarray:
     """Diagonal state scaling ``d`` from scipy's ``matrix_balance`` of ``A`` (powers of 2, no permutation).
 
@@ -347,19 +366,7 @@ def analyze_structure(lm: LinearModel, *, state_scale: Mapping[str, float] | np.
     """
     n, m = lm.B.shape
     problems = []
-    if isinstance(state_scale, Mapping):
-        bad = [k for k in state_scale if k not in lm.state_names]
-        problems += [f"state_scale: unknown state '{k}'" for k in bad]
-        d = np.array([float(state_scale.get(k, 1.0)) for k in lm.state_names])
-    elif state_scale is None:
-        d = state_scaling(lm)
-    else:
-        d = np.asarray(state_scale, float).ravel()
-        if d.shape != (n,):
-            problems.append(f"state_scale: shape {d.shape}, expected ({n},)")
-            d = np.ones(n)
-    if np.any(~np.isfinite(d)) or np.any(d <= 0):
-        problems.append("state_scale: every scale must be finite and > 0")
+    d = resolve_state_scale(lm, state_scale, problems)
     if not alpha_rad_s > 0:
         problems.append(f"alpha_rad_s: {alpha_rad_s!r}, expected > 0 rad/s")
     if problems:

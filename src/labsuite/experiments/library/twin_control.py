@@ -195,20 +195,28 @@ def _est_rms(tr: Traj, lm, names=("phi", "theta", "dphi", "dtheta"), t_from_s: f
     return {n: rms(tr.state(n)[k] - tr.est(n)[k]) for n in names}
 
 
+def _lqg_setup(ctx: Context):
+    """Design point, LQR weights, the filter's V and W, the recorded noise convention and the LQR gain K."""
+    from labsuite.control.design import lqr
+
+    P = ctx.params
+    lm, Q, R = design_point(P, ctx.plant())
+    V = diag_matrix("V_diag", P["V_diag"], len(lm.output_names))
+    W = diag_matrix("W_diag", P["W_diag"], len(lm.disturbance_names))
+    record_noise_convention(ctx, float(P["ctrl_dt_s"]))
+    return lm, Q, R, V, W, lqr(lm.A, lm.B, Q, R).K
+
+
 @kind("twin.kalman", plant="twin-rotor", uses_fmu=True, cost=6.0,
       defaults=CL_DEFAULTS | KF_DEFAULTS | {"noise_scales": [1.0, 10.0], "W_adjust_scale": 10.0,
                                             "design_scales": [0.1, 10.0], "transient_s": 2.0})
 def kalman_filter(ctx: Context) -> None:
     """Guide §3.2 item 8: Kalman filter with the guide's V, W; robustness; adjusted V, W; effect on J."""
-    from labsuite.control.design import kalman, lqr
+    from labsuite.control.design import kalman
 
     P = ctx.params
+    lm, Q, R, V, W, K = _lqg_setup(ctx)
     model = ctx.plant()
-    lm, Q, R = design_point(P, model)
-    V = diag_matrix("V_diag", P["V_diag"], len(lm.output_names))
-    W = diag_matrix("W_diag", P["W_diag"], len(lm.disturbance_names))
-    record_noise_convention(ctx, float(P["ctrl_dt_s"]))
-    K = lqr(lm.A, lm.B, Q, R).K
     kf = kalman(lm.A, lm.C, lm.G, W, V)
     ctx.table("L", "tab.kalman.L", ("", *lm.output_names),
               [(s, *[float(f"{v:.5g}") for v in kf.L[i]]) for i, s in enumerate(lm.state_names)])
@@ -278,15 +286,10 @@ def kalman_filter(ctx: Context) -> None:
       defaults=CL_DEFAULTS | KF_DEFAULTS | {"vw_changes_pct": [-50.0, 50.0, 100.0, 200.0]})
 def lqg(ctx: Context) -> None:
     """Guide §3.2 item 9: LQG against LQR (J compared), with V and W changed by -50/+50/+100/+200 %."""
-    from labsuite.control.design import kalman, lqr
+    from labsuite.control.design import kalman
 
     P = ctx.params
-    model = ctx.plant()
-    lm, Q, R = design_point(P, model)
-    V = diag_matrix("V_diag", P["V_diag"], len(lm.output_names))
-    W = diag_matrix("W_diag", P["W_diag"], len(lm.disturbance_names))
-    record_noise_convention(ctx, float(P["ctrl_dt_s"]))
-    K = lqr(lm.A, lm.B, Q, R).K
+    lm, Q, R, V, W, K = _lqg_setup(ctx)
     seed = ctx.point_seeds(1)[0]
     runs = [("lqr", closed_loop_run(lm, P, K=K, W=W, V=V, seed=seed))]
     kf0 = kalman(lm.A, lm.C, lm.G, W, V)
