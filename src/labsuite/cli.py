@@ -19,7 +19,6 @@ from labsuite.errors import InputError, LabsuiteError
 COMMAND_MODULES = (
     "labsuite.models.commands",
     "labsuite.fmu.commands",
-    "labsuite.cosim.commands",
     "labsuite.control.design.commands",
     "labsuite.control.blocks.commands",
     "labsuite.control.export_commands",
@@ -37,13 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"labsuite {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
-        try:
-            mod = importlib.import_module(name)
-        except ModuleNotFoundError as exc:  # a layer without commands yet
-            if exc.name and name.startswith(exc.name):
-                continue
-            raise
-        mod.register(sub)
+        importlib.import_module(name).register(sub)
     return parser
 
 
