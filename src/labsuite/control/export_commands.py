@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from labsuite.errors import InputError
+from labsuite.outputs import check_output_file, write_output_file
 
 
 def _vector(text: str | None, what: str, problems: list[str]) -> list[float] | None:
@@ -16,6 +17,13 @@ def _vector(text: str | None, what: str, problems: list[str]) -> list[float] | N
     except ValueError:
         problems.append(f"{what} '{text}': expected comma-separated numbers (the diagonal)")
         return None
+
+
+def _is_controller_fmu(path: Path) -> bool:
+    """Whether ``path`` is a controller FMU labsuite exported (it may then be replaced)."""
+    from labsuite.control.export import read_controller_design
+
+    return read_controller_design(path) is not None
 
 
 def _cmd_export_controller(args) -> int:
@@ -35,10 +43,14 @@ def _cmd_export_controller(args) -> int:
     out = Path(args.out) if args.out else Path(f"{plant.name}-{args.controller}-controller-fmi{args.fmi}.fmu")
     if out.suffix != ".fmu":
         raise InputError(f"--out '{out}': expected a file name ending in .fmu")
-    path = export_controller(plant, fmi_version=args.fmi, out_dir=out.parent if str(out.parent) else ".",
-                             file_name=out.name, kind=args.controller, measurement_prefix=args.input_prefix,
-                             xhat0=xhat0 or None, **weights)
-    print(path)
+    is_ours = _is_controller_fmu
+    check_output_file(out, is_ours=is_ours)  # before the design and the build
+
+    def write(tmp: Path) -> None:
+        export_controller(plant, fmi_version=args.fmi, out_dir=tmp.parent, file_name=tmp.name, kind=args.controller,
+                          measurement_prefix=args.input_prefix, xhat0=xhat0 or None, **weights)
+
+    print(write_output_file(out, write, is_ours=is_ours))
     return 0
 
 

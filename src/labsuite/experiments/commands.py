@@ -7,6 +7,7 @@ import sys
 import time
 
 from labsuite.errors import InputError
+from labsuite.outputs import write_output_file
 
 
 def _cmd_experiments(args) -> int:
@@ -122,9 +123,10 @@ def _copy_spec(name: str, to: str | None) -> int:
     if name not in specs:
         raise InputError(f"--copy '{name}': unknown experiment{suggest(name, specs)}; see `labsuite experiments`")
     target = Path(to) if to else Path(f"{name}.toml")
-    if target.exists():
-        raise InputError(f"--to '{target}': the file exists already (choose another name or delete it)")
-    target.write_text(specs[name].read_text(encoding="utf-8"), encoding="utf-8")
+    text = specs[name].read_text(encoding="utf-8")
+    # never overwrites an existing file (even one labsuite wrote: it may hold the student's edits)
+    write_output_file(target, lambda tmp: tmp.write_text(text, encoding="utf-8"), option="--to",
+                      create_parents=False)
     print(f"wrote {target}: edit it (e.g. Q, R, V, W), then `labsuite run --spec {target}` or "
           f"`labsuite report --spec {target}`")
     return 0

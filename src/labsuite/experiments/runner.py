@@ -7,9 +7,13 @@ The cache key of an experiment is the SHA-256 of
 * the plant FMU file(s), for kinds that simulate the FMU (``Kind.uses_fmu``),
 * the code version: ``labsuite.__version__`` plus a hash of every ``.py`` file of the package.
 
-Results live in ``CACHE_DIR/<name>-<key[:16]>/`` (see :mod:`labsuite.experiments.store`); a failed
-experiment is never cached (it runs again next time) but is written to the output directory with
-its error, and the other experiments still complete.
+Results live in ``CACHE_DIR/<name>-<key[:16]>/`` (see :mod:`labsuite.experiments.store`), written into
+a temporary directory and renamed into place once complete; an entry that is not complete (no
+``complete.json``, a file missing or changed) is recomputed, never used. A failed experiment is never
+cached (it runs again next time) but is written to the output directory with its error, and the other
+experiments still complete. The output directory (``--out``) follows :mod:`labsuite.outputs`: it is
+marked as labsuite's, each experiment is its own marked sub-directory, and files labsuite did not
+write are never touched.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import hashlib
 import os
 import shutil
 import sys
+import tempfile
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -30,7 +35,8 @@ from labsuite.errors import InputError, LabsuiteError
 from labsuite.experiments.context import Context, default_workers
 from labsuite.experiments.results import ExperimentResult
 from labsuite.experiments.spec import ExperimentSpec, canonical_json
-from labsuite.experiments.store import RESULT_FILE, load_result, write_result
+from labsuite.experiments.store import is_complete, load_result, write_result
+from labsuite.outputs import TEMP_TAG, claim_output_dir, clean_stale_temp_dirs, staged_output_dir
 
 __all__ = ["run_experiment", "run_many", "cache_key", "code_version", "default_cache_dir", "RunReport",
            "CACHE_ENV"]
@@ -191,7 +197,7 @@ def run_experiment(spec: ExperimentSpec, *, cache_dir: str | Path | None = None,
     cache_dir : path, optional
         Cache directory (default :func:`default_cache_dir`).
     out_dir : path, optional
-        If given, the result is also written to ``out_dir/<name>/``.
+        If given, the result is also written to ``out_dir/<name>/`` (see :func:`write_output`).
     use_cache : bool
         Read the cache (a fresh successful result is always written to it).
     workers : int, optional
@@ -204,24 +210,51 @@ def run_experiment(spec: ExperimentSpec, *, cache_dir: str | Path | None = None,
     t0 = time.perf_counter()
     cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     workers = default_workers() if workers is None else workers
+    if out_dir is not None:  # refuse a folder of the user's before running anything
+        claim_output_dir(out_dir, command="labsuite run")
     try:
         key, ingredients = cache_key(spec)
     except Exception as exc:  # noqa: BLE001
         result = _failed(spec, None, f"cache key: {type(exc).__name__}: {exc}", {"seed": spec.seed})
         return _finish(result, False, t0, out_dir)
     entry = cache_dir / f"{spec.name}-{key[:16]}"
-    if use_cache and (entry / RESULT_FILE).exists():
+    if use_cache and is_complete(entry):
         try:
             result = load_result(entry)
             if result.status == "ok":
                 return _finish(result, True, t0, out_dir, source=entry)
         except Exception:  # noqa: BLE001 - a corrupt entry is recomputed
-            shutil.rmtree(entry, ignore_errors=True)
+            pass
     result = execute(spec, workers=workers)
     result = _with_meta(result, {"cache_key": key, "cache_ingredients": ingredients})
     if result.status == "ok":
-        write_result(result, entry)
+        _write_cache_entry(result, entry)
     return _finish(result, False, t0, out_dir)
+
+
+def _write_cache_entry(result: ExperimentResult, entry: Path) -> None:
+    """Write a cache entry atomically: into a temporary directory of the cache, then renamed.
+
+    An existing entry at that name is incomplete or corrupt (a complete one would have been used) and
+    lies in labsuite's own cache directory: it is replaced. When another process wins the race, its
+    (identical) entry is kept.
+    """
+    entry.parent.mkdir(parents=True, exist_ok=True)
+    clean_stale_temp_dirs(entry.parent)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{entry.name}{TEMP_TAG}{os.getpid()}-", dir=entry.parent))
+    try:
+        write_result(result, tmp)
+        if (entry.exists() or entry.is_symlink()) and not is_complete(entry):
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink()
+        try:
+            os.rename(tmp, entry)  # fails if a complete entry appeared meanwhile: keep that one
+        except OSError:
+            pass
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _with_meta(result: ExperimentResult, extra: dict[str, Any]) -> ExperimentResult:
@@ -230,16 +263,26 @@ def _with_meta(result: ExperimentResult, extra: dict[str, Any]) -> ExperimentRes
     return replace(result, meta=dict(result.meta) | extra)
 
 
-def _finish(result: ExperimentResult, cached: bool, t0: float, out_dir, *, source: Path | None = None) -> RunReport:
-    directory = None
-    if out_dir is not None:
-        directory = Path(out_dir) / result.name
+def write_output(result: ExperimentResult, out_dir: str | Path, *, source: Path | None = None) -> Path:
+    """Write ``result`` to ``out_dir/<name>/`` by the rules of :mod:`labsuite.outputs` (returns that directory).
+
+    ``out_dir`` is claimed as a labsuite output; the experiment's sub-directory replaces a previous
+    labsuite output of the same experiment (only its listed files) and never a folder of the user's.
+    ``source``: a complete cache entry to copy instead of writing ``result`` again.
+    """
+    root = claim_output_dir(out_dir, command="labsuite run")
+    with staged_output_dir(root / result.name, command="labsuite run") as stage:
         if source is not None:
-            if directory.exists():
-                shutil.rmtree(directory)
-            shutil.copytree(source, directory)
+            for p in sorted(source.iterdir()):
+                if p.is_file():
+                    shutil.copy2(p, stage.path / p.name)
         else:
-            write_result(result, directory)
+            write_result(result, stage.path)
+    return stage.target
+
+
+def _finish(result: ExperimentResult, cached: bool, t0: float, out_dir, *, source: Path | None = None) -> RunReport:
+    directory = None if out_dir is None else write_output(result, out_dir, source=source)
     return RunReport(result=result, cached=cached, wall_time_s=time.perf_counter() - t0, directory=directory)
 
 
@@ -274,7 +317,7 @@ def run_many(specs: Sequence[ExperimentSpec], *, cache_dir: str | Path | None = 
     Raises
     ------
     InputError
-        Duplicate experiment names.
+        Duplicate experiment names, or an ``out_dir`` refused by :mod:`labsuite.outputs`.
     """
     names = [s.name for s in specs]
     dup = sorted({n for n in names if names.count(n) > 1})
@@ -285,6 +328,9 @@ def run_many(specs: Sequence[ExperimentSpec], *, cache_dir: str | Path | None = 
     # One code version per process, taken before the workers fork: it describes the code this
     # process has loaded (files edited afterwards are not what runs).
     code_version()
+    if out_dir is not None:  # refuse a folder of the user's before running anything
+        claim_output_dir(out_dir, command="labsuite run")
+    clean_stale_temp_dirs(cache_dir)
     reports: dict[str, RunReport] = {}
     total = len(specs)
     if workers == 1 or total <= 1:
@@ -306,7 +352,7 @@ def run_many(specs: Sequence[ExperimentSpec], *, cache_dir: str | Path | None = 
                 rep = RunReport(result=_failed(spec, None, f"worker crashed: {type(exc).__name__}: {exc}",
                                                {"seed": spec.seed}), cached=False, wall_time_s=0.0)
                 if out_dir is not None:
-                    write_result(rep.result, Path(out_dir) / spec.name)
+                    write_output(rep.result, out_dir)
             reports[spec.name] = rep
             if progress:
                 progress(len(reports), total, rep)

@@ -2,7 +2,9 @@
 
 ``DIR/result.json``  the :meth:`ExperimentResult.to_json_dict` (numbers, tables, findings, meta),
 ``DIR/figures.json`` the figure structure (panels, labels, styles) with references into
-``DIR/data.npz``     every array of every figure (``<figure>/<panel>/<line>/x`` ...).
+``DIR/data.npz``     every array of every figure (``<figure>/<panel>/<line>/x`` ...),
+``DIR/complete.json`` written last: the SHA-256 of each file above (a directory without it, or whose
+                     files are missing or differ, is incomplete: :func:`is_complete`).
 
 :func:`load_result` rebuilds the identical :class:`ExperimentResult` (figures included), which is what
 the report layer and the cache use.
@@ -27,12 +29,15 @@ from labsuite.experiments.results import (
     Table,
     to_jsonable,
 )
+from labsuite.outputs import file_sha256
 
-__all__ = ["write_result", "load_result", "RESULT_FILE", "FIGURES_FILE", "DATA_FILE"]
+__all__ = ["write_result", "load_result", "is_complete", "RESULT_FILE", "FIGURES_FILE", "DATA_FILE",
+           "COMPLETE_FILE"]
 
 RESULT_FILE = "result.json"
 FIGURES_FILE = "figures.json"
 DATA_FILE = "data.npz"
+COMPLETE_FILE = "complete.json"
 LAYOUT_VERSION = 1
 
 
@@ -83,7 +88,22 @@ def write_result(result: ExperimentResult, directory: str | Path) -> Path:
                                                sort_keys=True, ensure_ascii=False))
     _atomic_write(d / RESULT_FILE, json.dumps(result.to_json_dict(), indent=2, sort_keys=True,
                                               ensure_ascii=False))
+    # last: the completeness marker (a crash before this line leaves an entry that is recomputed)
+    _atomic_write(d / COMPLETE_FILE, json.dumps({"layout_version": LAYOUT_VERSION, "files": {
+        name: file_sha256(d / name) for name in (DATA_FILE, FIGURES_FILE, RESULT_FILE)}}, indent=1, sort_keys=True))
     return d
+
+
+def is_complete(directory: str | Path) -> bool:
+    """Whether ``directory`` holds a complete result: its :data:`COMPLETE_FILE` lists every file with the
+    SHA-256 it has now (a missing ``figures.json``, a truncated ``data.npz`` ... make it incomplete)."""
+    d = Path(directory)
+    try:
+        files = json.loads((d / COMPLETE_FILE).read_text(encoding="utf-8"))["files"]
+        return (set(files) >= {DATA_FILE, FIGURES_FILE, RESULT_FILE}
+                and all(file_sha256(d / name) == sha for name, sha in files.items()))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return False
 
 
 def _table(d: dict[str, Any]) -> Table:
@@ -98,7 +118,7 @@ def load_result(directory: str | Path) -> ExperimentResult:
     Raises
     ------
     FileNotFoundError
-        If ``result.json`` is missing.
+        If ``result.json`` is missing, or ``data.npz`` when ``figures.json`` refers to it.
     """
     d = Path(directory)
     res = json.loads((d / RESULT_FILE).read_text(encoding="utf-8"))

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import time
-from pathlib import Path
+
+from labsuite.outputs import claim_output_dir
 
 
 def _cmd_build_fmus(args) -> int:
@@ -12,7 +13,9 @@ def _cmd_build_fmus(args) -> int:
 
     plants = [args.plant] if args.plant else [name for name, _ in list_plants()]
     versions = [args.fmi] if args.fmi else [2, 3]
-    out = Path(args.out) if args.out else default_fmu_dir()
+    # an explicit --out follows labsuite.outputs (a folder of the user's is refused); the default is the
+    # package's own fmus/ folder
+    out = claim_output_dir(args.out, command="labsuite build-fmus") if args.out else default_fmu_dir()
     for name in plants:
         model = get_plant(name)
         for v in versions:

@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from labsuite.outputs import claim_output_dir, prepare_output_files, record_output_files
+
 
 def _secret(args, spec) -> bytes:
     from labsuite.grading.variants import read_secret
@@ -36,6 +38,7 @@ def _cmd_make(args) -> int:
 
     spec = load_assignment(args.assignment)
     ids = _read_roster(args.roster)
+    claim_output_dir(args.out, command="labsuite assignment make")
     folders = make_handouts(spec, ids, secret=_secret(args, spec), out_dir=args.out, fmu=not args.no_fmu,
                             fmi_version=args.fmi_version)
     print(f"wrote {len(folders)} handouts to {args.out} (parameters{'' if args.no_fmu else ' + plant FMU'}; "
@@ -48,6 +51,7 @@ def _cmd_gradescope(args) -> int:
     from labsuite.grading.spec import load_assignment
 
     spec = load_assignment(args.assignment)
+    claim_output_dir(args.out, command="labsuite assignment gradescope")
     pkg = write_gradescope_package(spec, args.out, wheel=args.wheel, secret_file=args.secret_file,
                                    fmu=not args.no_fmu)
     print(f"wrote {pkg.folder} and {pkg.zip} (wheel {pkg.wheel.name}"
@@ -95,7 +99,12 @@ def _cmd_grade(args) -> int:
     else:
         sid = args.student or (sub.stem if sub.suffix.lower() == ".zip" else sub.name)
     out = Path(args.out) if args.out else None
+    written = ("results.json", "feedback.html")
+    if out is not None:
+        prepare_output_files(out, written, command="labsuite grade")
     r = grade_submission(sub, spec, secret=_secret(args, spec), student_id=sid, out_dir=out, limits=_limits(args))
+    if out is not None:
+        record_output_files(out, written, command="labsuite grade")
     for t in r.tests:
         print(f"{t.score:6g} / {t.max_score:<4g} {t.name}")
         if args.verbose:
@@ -113,6 +122,7 @@ def _cmd_grade_all(args) -> int:
     from labsuite.grading.spec import load_assignment
 
     spec = load_assignment(args.assignment)
+    claim_output_dir(args.out, command="labsuite grade-all")
     rows = grade_all(args.directory, spec.source, secret=_secret(args, spec), out_dir=args.out, workers=args.workers,
                      scheduler=args.scheduler, limits=_limits(args), progress=None if args.quiet else print_progress)
     errors = sum(r["status"] != "graded" for r in rows)

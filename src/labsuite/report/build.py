@@ -7,9 +7,11 @@ Layout of ``reports/<name>/``::
     results.json     every number of the report under stable keys (see docs/report.md)
     figures/<experiment>/<figure>.svg   (and .png with ``png=True``)
 
-Everything is rendered into a temporary directory next to the target and renamed into place at the
-end, so an interrupted or failing run never leaves a half-written report (the previous report, if
-any, stays until the new one is complete).
+Everything is rendered into a temporary directory next to the target and each file renamed into
+place at the end (:func:`labsuite.outputs.staged_output_dir`), so an interrupted or failing run never
+leaves a half-written report. The directory is marked as a labsuite output: a non-empty directory
+that is not a previous labsuite output, or an existing file, is refused; replacing a previous report
+removes only the files it listed, and files the user added are kept.
 """
 
 from __future__ import annotations
@@ -17,8 +19,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-import shutil
-import tempfile
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from labsuite.experiments.results import ExperimentResult, to_jsonable
+from labsuite.outputs import OutputWrite, check_output_dir, staged_output_dir
 from labsuite.report.catalog import load_catalog
 from labsuite.report.render import Document, build_document, render_html
 
@@ -55,6 +56,8 @@ class ReportFiles:
         Names of the failed experiments.
     timings_s : mapping
         Wall time of each stage in s (``document``, ``html``, ``pdf``, ``files``).
+    output : OutputWrite or None
+        What was written, removed and kept in the directory (see :mod:`labsuite.outputs`).
     """
 
     directory: Path
@@ -65,6 +68,7 @@ class ReportFiles:
     missing_keys: tuple[str, ...]
     failed: tuple[str, ...]
     timings_s: Mapping[str, float]
+    output: OutputWrite | None = None
 
 
 def results_json(doc: Document) -> dict[str, Any]:
@@ -110,7 +114,7 @@ def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *
     results : mapping of str to ExperimentResult
         Experiment name -> result (failed ones render as marked failures).
     out_dir : path
-        Target directory (replaced as a whole when complete).
+        Target directory: new, empty or a previous labsuite output (see :mod:`labsuite.outputs`).
     lang : {"es", "en"}
         Language.
     command : str
@@ -131,11 +135,16 @@ def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *
     Returns
     -------
     ReportFiles
+
+    Raises
+    ------
+    InputError
+        ``out_dir`` is refused (a file, a non-empty directory that is not a labsuite output, a
+        read-only location), checked before any rendering.
     """
     from labsuite.report import pdf as pdf_engine
 
-    target = Path(out_dir).resolve()
-    target.parent.mkdir(parents=True, exist_ok=True)
+    target = check_output_dir(out_dir)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     catalog = load_catalog(lang)
@@ -145,8 +154,8 @@ def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *
                          figure_cache=figure_cache, print_png=pdf or png, workers=workers,
                          generated_utc=generated_utc)
     timings["document"] = time.perf_counter() - t0
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
-    try:
+    with staged_output_dir(target, command=command) as stage:
+        tmp = stage.path
         t0 = time.perf_counter()
         html_text = render_html(doc)
         (tmp / "report.html").write_text(html_text, encoding="utf-8")
@@ -172,30 +181,10 @@ def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *
         # results.json last: it records the missing keys found while rendering everything else.
         (tmp / "results.json").write_text(json.dumps(results_json(doc), indent=2, sort_keys=True,
                                                      ensure_ascii=False), encoding="utf-8")
-        _swap_into_place(tmp, target)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     if catalog.missing:
         log.warning("report %s: %d message keys missing from the %s catalog: %s", target.name,
                     len(catalog.missing), lang, ", ".join(sorted(catalog.missing)))
     return ReportFiles(directory=target, html=target / "report.html", pdf=pdf_path, results=target / "results.json",
                        figures=tuple(fig_files), missing_keys=tuple(sorted(catalog.missing)),
-                       failed=tuple(e.name for e in doc.failed), timings_s=timings)
+                       failed=tuple(e.name for e in doc.failed), timings_s=timings, output=stage.result)
 
-
-def _swap_into_place(tmp: Path, target: Path) -> None:
-    """Rename ``tmp`` to ``target``; an existing ``target`` is moved aside first and removed afterwards."""
-    os.chmod(tmp, 0o755)
-    if target.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
-        os.rmdir(old)
-        os.replace(target, old)
-        try:
-            os.replace(tmp, target)
-        except BaseException:
-            os.replace(old, target)
-            raise
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, target)

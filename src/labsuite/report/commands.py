@@ -11,6 +11,7 @@ from pathlib import Path
 
 from labsuite.errors import InputError, suggest
 from labsuite.experiments.results import ExperimentResult
+from labsuite.outputs import check_output_dir
 from labsuite.report.catalog import LANGUAGES
 
 __all__ = ["register", "collect_results", "default_out_dir", "reproduce_command"]
@@ -107,12 +108,13 @@ def _cmd_report(args) -> int:
 
     if args.lang not in LANGUAGES:  # argparse choices already check; kept for programmatic calls
         raise InputError(f"--lang {args.lang!r}: expected one of {', '.join(LANGUAGES)}")
+    out = Path(args.out) if args.out else default_out_dir(args.lang, args.only)
+    check_output_dir(out)  # refuse a user's folder or a file before running anything
     t0 = time.perf_counter()
     results: Mapping[str, ExperimentResult] = collect_results(
         args.only or None, cache=not args.no_cache, cache_dir=args.cache_dir, workers=args.workers,
         spec_files=args.spec, progress=None if args.quiet else _progress)
     t_exp = time.perf_counter() - t0
-    out = Path(args.out) if args.out else default_out_dir(args.lang, args.only)
     command = reproduce_command(lang=args.lang, only=args.only, out=args.out, no_cache=args.no_cache,
                                 no_pdf=args.no_pdf, png=args.png, specs=args.spec)
     figure_cache = None if args.no_cache else out.parent / ".figure-cache"
@@ -124,6 +126,8 @@ def _cmd_report(args) -> int:
     for p in (files.html, files.pdf, files.results):
         if p is not None:
             print(f"  {p}")
+    if files.output is not None and files.output.kept:
+        print(files.output.summary())
     if files.missing_keys:
         print(f"warning: {len(files.missing_keys)} message keys missing from the '{args.lang}' catalog "
               f"(rendered as the key): {', '.join(files.missing_keys)}", file=sys.stderr)
@@ -141,7 +145,8 @@ def register(sub) -> None:
                                    "(self-contained), report.pdf, results.json and the figures, atomically.")
     p.add_argument("--lang", choices=LANGUAGES, default="es", help="report language (default: es)")
     p.add_argument("--out", default=None, metavar="DIR",
-                   help="output directory (default: reports/lab-<lang>, or reports/<names>-<lang> with --only)")
+                   help="output directory: new, empty or a previous labsuite report (default: reports/lab-<lang>, or "
+                        "reports/<names>-<lang> with --only); files labsuite did not write are never touched")
     p.add_argument("--only", nargs="+", default=None, metavar="NAME", help="only these experiments")
     p.add_argument("--spec", action="append", default=[], metavar="FILE",
                    help="an edited spec (from `labsuite experiments --copy NAME`) replacing the shipped one of the "

@@ -47,3 +47,33 @@ def test_user_errors_exit_2(tmp_path, capsys):
     bad.write_text('name = "x"\nkind = "twin.state_space"\n', encoding="utf-8")
     assert main(["run", "--spec", str(bad)]) == 2
     assert "missing key 'seed'" in capsys.readouterr().err
+
+
+def test_run_out_never_touches_a_users_folder(tmp_path, capsys):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("mine")
+    assert main(["run", "guide-3.2.1-state-space", "--out", str(mine), "--cache-dir", str(tmp_path / "c")]) == 2
+    assert "not a previous labsuite output" in capsys.readouterr().err
+    assert sorted(p.name for p in mine.iterdir()) == ["thesis.tex"]
+    out = tmp_path / "o"
+    (out / "guide-3.2.1-state-space").mkdir(parents=True)  # a folder of the user's with an experiment's name
+    (out / "guide-3.2.1-state-space" / "notes.txt").write_text("mine")
+    (out / ".labsuite-output.json").write_text(json.dumps({"schema": "labsuite-output/1", "files": {}}))
+    assert main(["run", "guide-3.2.1-state-space", "--out", str(out), "--cache-dir", str(tmp_path / "c")]) == 2
+    assert "not a previous labsuite output" in capsys.readouterr().err
+    assert [p.name for p in (out / "guide-3.2.1-state-space").iterdir()] == ["notes.txt"]
+
+
+def test_copy_to_refuses_existing_files_and_missing_directories(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "my.toml").write_text("mine")
+    assert main(["experiments", "--copy", "guide-3.2.9-lqg", "--to", "my.toml"]) == 2
+    assert "--to 'my.toml': the file exists already" in capsys.readouterr().err
+    assert (tmp_path / "my.toml").read_text() == "mine"
+    assert main(["experiments", "--copy", "guide-3.2.9-lqg", "--to", str(tmp_path / "nonexistent" / "x.toml")]) == 2
+    err = capsys.readouterr().err
+    assert "the directory" in err and "nonexistent' does not exist" in err
+    assert main(["experiments", "--copy", "guide-3.2.9-lqg", "--to", "my.toml/x.toml"]) == 2
+    assert "is a regular file, not a directory" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["my.toml"]

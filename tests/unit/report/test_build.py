@@ -7,6 +7,7 @@ import json
 import pytest
 
 import labsuite.report.build as build
+from labsuite.errors import InputError
 from labsuite.report.build import RESULTS_SCHEMA, write_report
 
 
@@ -19,9 +20,9 @@ def test_files_and_results_json(tmp_path, results, with_test_keys):
     files = write_report(results, tmp_path / "rep", lang="en", command="labsuite report --lang en", pdf=False,
                          png=True, generated_utc="2026-01-01T00:00:00Z")
     names = sorted(p.relative_to(files.directory).as_posix() for p in files.directory.rglob("*") if p.is_file())
-    assert names == ["figures/lqr-sweep/cost.png", "figures/lqr-sweep/cost.svg", "figures/lqr-sweep/step.png",
-                     "figures/lqr-sweep/step.svg", "figures/rig-steps/map.png", "figures/rig-steps/map.svg",
-                     "report.html", "results.json"]
+    assert names == [".labsuite-output.json", "figures/lqr-sweep/cost.png", "figures/lqr-sweep/cost.svg",
+                     "figures/lqr-sweep/step.png", "figures/lqr-sweep/step.svg", "figures/rig-steps/map.png",
+                     "figures/rig-steps/map.svg", "report.html", "results.json"]
     data = json.loads(files.results.read_text(encoding="utf-8"))
     assert data["schema"] == RESULTS_SCHEMA and data["lang"] == "en"
     assert data["command"] == "labsuite report --lang en"
@@ -74,3 +75,33 @@ def test_figure_cache_is_used(tmp_path, results, with_test_keys, monkeypatch):
     files = write_report(results, tmp_path / "b", lang="en", pdf=False, figure_cache=cache)
     assert (files.directory / "figures/rig-steps/map.svg").read_bytes() == (
         tmp_path / "a/figures/rig-steps/map.svg").read_bytes()
+
+
+def test_a_users_folder_is_never_replaced(tmp_path, results, with_test_keys):
+    precious = tmp_path / "precious"
+    (precious / "sub").mkdir(parents=True)
+    (precious / "thesis.tex").write_text("\\chapter{years of work}")
+    (precious / "sub" / "data.csv").write_text("t,x\n0,1\n")
+    with pytest.raises(InputError, match=r"precious'.*not empty.*not a previous labsuite output"):
+        write_report(results, precious, lang="en", pdf=False)
+    assert (precious / "thesis.tex").read_text() == "\\chapter{years of work}"
+    assert (precious / "sub" / "data.csv").read_text() == "t,x\n0,1\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["precious"]
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    with pytest.raises(InputError, match="is an existing file"):
+        write_report(results, afile, lang="en", pdf=False)
+    assert afile.read_text() == "mine" and sorted(p.name for p in tmp_path.iterdir()) == ["afile", "precious"]
+
+
+def test_replacing_a_report_removes_only_its_own_files(tmp_path, results, with_test_keys):
+    target = tmp_path / "rep"
+    write_report(results, target, lang="en", pdf=False, png=True)
+    (target / "my-notes.md").write_text("notes of mine")
+    (target / "figures" / "lqr-sweep" / "annotated.svg").write_text("<svg/>")
+    files = write_report(results, target, lang="en", pdf=False, png=False)  # no PNG this time
+    assert not list(target.rglob("*.png")), "the previous report's PNG files (listed in its manifest) removed"
+    assert (target / "my-notes.md").read_text() == "notes of mine"
+    assert (target / "figures" / "lqr-sweep" / "annotated.svg").read_text() == "<svg/>"
+    assert files.output.kept == ("figures/lqr-sweep/annotated.svg", "my-notes.md")
+    assert len(files.output.removed) == 3

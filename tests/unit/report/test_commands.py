@@ -31,3 +31,24 @@ def test_reproduce_command_round_trips_through_the_parser():
 
     args = build_parser().parse_args(shlex.split(cmd)[1:])
     assert (args.lang, args.only, args.out, args.no_cache) == ("en", ["guide-3.2.7-lqr-sweep"], "my dir", True)
+
+
+def test_report_out_is_checked_before_anything_runs(tmp_path, monkeypatch, capsys):
+    from labsuite.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "thesis.tex").write_text("mine")
+    (tmp_path / "afile").write_text("mine too")
+
+    def no_run(*args, **kwargs):
+        raise AssertionError("experiments ran although --out is refused")
+
+    monkeypatch.setattr("labsuite.report.commands.collect_results", no_run)
+    assert main(["report", "--out", ".", "--no-pdf"]) == 2
+    assert "--out '.': the directory is not empty" in capsys.readouterr().err
+    assert main(["report", "--out", "afile", "--no-pdf"]) == 2
+    assert "--out 'afile': is an existing file" in capsys.readouterr().err
+    assert main(["report", "--out", "afile/rep", "--no-pdf"]) == 2
+    assert "is a regular file, not a directory" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "thesis.tex"]
+    assert (tmp_path / "afile").read_text() == "mine too"

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from labsuite.errors import InputError, SimulationError
+from labsuite.outputs import check_output_file, write_output_file
 
 
 def _cmd_simulate(args) -> int:
@@ -26,6 +27,8 @@ def _cmd_simulate(args) -> int:
         problems.append(f"--out {args.out}: expected a .csv or .npz file")
     if problems:
         raise InputError(problems)
+    if out is not None:
+        check_output_file(out, is_ours=_is_simresult_file)  # before simulating
     initial = parse_assignments(args.initial, what="--initial")
     sweep = None
     if args.sweep:
@@ -62,9 +65,21 @@ def _cmd_simulate(args) -> int:
     return 0 if res.ok else 1
 
 
+def _is_simresult_file(path: Path) -> bool:
+    """Whether ``path`` is a result labsuite wrote (``SimResult.to_csv``/``to_npz``): it may be replaced."""
+    import json
+
+    if path.suffix == ".csv":
+        with open(path, encoding="utf-8") as fh:
+            first, second = fh.readline(), fh.readline()
+        return (first.startswith("# {") and {"status", "message", "metadata"} <= set(json.loads(first[2:]))
+                and second.startswith("time [s]"))
+    with np.load(path, allow_pickle=False) as z:
+        return {"time_s", "names", "units", "meta_json"} <= set(z.files)
+
+
 def _write(res, out: Path) -> None:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    (res.to_csv if out.suffix == ".csv" else res.to_npz)(out)
+    write_output_file(out, res.to_csv if out.suffix == ".csv" else res.to_npz, is_ours=_is_simresult_file)
 
 
 def register(sub) -> None:
