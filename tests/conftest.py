@@ -31,3 +31,25 @@ def rng():
     import numpy as np
 
     return np.random.default_rng(20261214)
+
+
+def import_optional(name: str, *, needs: str = ""):
+    """Import the optional dependency ``name``, or skip the test saying why.
+
+    ``pytest.importorskip`` catches only ImportError; a Python package whose native library is missing
+    (ecospy without Debian's ``libtbb12``: ``OSError: libtbb.so.12``) raises OSError instead. Both skip,
+    with the reason and ``needs`` (what to install).
+    """
+    import importlib
+
+    try:
+        return importlib.import_module(name)
+    except (ImportError, OSError) as exc:
+        hint = f"; needs {needs}" if needs else ""
+        pytest.skip(f"optional dependency {name} unavailable ({type(exc).__name__}: {exc}){hint}")
+
+
+@pytest.fixture
+def optional_import():
+    """:func:`import_optional` as a fixture (conftest modules are not importable with --import-mode=importlib)."""
+    return import_optional

@@ -187,9 +187,9 @@ def test_loop_difference_is_first_order_in_the_step(plant, fmus):
     assert 1.8 < diffs[0] / diffs[1] < 2.2, diffs
 
 
-def test_libcosim_closes_the_same_loop(plant, fmus):
+def test_libcosim_closes_the_same_loop(plant, fmus, optional_import):
     """An independent master (libcosim, DNV's OSP): plant + controller FMUs connected by value reference."""
-    pytest.importorskip("libcosimpy")
+    optional_import("libcosimpy.CosimExecution", needs="pip install libcosimpy")
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
@@ -223,13 +223,13 @@ def test_libcosim_closes_the_same_loop(plant, fmus):
 
 
 @pytest.mark.parametrize("version", [2, 3])
-def test_fmutool_check_passes_for_the_controller(fmus, version):
+def test_fmutool_check_passes_for_the_controller(fmus, version, optional_import):
     import shutil
     import subprocess
     import sys
     from pathlib import Path
 
-    pytest.importorskip("fmu_manipulation_toolbox")
+    optional_import("fmu_manipulation_toolbox", needs="pip install fmu-manipulation-toolbox")
     exe = shutil.which("fmutool") or str(Path(sys.executable).with_name("fmutool"))
     if not Path(exe).exists():
         pytest.skip("fmutool not on PATH")

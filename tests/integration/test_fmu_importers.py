@@ -50,8 +50,8 @@ def _fmpy_at(path: Path, m, t_s: float) -> dict[str, float]:
 
 @pytest.mark.parametrize("version", [2, 3])
 @pytest.mark.parametrize("plant", ["twin-rotor", "helicopter-3dof"])
-def test_ecospy_matches_fmpy(all_fmus, plant, version):
-    ecospy = pytest.importorskip("ecospy")
+def test_ecospy_matches_fmpy(all_fmus, plant, version, optional_import):
+    ecospy = optional_import("ecospy", needs="pip install ecospy and Debian's libtbb12")
     m, fmus = _plant(all_fmus, plant)
     ss = ecospy.EcosSimulationStructure()
     ss.add_model("plant", str(fmus[version]))
@@ -73,8 +73,8 @@ def test_ecospy_matches_fmpy(all_fmus, plant, version):
 
 
 @pytest.mark.parametrize("plant", ["twin-rotor", "helicopter-3dof"])
-def test_libcosimpy_matches_fmpy(all_fmus, plant):
-    pytest.importorskip("libcosimpy")
+def test_libcosimpy_matches_fmpy(all_fmus, plant, optional_import):
+    optional_import("libcosimpy.CosimExecution", needs="pip install libcosimpy")
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
@@ -100,8 +100,8 @@ def test_libcosimpy_matches_fmpy(all_fmus, plant):
 
 @pytest.mark.parametrize("version", [2, 3])
 @pytest.mark.parametrize("plant", ["twin-rotor", "helicopter-3dof"])
-def test_fmutool_check_passes(all_fmus, plant, version):
-    pytest.importorskip("fmu_manipulation_toolbox")
+def test_fmutool_check_passes(all_fmus, plant, version, optional_import):
+    optional_import("fmu_manipulation_toolbox", needs="pip install fmu-manipulation-toolbox")
     exe = shutil.which("fmutool") or str(Path(sys.executable).with_name("fmutool"))
     if not Path(exe).exists():
         pytest.skip("fmutool not on PATH")

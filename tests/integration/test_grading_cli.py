@@ -145,8 +145,8 @@ def test_grade_all_local_pool(tmp_path, env_secret, capsys):
     assert (out / "eve" / "results.json").exists() and (out / "eve" / "feedback.html").exists()
 
 
-def test_grade_all_dask_local_cluster(tmp_path, env_secret):
-    distributed = pytest.importorskip("distributed")
+def test_grade_all_dask_local_cluster(tmp_path, env_secret, optional_import):
+    distributed = optional_import("distributed", needs="pip install distributed")
     from labsuite.grading.grade import grade_all
 
     spec_path, spec, cls = _class(tmp_path, env_secret)

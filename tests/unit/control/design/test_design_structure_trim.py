@@ -35,8 +35,14 @@ def test_twin_rotor_hover_trim_is_singular_in_the_tail():
 
 
 def test_trim_reports_why_no_equilibrium():
-    with pytest.raises(DesignError, match="no physical equilibrium.*v_theta"):
+    # At phi0 = pi/2 the tail rotor has no lever arm: depending on the BLAS kernel, least squares either
+    # stalls (residual and Jacobian rank quoted) or reaches a "solution" with an absurd tail voltage
+    # (no *physical* equilibrium). Only what is invariant is asserted: a DesignError naming the plant and
+    # the requested point; neither the residual nor the rank it quotes.
+    with pytest.raises(DesignError, match=r"twin-rotor: no (physical )?equilibrium with \{'phi': 1\.5707963267948966, "
+                                          r"'dphi': 0\.0, 'theta': 0\.0, 'dtheta': 1\.0\}: ") as info:
         trim_point(get_plant("twin-rotor"), phi0_rad=np.pi / 2, dtheta0_rad_s=1.0)
+    assert "residual of" in str(info.value) or "v_theta" in str(info.value)
     with pytest.raises(DesignError, match="dpsi' do not depend on the free variables"):
         trim_point(get_plant("helicopter-3dof"), phi0_rad=0.1)
     with pytest.raises(InputError, match="did you mean 'phi0_rad'"):
@@ -60,7 +66,10 @@ def test_structure_twin_rotor_hover_findings():
     assert rep.stabilizable and rep.detectable
     assert rep.controllable and not rep.observable
     # The raw Kalman controllability matrix is numerically rank deficient though PBH says controllable.
-    assert rep.kalman_ctrb.rank < 8 and rep.kalman_ctrb.condition > 1e20
+    # Its singular values span 1e30 .. 1e-2; the small ones are below the rounding noise (~eps * s_max),
+    # so their computed values (and the condition number) depend on the BLAS kernel. Invariant: the rank
+    # is < 8 and the condition exceeds 1e12 (a backward-stable SVD gives s_min <= ~1e3 * eps * s_max).
+    assert rep.kalman_ctrb.rank < 8 and rep.kalman_ctrb.condition > 1e12
     assert any(n.key == "structure.ctrb_disagree" for n in rep.notes)
     # The tail motor (w_theta, i_theta) is exactly unobservable at hover and v_theta has no linear effect.
     exact = {m.states[0] for m in rep.unobservable_modes if not m.structural_obsv}
