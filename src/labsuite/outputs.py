@@ -181,6 +181,7 @@ def _atomic_text(path: Path, text: str) -> None:
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
+        os.chmod(tmp, 0o644)  # mkstemp's 0600 would be the file's mode
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import os
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
@@ -11,6 +10,7 @@ import numpy as np
 
 from labsuite.experiments.results import FigureSpec, Finding, Line, Panel, Table
 from labsuite.experiments.spec import ExperimentSpec
+from labsuite.processes import process_pool
 
 __all__ = ["Context", "line", "grid", "panel", "figure", "default_workers"]
 
@@ -83,7 +83,7 @@ class Context:
         items = list(items)
         if self.workers <= 1 or len(items) <= 1:
             return [fn(it) for it in items]
-        with cf.ProcessPoolExecutor(max_workers=min(self.workers, len(items))) as pool:
+        with process_pool(min(self.workers, len(items))) as pool:
             return list(pool.map(fn, items))
 
     # -- result builder --------------------------------------------------------------------

@@ -37,6 +37,7 @@ from labsuite.experiments.results import ExperimentResult
 from labsuite.experiments.spec import ExperimentSpec, canonical_json
 from labsuite.experiments.store import is_complete, load_result, write_result
 from labsuite.outputs import TEMP_TAG, claim_output_dir, clean_stale_temp_dirs, staged_output_dir
+from labsuite.processes import process_pool
 
 __all__ = ["run_experiment", "run_many", "cache_key", "code_version", "default_cache_dir", "RunReport",
            "CACHE_ENV"]
@@ -243,6 +244,7 @@ def _write_cache_entry(result: ExperimentResult, entry: Path) -> None:
     clean_stale_temp_dirs(entry.parent)
     tmp = Path(tempfile.mkdtemp(prefix=f".{entry.name}{TEMP_TAG}{os.getpid()}-", dir=entry.parent))
     try:
+        os.chmod(tmp, 0o755)  # mkdtemp's 0700 would be the entry's mode
         write_result(result, tmp)
         if (entry.exists() or entry.is_symlink()) and not is_complete(entry):
             if entry.is_dir() and not entry.is_symlink():
@@ -342,7 +344,7 @@ def run_many(specs: Sequence[ExperimentSpec], *, cache_dir: str | Path | None = 
         return [reports[n] for n in names]
     # Longest first (by the kinds' declared cost) keeps both cores busy until the end.
     order = sorted(specs, key=lambda s: -_cost_hint(s))
-    with cf.ProcessPoolExecutor(max_workers=min(workers, total)) as pool:
+    with process_pool(min(workers, total)) as pool:
         futures = {pool.submit(_run_one_in_worker, (s, cache_dir, out_dir, use_cache, 1)): s for s in order}
         for fut in cf.as_completed(futures):
             spec = futures[fut]

@@ -68,6 +68,7 @@ def _atomic_write(path: Path, text: str) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=path.suffix)
     with os.fdopen(fd, "w", encoding="utf-8") as fh:
         fh.write(text)
+    os.chmod(tmp, 0o644)  # mkstemp's 0600 would be the file's mode
     os.replace(tmp, path)
 
 
@@ -83,6 +84,7 @@ def write_result(result: ExperimentResult, directory: str | Path) -> Path:
     fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=".npz")
     os.close(fd)
     np.savez_compressed(tmp, **arrays)
+    os.chmod(tmp, 0o644)
     os.replace(tmp, d / DATA_FILE)
     _atomic_write(d / FIGURES_FILE, json.dumps({"layout_version": LAYOUT_VERSION, "figures": figs}, indent=1,
                                                sort_keys=True, ensure_ascii=False))

@@ -343,9 +343,9 @@ def render_figures(specs: Sequence[FigureSpec], *, formats: Sequence[str] = ("sv
 
     # Forked workers inherit the loaded modules (fast start); where fork is unavailable, render serially.
     if workers > 1 and len(todo) > 2 and "fork" in mp.get_all_start_methods():
-        import concurrent.futures as cf
+        from labsuite.processes import process_pool
 
-        with cf.ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp.get_context("fork")) as pool:
+        with process_pool(min(workers, len(todo)), mp_context=mp.get_context("fork")) as pool:
             return list(pool.map(_render_job, jobs, chunksize=1))
     return [_render_job(j) for j in jobs]
 

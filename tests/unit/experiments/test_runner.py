@@ -120,3 +120,23 @@ def test_sweep_points_do_not_depend_on_parallelism(tmp_path):
     parallel = run_experiment(spec, use_cache=False, workers=2).result
     assert serial.status == parallel.status == "ok"
     assert serial.numbers == parallel.numbers  # bitwise: same FMU, same seeds, same arithmetic
+
+
+@pytest.mark.parametrize("damage", ["figures.json", "data.npz", "complete.json", "truncate data.npz"])
+def test_an_incomplete_cache_entry_is_recomputed(tmp_path, damage):
+    spec = _spec("trunc")
+    first = run_experiment(spec, cache_dir=tmp_path / "c", workers=1)
+    (entry,) = (tmp_path / "c").glob("trunc-*")
+    if damage.startswith("truncate"):
+        p = entry / damage.split()[1]
+        p.write_bytes(p.read_bytes()[:10])
+    else:
+        (entry / damage).unlink()
+    again = run_experiment(spec, cache_dir=tmp_path / "c", out_dir=tmp_path / "o", workers=1)
+    assert not again.cached, f"an entry without {damage} must not be used"
+    assert [f.key for f in again.result.figures] == ["f"], "the figure is back"
+    assert again.result.numbers["draw"] == first.result.numbers["draw"]  # same seed, same result
+    assert sorted(p.name for p in entry.iterdir()) == ["complete.json", "data.npz", "figures.json", "result.json"]
+    third = run_experiment(spec, cache_dir=tmp_path / "c", workers=1)
+    assert third.cached and [f.key for f in third.result.figures] == ["f"]
+    assert not [p for p in (tmp_path / "c").iterdir() if p.name.startswith(".")], "no temporary entry left"
