@@ -66,9 +66,8 @@ class _Progress:
 
 
 def _cmd_run(args) -> int:
-    from labsuite.experiments.registry import get_spec, spec_names
+    from labsuite.experiments.registry import get_spec, load_user_spec, spec_names
     from labsuite.experiments.runner import run_experiment, run_many
-    from labsuite.experiments.spec import load_spec
 
     if args.all and (args.name or args.spec):
         raise InputError("run: give either --all or NAME/--spec, not both")
@@ -89,8 +88,8 @@ def _cmd_run(args) -> int:
                                "cached": r.cached} for r in reports], indent=2))
         return 0 if n_ok == len(reports) else 1
     if args.spec:
-        spec = load_spec(args.spec)
-        if args.name and args.name != spec.name:
+        spec = load_user_spec(args.spec)
+        if args.name and args.name not in (spec.name, spec.based_on):
             raise InputError(f"run: NAME '{args.name}' differs from the spec file's name '{spec.name}'")
     elif args.name:
         spec = get_spec(args.name)
@@ -113,22 +112,38 @@ def _cmd_run(args) -> int:
 
 
 def _copy_spec(name: str, to: str | None) -> int:
-    """Write an editable copy of the shipped spec ``name`` (never overwrites a file)."""
+    """Write an editable copy of the shipped spec ``name`` under its own name (never overwrites a file).
+
+    The copy is named ``<name>--<file stem>`` (:func:`~labsuite.experiments.registry.copy_name`) and
+    records ``based_on = "<name>"``: its results, cache entry and output directory are its own, and the
+    report shows it in place of ``name``.
+    """
+    import re
+    import tomllib
     from pathlib import Path
 
     from labsuite.errors import InputError, suggest
-    from labsuite.experiments.registry import shipped_specs
+    from labsuite.experiments.registry import copy_name, shipped_specs
+    from labsuite.experiments.spec import parse_spec
 
     specs = shipped_specs()
     if name not in specs:
         raise InputError(f"--copy '{name}': unknown experiment{suggest(name, specs)}; see `labsuite experiments`")
     target = Path(to) if to else Path(f"{name}.toml")
-    text = specs[name].read_text(encoding="utf-8")
+    new_name = copy_name(name, target)
+    text, n = re.subn(rf'^name\s*=\s*"{re.escape(name)}"[ \t]*$',
+                      f'name = "{new_name}"  # your copy: its own results, cache and output directory\n'
+                      f'based_on = "{name}"  # the shipped experiment it replaces in the report',
+                      specs[name].read_text(encoding="utf-8"), count=1, flags=re.MULTILINE)
+
+    copied = parse_spec(tomllib.loads(text), source=str(target)) if n == 1 else None
+    if copied is None or copied.name != new_name or copied.based_on != name:  # pragma: no cover - spec layout
+        raise InputError(f"--copy '{name}': cannot rename the copy (no 'name = \"{name}\"' line in the spec)")
     # never overwrites an existing file (even one labsuite wrote: it may hold the student's edits)
     write_output_file(target, lambda tmp: tmp.write_text(text, encoding="utf-8"), option="--to",
                       create_parents=False)
-    print(f"wrote {target}: edit it (e.g. Q, R, V, W), then `labsuite run --spec {target}` or "
-          f"`labsuite report --spec {target}`")
+    print(f"wrote {target} (experiment '{new_name}', based on '{name}'): edit it (e.g. Q, R, V, W), then "
+          f"`labsuite run --spec {target}` or `labsuite report --spec {target}`")
     return 0
 
 

@@ -119,3 +119,48 @@ def get_spec(name: str):
     if name not in specs:
         raise InputError(f"unknown experiment '{name}'{suggest(name, specs)}; see `labsuite experiments`")
     return load_spec(specs[name])
+
+
+#: Separator between the shipped experiment's name and the copy's own part (``guide-3.2.9-lqg--my-lqg``).
+COPY_SEPARATOR = "--"
+
+
+def copy_name(base: str, path: str | Path) -> str:
+    """The name of a student's copy of the shipped experiment ``base`` written to ``path``.
+
+    ``<base>--<file stem>`` (the stem reduced to ``[A-Za-z0-9._-]``), or ``<base>--copy`` when the stem
+    is empty or ``base`` itself; a stem that already starts with ``<base>--`` is used as it is.
+    """
+    import re
+
+    stem = re.sub(r"[^A-Za-z0-9._-]+", "-", Path(path).stem).strip("-.")
+    if stem.startswith(base + COPY_SEPARATOR):
+        return stem
+    return f"{base}{COPY_SEPARATOR}{stem if stem and stem != base else 'copy'}"
+
+
+def load_user_spec(path: str | Path):
+    """Load a student's spec file; it never runs under a shipped experiment's name.
+
+    A copy from ``labsuite experiments --copy`` already has its own name and ``based_on``. A file that
+    keeps a shipped name (an older copy, a hand edit) is given :func:`copy_name` and ``based_on`` that
+    experiment, so its results, cache entry and output directory never replace the official ones.
+    The shipped spec files themselves load unchanged.
+
+    Raises
+    ------
+    InputError
+        The file is invalid, or ``based_on`` names no shipped experiment.
+    """
+    from dataclasses import replace
+
+    from labsuite.experiments.spec import load_spec
+
+    spec = load_spec(path)
+    shipped = shipped_specs()
+    if spec.based_on is not None and spec.based_on not in shipped:
+        raise InputError(f"{Path(path).name}: based_on = '{spec.based_on}': not a shipped experiment"
+                         f"{suggest(spec.based_on, shipped)}; see `labsuite experiments`")
+    if spec.name in shipped and Path(path).resolve() != shipped[spec.name].resolve():
+        spec = replace(spec, name=copy_name(spec.name, path), based_on=spec.based_on or spec.name)
+    return spec

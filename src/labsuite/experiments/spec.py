@@ -36,6 +36,7 @@ __all__ = ["ExperimentSpec", "load_spec", "parse_spec", "TOP_LEVEL_KEYS", "canon
 TOP_LEVEL_KEYS: dict[str, tuple[type, ...]] = {
     "name": (str,), "kind": (str,), "section": (str,), "title_key": (str,), "seed": (int,),
     "plant": (str,), "variant": (str, dict), "parameters": (dict,), "params": (dict,), "description": (str,),
+    "based_on": (str,),
 }
 REQUIRED_KEYS = ("name", "kind", "section", "title_key", "seed", "plant")
 
@@ -68,6 +69,9 @@ class ExperimentSpec:
         Free text.
     source : str
         Where the spec came from (file path or ``"<dict>"``).
+    based_on : str or None
+        For a student's copy (``labsuite experiments --copy``): the shipped experiment it derives from;
+        the report places it (and replaces that experiment) there, under its own name.
     """
 
     name: str
@@ -81,6 +85,7 @@ class ExperimentSpec:
     params: Mapping[str, Any] = field(default_factory=dict)
     description: str = ""
     source: str = "<dict>"
+    based_on: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The spec as a plain dict (TOML-able; ``source`` excluded)."""
@@ -91,6 +96,8 @@ class ExperimentSpec:
             out["variant"] = copy.deepcopy(self.variant)
         if self.description:
             out["description"] = self.description
+        if self.based_on is not None:
+            out["based_on"] = self.based_on
         return out
 
     def digest(self) -> str:
@@ -224,7 +231,7 @@ def parse_spec(data: Mapping[str, Any], *, source: str = "<dict>") -> Experiment
     return ExperimentSpec(name=data["name"], kind=kind, section=data["section"], title_key=data["title_key"],
                           seed=int(data["seed"]), plant=plant, variant=data.get("variant"),
                           parameters={k: float(v) for k, v in overrides.items()}, params=params,
-                          description=data.get("description", ""), source=source)
+                          description=data.get("description", ""), source=source, based_on=data.get("based_on"))
 
 
 def load_spec(path: str | Path) -> ExperimentSpec:

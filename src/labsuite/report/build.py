@@ -76,7 +76,8 @@ def results_json(doc: Document) -> dict[str, Any]:
 
     Keys: ``schema``, ``lang``, ``command``, ``generated_utc``, ``versions``, ``missing_message_keys``,
     ``experiments`` (name -> ``ExperimentResult.to_json_dict()`` plus ``report`` with the figure and table
-    numbers), ``models`` (name -> variant and parameters), ``paper_reference``, ``figures`` and ``tables``
+    numbers), ``models`` (name -> variant and parameters), ``paper_reference``, ``student_specs`` (the
+    ``--spec`` files: experiment name, file, shipped experiment replaced), ``figures`` and ``tables``
     (number -> experiment, key, file).
     """
     exps = {}
@@ -97,6 +98,7 @@ def results_json(doc: Document) -> dict[str, Any]:
                                               for q in m["parameters"]}}
                    for m in doc.models},
         "paper_reference": doc.paper,
+        "student_specs": [{k: d[k] for k in ("name", "file", "based_on")} for d in doc.student_specs],
         "figures": [{"number": f.number, "experiment": f.experiment, "key": f.key, "file": f.file}
                     for f in doc.figures],
         "tables": [{"number": t.number, "key": t.key, "anchor": t.id} for t in doc.tables],

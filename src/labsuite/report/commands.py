@@ -7,6 +7,7 @@ import shlex
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 from labsuite.errors import InputError, suggest
@@ -60,8 +61,10 @@ def collect_results(names: Sequence[str] | None = None, *, cache: bool = True, c
     workers : int, optional
         Processes (default: the local cores).
     spec_files : sequence of path
-        User spec files (e.g. edited copies from ``labsuite experiments --copy``); each replaces the shipped
-        experiment of the same name, or is added after them when its name is new.
+        User spec files (e.g. edited copies from ``labsuite experiments --copy``), loaded with
+        :func:`~labsuite.experiments.registry.load_user_spec`: each replaces the shipped experiment it is
+        based on (under its own name), or is added after them; their results carry
+        ``meta["user_spec"] = {"file", "based_on"}``.
     progress : callable, optional
         ``progress(done, total, run_report)``.
 
@@ -86,14 +89,23 @@ def collect_results(names: Sequence[str] | None = None, *, cache: bool = True, c
     else:
         selected = valid
     specs = [registry.get_spec(n) for n in selected]
+    user_files: dict[str, str] = {}
     if spec_files:
-        from labsuite.experiments.spec import load_spec
-
-        user = [load_spec(f) for f in spec_files]
-        by_name = {s.name: s for s in user}
-        specs = [by_name.pop(s.name, s) for s in specs] + list(by_name.values())
+        # A student's spec replaces the shipped experiment it is based on, under its own name (its results
+        # never overwrite the official ones); the report places it by its section, the base's.
+        user = [registry.load_user_spec(f) for f in spec_files]
+        user_files = {s.name: str(f) for s, f in zip(user, spec_files, strict=True)}
+        bases = {s.based_on or s.name for s in user}
+        specs = [s for s in specs if s.name not in bases] + user
     reports = runner.run_many(specs, cache_dir=cache_dir, use_cache=cache, workers=workers, progress=progress)
-    return {rep.result.name: rep.result for rep in reports}
+    out = {}
+    for spec, rep in zip(specs, reports, strict=True):
+        res = rep.result
+        if spec.name in user_files:  # the report says which specs were the student's
+            res = replace(res, meta=dict(res.meta) | {"user_spec": {"file": user_files[spec.name],
+                                                                    "based_on": spec.based_on}})
+        out[res.name] = res
+    return out
 
 
 def _progress(done: int, total: int, rep) -> None:

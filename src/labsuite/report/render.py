@@ -263,6 +263,8 @@ class Document:
     versions: dict[str, str]
     results: dict[str, ExperimentResult]
     paper: dict[str, Any]
+    #: The student's specs (``report --spec``): name, file, based_on, anchor id of the section.
+    student_specs: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def failed(self) -> list[ExperimentView]:
@@ -772,9 +774,14 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
         if ckey == "appendix":
             ch.extra_tables = _appendix_tables(cat, model_views, experiments, versions, tables)
 
+    student = [{"name": r.name, "file": str(r.meta["user_spec"].get("file", "")),
+                "based_on": r.meta["user_spec"].get("based_on"),
+                "id": experiments[r.name].id if r.name in experiments else ""}
+               for r in results.values() if isinstance(r.meta.get("user_spec"), Mapping)]
     return Document(lang=lang, catalog=cat, title=cat.html("report.title"), command=command,
                     generated_utc=stamp, chapters=chapters, experiments=experiments, figures=figures, tables=tables,
-                    models=model_views, versions=versions, results=dict(results), paper=_paper_reference())
+                    models=model_views, versions=versions, results=dict(results), paper=_paper_reference(),
+                    student_specs=sorted(student, key=lambda d: d["name"]))
 
 
 # -- HTML -----------------------------------------------------------------------------------------

@@ -89,3 +89,24 @@ def test_unknown_experiment_name_suggests():
 def test_kinds_all_registered():
     kinds = load_kinds()
     assert {"twin.lqr_sweep", "twin.kalman", "twin.lqg", "heli.lmi", "heli.sim", "twin.rig_step"} <= set(kinds)
+
+
+def test_copy_names_and_user_specs(tmp_path):
+    from labsuite.experiments.registry import copy_name, load_user_spec, shipped_specs
+
+    base = "guide-3.2.9-lqg"
+    assert copy_name(base, "my-lqg.toml") == f"{base}--my-lqg"
+    assert copy_name(base, f"{base}.toml") == f"{base}--copy"
+    assert copy_name(base, "dir/mi diseño (v2).toml") == f"{base}--mi-dise-o-v2"
+    assert copy_name(base, f"{base}--v3.toml") == f"{base}--v3"
+    assert load_user_spec(shipped_specs()[base]).name == base  # the shipped file itself is unchanged
+    text = shipped_specs()[base].read_text(encoding="utf-8")
+    p = tmp_path / "kept-name.toml"
+    p.write_text(text, encoding="utf-8")
+    spec = load_user_spec(p)
+    assert (spec.name, spec.based_on) == (f"{base}--kept-name", base)
+    assert spec.to_dict()["based_on"] == base
+    p.write_text(text.replace(f'name = "{base}"', 'name = "x"\nbased_on = "guide-3.2.9-lgq"'), encoding="utf-8")
+    with pytest.raises(InputError, match=r"based_on = 'guide-3.2.9-lgq': not a shipped experiment \(did you mean "
+                                         r"'guide-3.2.9-lqg'"):
+        load_user_spec(p)
