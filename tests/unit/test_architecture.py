@@ -62,3 +62,19 @@ def test_module_imports_only_from_layers_above(module, path):
                 if any(target == b or target.startswith(b + ".") or imp.split(".")[1] == b for b in banned):
                     problems.append(f"{module} imports {imp} (forbidden for {scope})")
     assert not problems, "\n".join(problems)
+
+
+#: Top-level helpers that every layer may import: they import the standard library and labsuite.errors only.
+HELPERS = ("errors", "outputs", "processes")
+
+
+@pytest.mark.parametrize("name", HELPERS)
+def test_top_level_helpers_import_only_the_standard_library(name):
+    import sys
+
+    tree = ast.parse((SRC / f"{name}.py").read_text(encoding="utf-8"))
+    imported = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+    imported += [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module and n.level == 0]
+    bad = [m for m in imported if m.split(".")[0] not in sys.stdlib_module_names | {"__future__"}
+           and m != "labsuite.errors"]
+    assert bad == [], f"labsuite.{name} imports {bad}"
