@@ -151,8 +151,8 @@ def check_output_dir(path: str | Path, *, option: str = "--out") -> Path:
         if not target.is_dir():
             raise InputError(f"{option} '{given}': is an existing file, not a directory; labsuite never replaces "
                              "it: give a new or empty directory (or a previous labsuite output)")
-        try:
-            entries = os.listdir(target)
+        try:  # labsuite's own temporary entries (a run in progress, or a killed one) do not count
+            entries = [e for e in os.listdir(target) if TEMP_TAG not in e]
         except OSError as exc:
             raise _os_problem(option, given, exc) from None
         if entries and MARKER_NAME not in entries:
@@ -325,7 +325,8 @@ def _commit(stage: Path, target: Path, *, option: str, command: str) -> OutputWr
         else:
             kept_changed.append(rel)
     _write_marker(target, new_sha, command=command)
-    users = sorted(set(_walk_files(target)) - set(new_sha) - {MARKER_NAME} - set(kept_changed))
+    users = sorted(rel for rel in set(_walk_files(target)) - set(new_sha) - {MARKER_NAME} - set(kept_changed)
+                   if TEMP_TAG not in rel)
     return OutputWrite(directory=target, written=tuple(sorted(new_sha)), removed=tuple(removed),
                        kept=tuple(sorted(kept_changed + users)))
 
@@ -371,12 +372,12 @@ def staged_output_dir(path: str | Path, *, option: str = "--out", command: str =
     ('a.txt',)
     """
     given = Path(path)
+    if Path(given).is_dir():
+        clean_stale_temp_dirs(given)  # a staging directory a killed run left inside the target
     target = check_output_dir(given, option=option)
-    parent = target.parent
     try:
-        parent.mkdir(parents=True, exist_ok=True)
-        clean_stale_temp_dirs(parent)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}{TEMP_TAG}{os.getpid()}-", dir=parent))
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = _staging_dir(target)
     except OSError as exc:
         raise _os_problem(option, given, exc) from None
     stage = StagedOutput(path=tmp, target=target)
@@ -388,6 +389,29 @@ def staged_output_dir(path: str | Path, *, option: str = "--out", command: str =
             raise _os_problem(option, given, exc) from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _staging_dir(target: Path) -> Path:
+    """A temporary directory on the target's file system: next to it, or inside an existing target when
+    the parent is not writable or on another file system (``--out .`` in a home directory, a mount point)."""
+    parent = target.parent
+    inside = target.is_dir() and (not os.access(parent, os.W_OK)
+                                  or os.stat(parent).st_dev != os.stat(target).st_dev)
+    where = target if inside else parent
+    clean_stale_temp_dirs(where)
+    try:
+        return Path(tempfile.mkdtemp(prefix=f".{target.name}{TEMP_TAG}{os.getpid()}-", dir=where))
+    except OSError:
+        if where is target or not target.is_dir():
+            raise
+        return Path(tempfile.mkdtemp(prefix=f".{target.name}{TEMP_TAG}{os.getpid()}-", dir=target))
+
+
+def _stale_temp(name: str) -> bool:
+    """Whether ``name`` is a temporary entry of this module whose owner process is dead."""
+    _, tag, rest = name.partition(TEMP_TAG)
+    pid_text = rest.split("-", 1)[0]
+    return bool(tag) and pid_text.isdigit() and not pid_alive(int(pid_text))
 
 
 def clean_stale_temp_dirs(directory: str | Path) -> list[Path]:
@@ -407,9 +431,7 @@ def clean_stale_temp_dirs(directory: str | Path) -> list[Path]:
     except OSError:
         return removed
     for entry in entries:
-        _, tag, rest = entry.name.partition(TEMP_TAG)
-        pid_text = rest.split("-", 1)[0]
-        if not tag or not pid_text.isdigit() or pid_alive(int(pid_text)):
+        if not _stale_temp(entry.name):
             continue
         try:
             if entry.is_dir(follow_symlinks=False):

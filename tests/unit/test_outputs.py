@@ -265,3 +265,27 @@ def test_a_read_only_file_system_is_an_input_error(tmp_path):
     lines = proc.stdout.splitlines()
     assert len(lines) == 2 and all("Read-only file system" in ln and "choose a writable location" in ln
                                    for ln in lines), proc.stdout
+
+
+def test_staging_inside_the_target_when_its_parent_is_not_writable(tmp_path, monkeypatch):
+    # `--out .` in a directory whose parent is read-only (a home directory): the files are staged inside
+    # the target itself (same file system), and nothing of it remains.
+    target = tmp_path / "out"
+    target.mkdir()
+    real_access = os.access
+    monkeypatch.setattr(outputs.os, "access",
+                        lambda p, mode: False if str(p) == str(tmp_path) else real_access(p, mode))
+    res = _write(target, {"a.txt": "1", "figures/f.svg": "<svg/>"})
+    assert res.written == ("a.txt", "figures/f.svg") and res.kept == ()
+    assert sorted(p.name for p in target.iterdir()) == [MARKER_NAME, "a.txt", "figures"]
+    # a staging directory a killed run left inside the target neither blocks nor survives the next run
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True)
+    stale = target / f".out{outputs.TEMP_TAG}{int(dead.stdout)}-abc"
+    stale.mkdir()
+    fresh = tmp_path / "fresh"
+    fresh.mkdir()
+    (fresh / stale.name).mkdir()
+    check_output_dir(fresh)  # only labsuite's temporary entry inside: still counts as empty
+    _write(target, {"a.txt": "2"})
+    assert not stale.exists() and (target / "a.txt").read_text() == "2"
