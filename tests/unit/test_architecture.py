@@ -11,6 +11,8 @@ SRC = Path(__file__).resolve().parents[2] / "src" / "labsuite"
 
 #: Layer order (top first). A module of layer i may import labsuite modules of layers < i (and its own).
 LAYERS = ["errors", "models", "fmu", "cosim", "control", "experiments", "report", "grading", "cli"]
+#: Top-level helpers that every layer may import: they import the standard library and labsuite.errors only.
+HELPERS = ("errors", "outputs", "processes")
 #: Extra restrictions beyond the order: design math never needs the FMU or the master; report and grading
 #: never simulate directly (they go through experiments).
 FORBIDDEN = {
@@ -40,6 +42,8 @@ def _imports(path: Path) -> list[str]:
 def _modules():
     for path in sorted(SRC.rglob("*.py")):
         rel = path.relative_to(SRC.parent).with_suffix("")
+        if len(rel.parts) == 2 and rel.parts[1] in HELPERS and rel.parts[1] not in LAYERS:
+            continue  # top-level helpers: test_top_level_helpers_import_only_the_standard_library
         yield ".".join(rel.parts), path
 
 
@@ -63,9 +67,6 @@ def test_module_imports_only_from_layers_above(module, path):
                     problems.append(f"{module} imports {imp} (forbidden for {scope})")
     assert not problems, "\n".join(problems)
 
-
-#: Top-level helpers that every layer may import: they import the standard library and labsuite.errors only.
-HELPERS = ("errors", "outputs", "processes")
 
 
 @pytest.mark.parametrize("name", HELPERS)

@@ -178,18 +178,6 @@ def test_an_unwritable_location_is_an_input_error(tmp_path, monkeypatch, err):
         write_output_file(tmp_path / "ro" / "run.csv", lambda p: p.write_text("x"))
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root bypasses permission bits (the OSError path is tested above)")
-def test_a_read_only_directory_is_an_input_error(tmp_path):
-    ro = tmp_path / "ro"
-    ro.mkdir()
-    ro.chmod(0o555)
-    try:
-        with pytest.raises(InputError, match="cannot write there"):
-            _write(ro / "rep", {"a": "1"})
-    finally:
-        ro.chmod(0o755)
-
-
 def test_single_files_are_replaced_only_when_labsuite_wrote_them(tmp_path):
     f = tmp_path / "run.csv"
     f.write_text("the user's data")
@@ -248,19 +236,31 @@ for attempt in (lambda: staged_output_dir(sys.argv[1] + "/rep").__enter__(),
 """
 
 
-def test_a_read_only_file_system_is_an_input_error(tmp_path):
-    # A real read-only mount in a private mount namespace (needs unshare; skipped, saying why, without it).
+def test_a_read_only_location_is_an_input_error(tmp_path):
+    # The kernel's own refusal, not a mock: a directory without write permission (EACCES) for a normal
+    # user; as root (who bypasses permission bits) a read-only tmpfs mounted in a private mount namespace
+    # (EROFS). Skipped, saying why, only when neither is possible.
     import shutil
 
     ro = tmp_path / "ro"
     ro.mkdir()
+    if os.geteuid() != 0:
+        ro.chmod(0o555)
+        try:
+            with pytest.raises(InputError, match=r"cannot write there: Permission denied.*choose a directory you"):
+                _write(ro / "rep", {"a": "1"})
+            with pytest.raises(InputError, match=r"cannot write there: Permission denied"):
+                write_output_file(ro / "run.csv", lambda p: p.write_text("x"))
+        finally:
+            ro.chmod(0o755)
+        return
     if shutil.which("unshare") is None:
-        pytest.skip("unshare (util-linux) not found: cannot mount a read-only file system")
+        pytest.skip("running as root without unshare (util-linux): cannot make a read-only location")
     script = (f'mount -t tmpfs -o ro tmpfs "{ro}" || exit 77; '
               f'exec "{sys.executable}" -c \'{_RO_SNIPPET}\' "{ro}"')
     proc = subprocess.run(["unshare", "-m", "sh", "-c", script], capture_output=True, text=True, timeout=60)
     if proc.returncode == 77 or "Operation not permitted" in proc.stderr:
-        pytest.skip(f"cannot mount a read-only tmpfs here: {proc.stderr.strip()[:200]}")
+        pytest.skip(f"running as root, cannot mount a read-only tmpfs here: {proc.stderr.strip()[:200]}")
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
     assert len(lines) == 2 and all("Read-only file system" in ln and "choose a writable location" in ln
