@@ -120,6 +120,17 @@ def read_manifest(directory: str | Path) -> dict[str, Any] | None:
     return data
 
 
+def _looks_like_old_output(directory: Path, entries: list[str]) -> bool:
+    """A report or experiment folder written before labsuite marked its outputs (for the message only)."""
+    try:
+        if "results.json" in entries and "report.html" in entries:
+            return json.loads((directory / "results.json").read_text(encoding="utf-8")).get("schema", "").startswith(
+                "labsuite-report/")
+        return all((directory / e / "result.json").is_file() for e in entries)
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
 def check_output_dir(path: str | Path, *, option: str = "--out") -> Path:
     """Check that ``path`` may be written as a labsuite output directory (nothing is created).
 
@@ -157,9 +168,11 @@ def check_output_dir(path: str | Path, *, option: str = "--out") -> Path:
             raise _os_problem(option, given, exc) from None
         if entries and MARKER_NAME not in entries:
             shown = ", ".join(sorted(entries)[:5]) + (", ..." if len(entries) > 5 else "")
+            legacy = (" (it looks like the output of an older labsuite, which wrote no marker: delete it if it is "
+                      "yours to delete)" if _looks_like_old_output(target, entries) else "")
             raise InputError(f"{option} '{given}': the directory is not empty ({len(entries)} entries: {shown}) and "
-                             f"is not a previous labsuite output (no {MARKER_NAME}); labsuite never deletes or "
-                             "overwrites files it did not write: give a new or empty directory")
+                             f"is not a previous labsuite output (no {MARKER_NAME}){legacy}; labsuite never deletes "
+                             "or overwrites files it did not write: give a new or empty directory")
         if entries and read_manifest(target) is None:
             raise InputError(f"{option} '{given}': its {MARKER_NAME} is unreadable, so labsuite cannot tell which "
                              "files it wrote; give a new or empty directory (or remove the broken marker)")

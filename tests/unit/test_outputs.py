@@ -289,3 +289,15 @@ def test_staging_inside_the_target_when_its_parent_is_not_writable(tmp_path, mon
     check_output_dir(fresh)  # only labsuite's temporary entry inside: still counts as empty
     _write(target, {"a.txt": "2"})
     assert not stale.exists() and (target / "a.txt").read_text() == "2"
+
+
+def test_an_older_labsuite_output_is_refused_with_a_hint(tmp_path):
+    old = tmp_path / "lab-es"
+    old.mkdir()
+    (old / "report.html").write_text("<html/>")
+    (old / "results.json").write_text(json.dumps({"schema": "labsuite-report/1"}))
+    with pytest.raises(InputError, match=r"looks like the output of an older labsuite.*delete it if it is yours"):
+        check_output_dir(old)
+    with pytest.raises(InputError) as info:
+        check_output_dir(_precious(tmp_path))
+    assert "older labsuite" not in str(info.value)
