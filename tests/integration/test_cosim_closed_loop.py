@@ -137,14 +137,14 @@ def test_cli_simulate_writes_a_result(tmp_path, fmus, capsys):
     from labsuite.cosim import load_npz
 
     out = tmp_path / "lqg.npz"
-    rc = main(["simulate", "twin-rotor", "--controller", "lqg", "--t-final", "0.5", "--dt", "0.001", "--seed", "3",
+    rc = main(["simulate", "twin-rotor", "--controller", "lqg", "--t-final-s", "0.5", "--dt-s", "0.001", "--seed", "3",
                "--initial", "phi=0.2", "--fmu", str(fmus["tr2"]), "--out", str(out)])
     assert rc == 0
     text = capsys.readouterr().out
     assert "twin-rotor / lqg: ok" in text and "us/step" in text
     r = load_npz(out)
     assert r.metadata["seed"] == 3 and len(r.time_s) == 501
-    assert main(["simulate", "twin-rotor", "--controller", "lqr", "--t-final", "0.1", "--initial", "ph=1",
+    assert main(["simulate", "twin-rotor", "--controller", "lqr", "--t-final-s", "0.1", "--initial", "ph=1",
                  "--fmu", str(fmus["tr2"])]) == 2
     assert "did you mean 'phi'" in capsys.readouterr().err
 
@@ -233,7 +233,7 @@ def test_cli_simulate_every_controller_and_plant(tmp_path, fmus, capsys, plant, 
 
     fmu = fmus["tr2" if plant == "twin-rotor" else "heli2"]
     out = tmp_path / "r.csv"
-    argv = ["simulate", plant, "--controller", controller, "--t-final", "0.05", "--seed", "1", "--fmu", str(fmu),
+    argv = ["simulate", plant, "--controller", controller, "--t-final-s", "0.05", "--seed", "1", "--fmu", str(fmu),
             "--out", str(out)]
     rc = main(argv)
     captured = capsys.readouterr()
@@ -272,18 +272,23 @@ def test_cli_simulate_user_errors_are_listed_without_traceback(tmp_path, fmus, c
     fmu = str(fmus["tr2"])
     cases = [
         (["--out", str(tmp_path / "r.txt")], "expected a .csv or .npz file"),
-        (["--dt", "-1"], "--dt -1.0: expected > 0 s"),
-        (["--t-final", "0.0505"], "must be a positive integer"),
-        (["--sample-time", "0.0015"], "is not an integer multiple of the master step"),
-        (["--sweep", "a:b"], "expected START:END"),
+        (["--dt-s", "-1"], "argument --dt-s: expected a finite number > 0, got '-1'"),
+        (["--dt-s", "0"], "argument --dt-s: expected a finite number > 0, got '0'"),
+        (["--t-final-s", "nan"], "argument --t-final-s: expected a finite number > 0, got 'nan'"),
+        (["--t-final-s", "1e7"], "is 1e+10 steps, more than --max-steps 2000000"),
+        (["--t-final-s", "0.0505"], "must be a positive integer"),
+        (["--sample-time-s", "0.0015"], "is not an integer multiple of the master step"),
+        (["--sweep-window-s", "a:b"], "expected START:END"),
         (["--initial", "phi=abc"], "expected NAME=VALUE"),
+        (["--initial", "phi=nan"], "--initial phi=nan: expected a finite number"),
         (["--initial", "ph=0.1"], "did you mean 'phi'"),
-        (["--seed", "-3"], "expected a non-negative integer"),
+        (["--seed", "-3"], "argument --seed: expected an integer >= 0, got '-3'"),
+        (["--t-final", "1"], "--t-final is now --t-final-s"),
         (["--fmu", str(tmp_path / "missing.fmu")], "does not exist"),
         (["--fmu", str(fmus["heli2"])], "lacks the model's variables"),
     ]
     for extra, message in cases:
-        argv = ["simulate", "twin-rotor", "--controller", "lqg", "--t-final", "0.05", "--fmu", fmu, *extra]
+        argv = ["simulate", "twin-rotor", "--controller", "lqg", "--t-final-s", "0.05", "--fmu", fmu, *extra]
         assert main(argv) == 2, extra
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err, (extra, err)
@@ -295,7 +300,7 @@ def test_cli_simulate_keeps_the_partial_result_of_a_failed_run(tmp_path, fmus, c
 
     out = tmp_path / "failed.npz"
     # an absurd armature current makes the FMU's integrator fail in the first step
-    rc = main(["simulate", "twin-rotor", "--controller", "lqr", "--t-final", "0.05", "--initial", "i_phi=1e150",
+    rc = main(["simulate", "twin-rotor", "--controller", "lqr", "--t-final-s", "0.05", "--initial", "i_phi=1e150",
                "--fmu", str(fmus["tr2"]), "--out", str(out)])
     captured = capsys.readouterr()
     assert rc == 1 and "Traceback" not in captured.err

@@ -139,7 +139,7 @@ def _check_csv(path, spec):
 def test_grade_all_local_pool(tmp_path, env_secret, capsys):
     spec_path, spec, cls = _class(tmp_path, env_secret)
     out = tmp_path / "out"
-    assert main(["grade-all", str(cls), "--assignment", str(spec_path), "--out", str(out), "--workers", "2"]) == 0
+    assert main(["grade-all", str(cls), "--assignment", str(spec_path), "--out", str(out), "--jobs", "2"]) == 0
     assert "[5/5]" in capsys.readouterr().err
     _check_csv(out / "class_summary.csv", spec)
     assert (out / "eve" / "results.json").exists() and (out / "eve" / "feedback.html").exists()

@@ -24,7 +24,7 @@ def report_dir(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("pipeline")
     out = tmp / "lab-en"
     status = main(["report", "--lang", "en", "--only", *FAST, "--out", str(out), "--cache-dir", str(tmp / "cache"),
-                   "--workers", "1", "--quiet", "--no-pdf"])
+                   "--jobs", "1", "--quiet", "--no-pdf"])
     return status, out, tmp
 
 
@@ -47,7 +47,7 @@ def test_second_run_reuses_the_caches_and_is_identical_but_for_the_timestamp(rep
     status, out, tmp = report_dir
     first = json.loads((out / "results.json").read_text(encoding="utf-8"))
     assert main(["report", "--lang", "en", "--only", *FAST, "--out", str(out), "--cache-dir", str(tmp / "cache"),
-                 "--workers", "1", "--quiet", "--no-pdf"]) == 0
+                 "--jobs", "1", "--quiet", "--no-pdf"]) == 0
     second = json.loads((out / "results.json").read_text(encoding="utf-8"))
     for d in (first, second):
         d.pop("generated_utc")

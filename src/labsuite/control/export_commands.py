@@ -1,4 +1,4 @@
-"""``labsuite export-controller PLANT --controller lqg [--fmi 2|3] [--out FILE] [--q ...] [--r ...] ...``."""
+"""``labsuite export-controller PLANT --controller lqg [--fmi-version 2|3] [--out FILE] [--q-diag ...] ...``."""
 
 from __future__ import annotations
 
@@ -7,35 +7,36 @@ from pathlib import Path
 from labsuite.errors import InputError
 
 
-def _vector(text: str | None, what: str, problems: list[str]) -> list[float] | None:
-    """``"20,1,20"`` -> ``[20.0, 1.0, 20.0]`` (the diagonal of a weight); None stays None."""
-    if text is None:
-        return None
-    try:
-        return [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        problems.append(f"{what} '{text}': expected comma-separated numbers (the diagonal)")
-        return None
-
-
 def _cmd_export_controller(args) -> int:
+    from labsuite.control.blocks.loops import default_weights
+    from labsuite.control.design.commands import named_diag
     from labsuite.control.export import export_controller
     from labsuite.models.commands import parse_assignments, plant_from_args
 
+    plant = plant_from_args(args)
+    defaults = default_weights(plant)
+    names = {"Q": plant.state_names, "R": tuple(plant.input_names[i] for i in plant.control_indices),
+             "W": tuple(plant.input_names[i] for i in plant.disturbance_indices), "V": plant.output_names}
     problems: list[str] = []
-    weights = {k: _vector(getattr(args, k.lower()), f"--{k.lower()}", problems) for k in ("Q", "R", "W", "V")}
+    weights = {}
+    for k in ("Q", "R", "W", "V"):
+        opt = f"{k.lower()}_diag"
+        try:
+            weights[k] = (named_diag(getattr(args, opt), names[k], defaults[k], f"--{k.lower()}-diag",
+                                     positive=k in ("R", "V")) if getattr(args, opt) else None)
+        except InputError as exc:
+            problems += exc.problems
     try:
-        xhat0 = parse_assignments(args.xhat0, what="--xhat0")
+        xhat0 = parse_assignments(args.xhat0, what="--xhat0", names=plant.state_names)
     except InputError as exc:
-        problems.append(str(exc))
+        problems += exc.problems
         xhat0 = {}
+    out = Path(args.out) if args.out else Path(f"{plant.name}-{args.controller}-controller-fmi{args.fmi_version}.fmu")
+    if out.suffix != ".fmu":
+        problems.append(f"--out '{out}': expected a file name ending in .fmu")
     if problems:
         raise InputError(problems)
-    plant = plant_from_args(args)
-    out = Path(args.out) if args.out else Path(f"{plant.name}-{args.controller}-controller-fmi{args.fmi}.fmu")
-    if out.suffix != ".fmu":
-        raise InputError(f"--out '{out}': expected a file name ending in .fmu")
-    path = export_controller(plant, fmi_version=args.fmi, out_dir=out.parent if str(out.parent) else ".",
+    path = export_controller(plant, fmi_version=args.fmi_version, out_dir=out.parent if str(out.parent) else ".",
                              file_name=out.name, kind=args.controller, measurement_prefix=args.input_prefix,
                              xhat0=xhat0 or None, **weights)
     print(path)
@@ -44,23 +45,26 @@ def _cmd_export_controller(args) -> int:
 
 def register(sub) -> None:
     """Register ``export-controller``."""
+    from labsuite.control.export import CONTROLLER_KINDS
     from labsuite.models.commands import add_plant_arguments
 
     p = sub.add_parser("export-controller",
                        help="write a designed controller (LQG) of a plant as an FMI 2.0/3.0 FMU (ME + CS)")
     add_plant_arguments(p)
-    p.add_argument("--controller", default="lqg", help="controller kind (lqg)")
-    p.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version (default 2)")
+    p.add_argument("--controller", default="lqg", choices=CONTROLLER_KINDS, help="controller kind")
+    p.add_argument("--fmi-version", type=int, choices=(2, 3), default=2, help="FMI version")
     p.add_argument("--out", default=None, metavar="FILE",
-                   help="output .fmu (default <plant>-<controller>-controller-fmi<v>.fmu here)")
-    for name, what in (("q", "LQR state weights"), ("r", "LQR control weights"),
-                       ("w", "process-noise intensities on the disturbance inputs"),
-                       ("v", "measurement-noise intensities on the outputs")):
-        p.add_argument(f"--{name}", default=None, metavar="D1,D2,...",
-                       help=f"diagonal of the {what} (default: labsuite's default weights)")
+                   help="output .fmu (default: <plant>-<controller>-controller-fmi<v>.fmu here)")
+    for name, what, who in (("q", "LQR state weights", "STATE"), ("r", "LQR control weights (> 0)", "INPUT"),
+                            ("w", "process-noise intensities", "DISTURBANCE"),
+                            ("v", "measurement-noise intensities (> 0)", "OUTPUT")):
+        p.add_argument(f"--{name}-diag", action="append", default=[], metavar=f"{who}=VALUE[,{who}=VALUE...]",
+                       help=f"{what} by name; unspecified names keep labsuite's default weights "
+                            "(docs/cosim.md); repeatable")
     p.add_argument("--input-prefix", default="y_", metavar="PREFIX",
-                   help="prefix of the measured-output inputs (default y_: y_phi, y_theta; '' for the grader's "
+                   help="prefix of the measured-output inputs (y_phi, y_theta; '' for the grader's "
                         "controller.fmu protocol)")
-    p.add_argument("--xhat0", action="append", default=[], metavar="STATE=VALUE",
-                   help="initial estimate deviation of a plant state (start value of xhat_<state>); repeatable")
+    p.add_argument("--xhat0", action="append", default=[], metavar="STATE=VALUE[,STATE=VALUE...]",
+                   help="initial estimate deviation of plant states (start values of xhat_<state>, state units); "
+                        "repeatable")
     p.set_defaults(func=_cmd_export_controller)

@@ -132,21 +132,24 @@ def _copy_spec(name: str, to: str | None) -> int:
 
 def register(sub) -> None:
     """Register ``experiments`` and ``run``."""
+    from labsuite.models.commands import positive_int
+
     p = sub.add_parser("experiments", help="list the experiments (guide 3.1-3.3, paper 4)")
     p.add_argument("--kinds", action="store_true", help="list the experiment kinds and their params instead")
-    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--json", action="store_true", help="machine-readable output (JSON on stdout)")
     p.add_argument("--copy", metavar="NAME", default=None, help="write an editable copy of the spec NAME")
-    p.add_argument("--to", metavar="FILE", default=None, help="with --copy: the file to write (default NAME.toml)")
+    p.add_argument("--to", metavar="FILE", default=None, help="with --copy: the file to write (default: NAME.toml)")
     p.set_defaults(func=_cmd_experiments)
     p = sub.add_parser("run", help="run one experiment (NAME or --spec FILE) or all (--all), through the cache")
     p.add_argument("name", nargs="?", metavar="NAME", help="experiment name (see `labsuite experiments`)")
     p.add_argument("--spec", metavar="FILE", help="a spec TOML file (e.g. a modified copy of a shipped one)")
     p.add_argument("--all", action="store_true", help="run every shipped experiment in parallel")
     p.add_argument("--out", default="reports/experiments", metavar="DIR",
-                   help="output directory (one sub-directory per experiment; default reports/experiments)")
+                   help="output directory (one sub-directory per experiment)")
     p.add_argument("--cache-dir", default=None, metavar="DIR",
-                   help="cache directory (default $LABSUITE_CACHE_DIR or .labsuite-cache)")
+                   help="experiment cache directory (default: $LABSUITE_CACHE_DIR or .labsuite-cache)")
     p.add_argument("--no-cache", action="store_true", help="recompute even if a cached result exists")
-    p.add_argument("--jobs", "-j", type=int, default=None, metavar="N", help="processes (default: local cores)")
-    p.add_argument("--json", action="store_true", help="print the result(s) as JSON")
+    p.add_argument("--jobs", "-j", type=positive_int, default=None, metavar="N",
+                   help="worker processes (default: the local cores)")
+    p.add_argument("--json", action="store_true", help="machine-readable output (JSON on stdout)")
     p.set_defaults(func=_cmd_run)

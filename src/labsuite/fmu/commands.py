@@ -1,4 +1,4 @@
-"""``labsuite build-fmus [--plant NAME] [--fmi 2|3] [--out DIR] [--force]``."""
+"""``labsuite build-fmus [--plant NAME] [--fmi-version 2|3] [--out DIR] [--force]``."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ def _cmd_build_fmus(args) -> int:
     from labsuite.models import get_plant, list_plants
 
     plants = [args.plant] if args.plant else [name for name, _ in list_plants()]
-    versions = [args.fmi] if args.fmi else [2, 3]
+    versions = [args.fmi_version] if args.fmi_version else [2, 3]
     out = Path(args.out) if args.out else default_fmu_dir()
     for name in plants:
         model = get_plant(name)
@@ -29,7 +29,8 @@ def register(sub) -> None:
     """Register ``build-fmus``."""
     p = sub.add_parser("build-fmus", help="build the plants' FMI 2.0 and 3.0 FMUs (ModelExchange + CoSimulation)")
     p.add_argument("--plant", default=None, metavar="NAME", help="only this plant (default: all)")
-    p.add_argument("--fmi", type=int, choices=(2, 3), default=None, help="only this FMI version (default: both)")
+    p.add_argument("--fmi-version", type=int, choices=(2, 3), default=None,
+                   help="only this FMI version (default: both)")
     p.add_argument("--out", default=None, metavar="DIR", help="output folder (default: the repository's fmus/)")
     p.add_argument("--force", action="store_true", help="rebuild even when the cached FMU is up to date")
     p.set_defaults(func=_cmd_build_fmus)

@@ -113,7 +113,7 @@ def _cmd_grade_all(args) -> int:
     from labsuite.grading.spec import load_assignment
 
     spec = load_assignment(args.assignment)
-    rows = grade_all(args.directory, spec.source, secret=_secret(args, spec), out_dir=args.out, workers=args.workers,
+    rows = grade_all(args.directory, spec.source, secret=_secret(args, spec), out_dir=args.out, workers=args.jobs,
                      scheduler=args.scheduler, limits=_limits(args), progress=None if args.quiet else print_progress)
     errors = sum(r["status"] != "graded" for r in rows)
     print(f"graded {len(rows)} submissions -> {Path(args.out) / 'class_summary.csv'}"
@@ -140,6 +140,8 @@ def _secret_option(p: argparse.ArgumentParser) -> None:
 
 def register(sub) -> None:
     """Register ``assignment`` (``make``, ``gradescope``), ``grade`` and ``grade-all``."""
+    from labsuite.models.commands import positive_int
+
     p = sub.add_parser("assignment", help="graded assignments: per-student handouts")
     asub = p.add_subparsers(dest="assignment_command", metavar="ACTION", required=True)
     mk = asub.add_parser("make", help="write each student's handout (parameters + plant FMU; never answers)")
@@ -148,7 +150,7 @@ def register(sub) -> None:
     mk.add_argument("--roster", required=True, metavar="FILE", help="student ids, one per line (or first CSV column)")
     mk.add_argument("--out", required=True, metavar="DIR", help="output folder (one sub-folder per student)")
     mk.add_argument("--no-fmu", action="store_true", help="skip building the plant FMUs")
-    mk.add_argument("--fmi-version", type=int, choices=(2, 3), default=2)
+    mk.add_argument("--fmi-version", type=int, choices=(2, 3), default=2, help="FMI version of the plant FMU")
     _secret_option(mk)
     mk.set_defaults(func=_cmd_make)
 
@@ -165,9 +167,10 @@ def register(sub) -> None:
     gs.set_defaults(func=_cmd_gradescope)
 
     g = sub.add_parser("grade", help="grade one submission (folder or zip)")
-    g.add_argument("submission", metavar="SUBMISSION")
-    g.add_argument("--assignment", required=True, metavar="FILE")
-    g.add_argument("--student", default=None, help="student id (default: the submission's name)")
+    g.add_argument("submission", metavar="SUBMISSION", help="the submission folder or zip")
+    g.add_argument("--assignment", required=True, metavar="FILE",
+                   help="assignment TOML (or a shipped name: twin-rotor-lqg, helicopter-delay)")
+    g.add_argument("--student", default=None, metavar="ID", help="student id (default: the submission's name)")
     g.add_argument("--metadata", default=None, metavar="FILE",
                    help="Gradescope submission_metadata.json: take the student id from it (users[0].sid or email)")
     g.add_argument("--out", default=None, metavar="DIR", help="write results.json and feedback.html here")
@@ -177,10 +180,13 @@ def register(sub) -> None:
     g.set_defaults(func=_cmd_grade)
 
     ga = sub.add_parser("grade-all", help="grade a class folder (one sub-folder or zip per student)")
-    ga.add_argument("directory", metavar="DIR")
-    ga.add_argument("--assignment", required=True, metavar="FILE")
-    ga.add_argument("--out", required=True, metavar="DIR")
-    ga.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
+    ga.add_argument("directory", metavar="DIR", help="the class folder (one sub-folder or zip per student)")
+    ga.add_argument("--assignment", required=True, metavar="FILE",
+                    help="assignment TOML (or a shipped name: twin-rotor-lqg, helicopter-delay)")
+    ga.add_argument("--out", required=True, metavar="DIR",
+                    help="output folder (per-student results.json and feedback.html, class_summary.csv)")
+    ga.add_argument("--jobs", "-j", type=positive_int, default=None, metavar="N",
+                    help="local worker processes (default: the local cores)")
     ga.add_argument("--scheduler", default=None, metavar="ADDRESS",
                     help="Dask scheduler address (tcp://host:8786); needs the grading-dask extra")
     ga.add_argument("--quiet", action="store_true", help="no progress lines")

@@ -27,6 +27,7 @@ __all__ = [
     "Parameter",
     "Decision",
     "OperatingPoint",
+    "OperatingRange",
     "PlantModel",
     "load_parameter_file",
     "validate_parameter_values",
@@ -149,6 +150,36 @@ class OperatingPoint:
     residual: float = 0.0
 
 
+@dataclass(frozen=True)
+class OperatingRange:
+    """The physical range of one operating-point keyword (a rig's mechanical stops).
+
+    Parameters
+    ----------
+    keyword : str
+        Operating-point keyword (``"phi0_rad"``), as accepted by :meth:`PlantModel.operating_point`.
+    low, high : float
+        Closed range in the keyword's unit; a point outside is refused (:class:`~labsuite.errors.InputError`).
+    unit : str
+        Unit of ``low`` and ``high``.
+    source : str
+        Where the range comes from (document, manual, or the labsuite assumption and its reason).
+    """
+
+    keyword: str
+    low: float
+    high: float
+    unit: str
+    source: str
+
+    def problem(self, value: float) -> str | None:
+        """The message for a value outside the range, or None."""
+        if self.low <= value <= self.high:
+            return None
+        return (f"{self.keyword} = {value:g}: outside the rig's range [{self.low:g}, {self.high:g}] {self.unit} "
+                f"({self.source})")
+
+
 class PlantModel:
     """A plant defined symbolically with CasADi.
 
@@ -181,6 +212,12 @@ class PlantModel:
         Overrides of the nominal values (already validated).
     description : str
         Equation summary (markdown) for ``labsuite model`` and the report.
+    default_operating_point_kwargs : mapping, optional
+        Keywords of the default operating point.
+    input_limits : mapping, optional
+        Input name -> (low, high) actuator limits in the input's unit.
+    operating_ranges : sequence of OperatingRange, optional
+        Physical ranges of the operating-point keywords; points outside are refused.
     """
 
     def __init__(self, *, name: str, title: str, states: Sequence[Variable], inputs: Sequence[Variable],
@@ -189,7 +226,8 @@ class PlantModel:
                  decisions: Sequence[Decision], operating_point, energy: ca.SX | None = None,
                  parameter_values: Mapping[str, float] | None = None, description: str = "",
                  default_operating_point_kwargs: Mapping[str, Any] | None = None,
-                 input_limits: Mapping[str, tuple[float, float]] | None = None):
+                 input_limits: Mapping[str, tuple[float, float]] | None = None,
+                 operating_ranges: Sequence[OperatingRange] = ()):
         self.name = name
         self.title = title
         self.states = tuple(states)
@@ -204,6 +242,7 @@ class PlantModel:
         self._op_kwargs = dict(default_operating_point_kwargs or {})
         self.description = description
         self.input_limits = dict(input_limits or {})
+        self.operating_ranges = {r.keyword: r for r in operating_ranges}
         if x.shape != (len(self.states), 1) or u.shape != (len(self.inputs), 1):
             raise ModelError(f"{name}: symbol sizes do not match the variable lists")
         if p.shape != (len(self.parameters), 1) or xdot.shape != x.shape:
@@ -293,8 +332,35 @@ class PlantModel:
         p = self.p_nominal if p is None else p
         return np.asarray(self.h(x, u, p), dtype=float).ravel()
 
+    def operating_point_problems(self, kwargs: Mapping[str, Any]) -> list[str]:
+        """Every problem of operating-point keywords: not a finite number, outside :attr:`operating_ranges`.
+
+        Unknown keywords are left to the plant's ``operating_point`` (and to ``trim_point``), which name
+        the valid ones.
+        """
+        problems = []
+        for key, value in kwargs.items():
+            if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+                problems.append(f"{self.name}: {key} = {value!r}: expected a number")
+            elif not math.isfinite(float(value)):
+                problems.append(f"{self.name}: {key} = {value!r}: expected a finite number")
+            elif key in self.operating_ranges:
+                msg = self.operating_ranges[key].problem(float(value))
+                if msg:
+                    problems.append(f"{self.name}: {msg}")
+        return problems
+
     def operating_point(self, p=None, **kwargs) -> OperatingPoint:
-        """Closed-form operating point of the plant (see the plant module for the keywords)."""
+        """Closed-form operating point of the plant (see the plant module for the keywords).
+
+        Raises
+        ------
+        InputError
+            A keyword that is not a finite number or lies outside the rig's :attr:`operating_ranges`.
+        """
+        problems = self.operating_point_problems(kwargs)
+        if problems:
+            raise InputError(problems)
         p = self.p_nominal if p is None else np.asarray(p, dtype=float)
         return self._operating_point(self, p, **kwargs)
 
@@ -333,6 +399,8 @@ class PlantModel:
                 "residual": op.residual,
             },
             "input_limits": {k: list(v) for k, v in self.input_limits.items()},
+            "operating_ranges": {k: {"low": r.low, "high": r.high, "unit": r.unit, "source": r.source}
+                                 for k, r in self.operating_ranges.items()},
         }
 
 

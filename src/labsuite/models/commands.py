@@ -12,12 +12,13 @@ def add_plant_arguments(p: argparse.ArgumentParser, *, positional: bool = True) 
     """Add the common plant options (NAME, --variant, --set, --parameters) to a subparser."""
     if positional:
         p.add_argument("plant", metavar="PLANT", help="plant name (see `labsuite models`)")
-    p.add_argument("--variant", default=None,
+    p.add_argument("--variant", default=None, metavar="PRESET|DECISION=CHOICE,...",
                    help="preset (twin-rotor: physical|guide; helicopter-3dof: paper|physical) or "
-                        "comma-separated decision=choice pairs")
+                        "comma-separated decision=choice pairs (default: the plant's default preset, see "
+                        "`labsuite model PLANT`)")
     p.add_argument("--parameters", default=None, metavar="FILE", help="complete parameter TOML file")
-    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="override one parameter (SI units); repeatable")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE[,NAME=VALUE...]",
+                   help="override parameters (SI units); repeatable")
 
 
 def parse_variant(text: str | None):
@@ -31,19 +32,64 @@ def parse_variant(text: str | None):
     return out
 
 
-def parse_assignments(items, *, what: str = "--set") -> dict[str, float]:
-    """Parse ``NAME=VALUE`` items into floats (every bad item is listed)."""
-    from labsuite.errors import InputError
+def parse_assignments(items, *, what: str = "--set", names=None, finite: bool = True,
+                      value_name: str = "VALUE") -> dict[str, float]:
+    """Parse ``NAME=VALUE[,NAME=VALUE...]`` items (repeatable option) into floats.
 
-    out, problems = {}, []
+    The one syntax of every named-value option of the CLI (docs/cli.md): ``--set``, ``--at``,
+    ``--initial``, ``--xhat0``, ``--q-diag``, ...
+
+    Parameters
+    ----------
+    items : sequence of str
+        The option's values (each may hold several comma-separated pairs).
+    what : str
+        The option, for the messages.
+    names : sequence of str, optional
+        The valid names (unknown ones are refused with the nearest one); any name when None.
+    finite : bool
+        Refuse NaN and infinities.
+    value_name : str
+        What a value is, for the messages (``WEIGHT``, ``VALUE``).
+
+    Raises
+    ------
+    InputError
+        Every bad item listed: not ``NAME=NUMBER``, a positional list (``1,2,3``), an unknown or
+        repeated name, a non-finite number.
+    """
+    import math
+
+    from labsuite.errors import InputError, suggest
+
+    out: dict[str, float] = {}
+    problems: list[str] = []
+    example = f"{what} {names[0] if names else 'NAME'}=1{',' + names[1] + '=2' if names and len(names) > 1 else ''}"
     for item in items:
-        key, sep, value = item.partition("=")
-        try:
-            if not sep:
-                raise ValueError
-            out[key.strip()] = float(value)
-        except ValueError:
-            problems.append(f"{what} '{item}': expected NAME=VALUE with a number")
+        pairs = [x for x in str(item).split(",") if x.strip()] or [str(item)]
+        if all("=" not in x for x in pairs):
+            problems.append(f"{what} '{item}': expected NAME={value_name} pairs by name, e.g. {example}"
+                            + (f" (names: {', '.join(names)})" if names else ""))
+            continue
+        for pair in pairs:
+            key, sep, value = pair.partition("=")
+            key = key.strip()
+            try:
+                if not sep or not key:
+                    raise ValueError
+                v = float(value)
+            except ValueError:
+                problems.append(f"{what} '{pair}': expected NAME={value_name} with a number, e.g. {example}")
+                continue
+            if names is not None and key not in names:
+                problems.append(f"{what} '{key}': unknown name{suggest(key, names)}; expected one of "
+                                f"{', '.join(names)}")
+            elif key in out:
+                problems.append(f"{what} '{key}': given twice ({out[key]:g} and {v:g})")
+            elif finite and not math.isfinite(v):
+                problems.append(f"{what} {key}={value.strip()}: expected a finite number")
+            else:
+                out[key] = v
     if problems:
         raise InputError(problems)
     return out
@@ -52,7 +98,7 @@ def parse_assignments(items, *, what: str = "--set") -> dict[str, float]:
 def plant_from_args(args):
     """Build the plant selected by :func:`add_plant_arguments` options."""
     return get_plant(args.plant, variant=parse_variant(args.variant), parameter_file=args.parameters,
-                     parameters=parse_assignments(args.set) or None)
+                     parameters=parse_assignments(args.set, finite=False) or None)
 
 
 def _cmd_models(args) -> int:
@@ -105,11 +151,64 @@ def _cmd_decisions(args) -> int:
 def register(sub) -> None:
     """Register ``models``, ``model`` and ``decisions``."""
     p = sub.add_parser("models", help="list the plants")
-    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--json", action="store_true", help="machine-readable output (JSON on stdout)")
     p.set_defaults(func=_cmd_models)
     p = sub.add_parser("model", help="print a plant's states, inputs, outputs, parameters and decisions")
     add_plant_arguments(p)
-    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--json", action="store_true", help="machine-readable output (JSON on stdout)")
     p.set_defaults(func=_cmd_model)
     p = sub.add_parser("decisions", help="print the decisions table (markdown) of every plant")
     p.set_defaults(func=_cmd_decisions)
+
+
+def _number(text: str, *, what: str):
+    import math
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+    return v
+
+
+def finite_float(text: str) -> float:
+    """argparse ``type``: a finite number (NaN and infinities refused with the usage)."""
+    return _number(text, what="a finite number")
+
+
+def positive_float(text: str) -> float:
+    """argparse ``type``: a finite number > 0."""
+    v = _number(text, what="a finite number > 0")
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return v
+
+
+def nonnegative_float(text: str) -> float:
+    """argparse ``type``: a finite number >= 0."""
+    v = _number(text, what="a finite number >= 0")
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return v
+
+
+def _integer(text: str, lowest: int) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= {lowest}, got {text!r}") from None
+    if v < lowest:
+        raise argparse.ArgumentTypeError(f"expected an integer >= {lowest}, got {text!r}")
+    return v
+
+
+def positive_int(text: str) -> int:
+    """argparse ``type``: an integer >= 1 (``--jobs``, ``--max-steps``)."""
+    return _integer(text, 1)
+
+
+def nonnegative_int(text: str) -> int:
+    """argparse ``type``: an integer >= 0 (``--seed``)."""
+    return _integer(text, 0)

@@ -23,6 +23,7 @@ import numpy as np
 from labsuite.models.base import (
     Decision,
     OperatingPoint,
+    OperatingRange,
     Parameter,
     PlantModel,
     Variable,
@@ -64,6 +65,14 @@ INPUTS = (
 
 #: Pittman 9234 peak voltage (paper §4.3.1).
 INPUT_LIMITS = {"V_f": (-22.0, 22.0), "V_t": (-22.0, 22.0)}
+
+#: Physical range of the operating point (an assumption: the paper gives none; it flies at eps0 = 0). The
+#: arm's elevation is bounded by the table and the rig's stops; an elevation past about 30 deg either way is
+#: a typo, not a design point. The travel psi is unbounded (slip ring).
+OPERATING_RANGES = (
+    OperatingRange("eps0_rad", -0.5, 0.5, "rad", "labsuite assumption: the Quanser arm's elevation travel, "
+                   "about +-29 deg; the paper gives no range"),
+)
 
 #: Encoder resolutions (paper §4.3.2), in rad per count.
 ENCODER_RESOLUTION_RAD = {"eps": 2 * np.pi / 4096, "phi": 2 * np.pi / 4096, "psi": 2 * np.pi / 8192}
@@ -191,6 +200,7 @@ def build(*, variant: str | Mapping[str, str] | None = None,
         x=x, u=u, p=p, xdot=xdot, y=y, variant=choice, decisions=DECISIONS,
         operating_point=_operating_point, parameter_values=parameters, description=__doc__ or "",
         input_limits=INPUT_LIMITS, default_operating_point_kwargs={"eps0_rad": 0.0},
+        operating_ranges=OPERATING_RANGES,
     )
 
 

@@ -31,6 +31,7 @@ import numpy as np
 from labsuite.models.base import (
     Decision,
     OperatingPoint,
+    OperatingRange,
     Parameter,
     PlantModel,
     Variable,
@@ -109,6 +110,16 @@ OUTPUTS = (
 
 #: Input limits of the power amplifier (an assumption: the guide gives none).
 INPUT_LIMITS = {"v_theta": (-10.0, 10.0), "v_phi": (-10.0, 10.0)}
+
+#: Physical range of the operating point (an assumption: the guide gives none). The beam's elevation is
+#: bounded by the rig's mechanical stops, well inside |phi| < pi/2 where the main rotor's lever turns
+#: vertical and an equilibrium becomes an inverted one (phi0 = 3 rad is a typo, not a design point); the
+#: shipped experiments use |phi0| <= 0.8 rad. The yaw angle and rate are not bounded here (the input limits
+#: bound the steady yaw rate, see ``trim``).
+OPERATING_RANGES = (
+    OperatingRange("phi0_rad", -1.0, 1.0, "rad", "labsuite assumption: the TRMS beam's mechanical elevation "
+                   "stops, about +-57 deg; the guide gives no range"),
+)
 
 DECISIONS: tuple[Decision, ...] = (
     Decision(
@@ -456,7 +467,7 @@ def build(*, variant: str | Mapping[str, str] | None = None,
         x=x, u=u, p=p, xdot=xdot, y=y, variant=choice, decisions=DECISIONS,
         operating_point=_operating_point, energy=mechanical_energy(x, P, choice),
         parameter_values=parameters, description=__doc__ or "", input_limits=INPUT_LIMITS,
-        default_operating_point_kwargs={"phi0_rad": 0.0},
+        default_operating_point_kwargs={"phi0_rad": 0.0}, operating_ranges=OPERATING_RANGES,
     )
 
 

@@ -109,7 +109,7 @@ def _cmd_report(args) -> int:
         raise InputError(f"--lang {args.lang!r}: expected one of {', '.join(LANGUAGES)}")
     t0 = time.perf_counter()
     results: Mapping[str, ExperimentResult] = collect_results(
-        args.only or None, cache=not args.no_cache, cache_dir=args.cache_dir, workers=args.workers,
+        args.only or None, cache=not args.no_cache, cache_dir=args.cache_dir, workers=args.jobs,
         spec_files=args.spec, progress=None if args.quiet else _progress)
     t_exp = time.perf_counter() - t0
     out = Path(args.out) if args.out else default_out_dir(args.lang, args.only)
@@ -139,7 +139,9 @@ def register(sub) -> None:
     p = sub.add_parser("report", help="run (or reuse cached) experiments and write the HTML/PDF lab report",
                        description="Run the experiments (reusing cached results) and write report.html "
                                    "(self-contained), report.pdf, results.json and the figures, atomically.")
-    p.add_argument("--lang", choices=LANGUAGES, default="es", help="report language (default: es)")
+    from labsuite.models.commands import positive_int
+
+    p.add_argument("--lang", choices=LANGUAGES, default="es", help="report language")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="output directory (default: reports/lab-<lang>, or reports/<names>-<lang> with --only)")
     p.add_argument("--only", nargs="+", default=None, metavar="NAME", help="only these experiments")
@@ -149,7 +151,9 @@ def register(sub) -> None:
     p.add_argument("--no-cache", action="store_true", help="recompute every experiment and figure")
     p.add_argument("--no-pdf", action="store_true", help="skip report.pdf (HTML, JSON and figures only)")
     p.add_argument("--png", action="store_true", help="also write every figure as PNG")
-    p.add_argument("--cache-dir", default=None, metavar="DIR", help="experiment cache directory")
-    p.add_argument("--workers", type=int, default=None, help="processes for the experiments (default: cores)")
+    p.add_argument("--cache-dir", default=None, metavar="DIR",
+                   help="experiment cache directory (default: $LABSUITE_CACHE_DIR or .labsuite-cache)")
+    p.add_argument("--jobs", "-j", type=positive_int, default=None, metavar="N",
+                   help="worker processes for the experiments (default: the local cores)")
     p.add_argument("--quiet", action="store_true", help="no per-experiment progress lines")
     p.set_defaults(func=_cmd_report)

@@ -157,8 +157,9 @@ def test_cli_writes_the_fmu(tmp_path, capsys):
     from labsuite.cli import main
 
     out = tmp_path / "ctrl.fmu"
-    assert main(["export-controller", "twin-rotor", "--controller", "lqg", "--fmi", "3", "--out", str(out),
-                 "--q", "20,1,20,1,0,0,0,0", "--input-prefix", "", "--xhat0", "phi=0.2"]) == 0
+    assert main(["export-controller", "twin-rotor", "--controller", "lqg", "--fmi-version", "3", "--out", str(out),
+                 "--q-diag", "phi=20,dphi=1,theta=20,dtheta=1", "--q-diag", "w_phi=0,w_theta=0,i_phi=0,i_theta=0",
+                 "--input-prefix", "", "--xhat0", "phi=0.2"]) == 0
     assert str(out) in capsys.readouterr().out
     assert validate_fmu(str(out)) == []
     design = read_controller_design(out)
@@ -166,6 +167,11 @@ def test_cli_writes_the_fmu(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ctrl.fmu"]  # no manifest or scratch left behind
     assert main(["export-controller", "twin-rotor", "--controller", "pid", "--out", str(tmp_path / "x.fmu")]) == 2
     assert "pid" in capsys.readouterr().err
+    # the positional diagonal of earlier versions is refused with the by-name form
+    assert main(["export-controller", "twin-rotor", "--q-diag", "20,1,20,1,0,0,0,0",
+                 "--out", str(tmp_path / "y.fmu")]) == 2
+    assert "expected NAME=WEIGHT pairs by name, e.g. --q-diag phi=1,dphi=2" in capsys.readouterr().err
+    assert not (tmp_path / "y.fmu").exists()
 
 
 def test_computed_outputs_refuse_set_and_have_derivatives(plant, ctrl_fmus, tmp_path):

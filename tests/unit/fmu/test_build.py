@@ -169,7 +169,7 @@ def test_ensure_fmu_with_a_model_names_non_default_variants(tmp_path):
 def test_cli_build_fmus(tmp_path, capsys):
     from labsuite.cli import main
 
-    assert main(["build-fmus", "--plant", "helicopter-3dof", "--fmi", "3", "--out", str(tmp_path)]) == 0
+    assert main(["build-fmus", "--plant", "helicopter-3dof", "--fmi-version", "3", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "helicopter-3dof-fmi3.fmu").exists()
     assert not (tmp_path / "helicopter-3dof-fmi2.fmu").exists()
     first = capsys.readouterr().out

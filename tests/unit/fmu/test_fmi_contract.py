@@ -243,7 +243,7 @@ def test_ensure_fmu_honours_labsuite_fmu_dir(monkeypatch, tmp_path):
 
     # `labsuite build-fmus` without --out: the same folder (cached here, so nothing is rebuilt)
     mtime = p.stat().st_mtime_ns
-    assert main(["build-fmus", "--plant", "helicopter-3dof", "--fmi", "2"]) == 0
+    assert main(["build-fmus", "--plant", "helicopter-3dof", "--fmi-version", "2"]) == 0
     assert p.stat().st_mtime_ns == mtime and sorted(f.name for f in (tmp_path / "here").glob("*.fmu")) == sorted(
         [p.name, q.name])
     monkeypatch.delenv("LABSUITE_FMU_DIR")

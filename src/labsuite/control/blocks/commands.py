@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
 
 from labsuite.errors import InputError, SimulationError
+
+#: Default bound on the master steps of one `labsuite simulate` run (2e6 steps: 2000 s at 1 ms, a few hundred MB).
+MAX_STEPS = 2_000_000
 
 
 def _cmd_simulate(args) -> int:
@@ -17,40 +19,46 @@ def _cmd_simulate(args) -> int:
 
     model = plant_from_args(args)
     problems = []
-    if not args.t_final > 0:
-        problems.append(f"--t-final {args.t_final}: expected > 0 s")
-    if not args.dt > 0:
-        problems.append(f"--dt {args.dt}: expected > 0 s")
+    n_steps = args.t_final_s / args.dt_s
+    if n_steps > args.max_steps:
+        problems.append(f"--t-final-s {args.t_final_s:g} with --dt-s {args.dt_s:g} is {n_steps:.3g} steps, more "
+                        f"than --max-steps {args.max_steps} (every step is recorded in memory); give a shorter "
+                        "--t-final-s, a larger --dt-s, or raise --max-steps")
     out = Path(args.out) if args.out else None
     if out is not None and out.suffix not in (".csv", ".npz"):
         problems.append(f"--out {args.out}: expected a .csv or .npz file")
+    try:
+        initial = parse_assignments(args.initial, what="--initial", names=model.state_names)
+    except InputError as exc:
+        problems += exc.problems
+        initial = {}
     if problems:
         raise InputError(problems)
-    initial = parse_assignments(args.initial, what="--initial")
     sweep = None
-    if args.sweep:
+    if args.sweep_window_s:
         intervals = []
-        for item in args.sweep:
+        for item in args.sweep_window_s:
             a, sep, b = item.partition(":")
             try:
                 intervals.append((float(a), float(b) if b else np.inf))
             except ValueError:
-                raise InputError(f"--sweep '{item}': expected START:END in s (END may be empty)") from None
+                raise InputError(f"--sweep-window-s '{item}': expected START:END in s (END may be empty)") from None
         sweep = {"intervals": intervals}
     fmu = Path(args.fmu) if args.fmu else ensure_fmu(model, fmi_version=args.fmi_version)
-    loop = build_loop(model, fmu, controller=args.controller, dt_s=args.dt, sample_time_s=args.sample_time,
+    loop = build_loop(model, fmu, controller=args.controller, dt_s=args.dt_s, sample_time_s=args.sample_time_s,
                       initial_state=initial or None, process_noise=not args.no_noise,
                       measurement_noise=not args.no_noise, quantize=args.quantize, sweep=sweep,
                       interface=args.interface)
     try:
-        res = loop.run(t_final_s=args.t_final, seed=args.seed, engine=args.engine)
+        res = loop.run(t_final_s=args.t_final_s, seed=args.seed, engine=args.engine)
     except SimulationError as exc:  # keep the partial result: it is what the user needs to see the fault
         if out is not None and exc.partial is not None and len(exc.partial.time_s):
             _write(exc.partial, out)
             print(f"  wrote the partial result ({len(exc.partial.time_s)} samples, status failed) to {out}")
         raise
-    print(f"{model.name} / {args.controller}: {res.status} {res.message}".rstrip())
-    print(f"  {res.metadata['steps_done']} steps of {args.dt:g} s ({res.metadata['engine']} engine), "
+    detail = res.message[len(res.status):].strip() if res.message.startswith(res.status) else res.message
+    print(f"{model.name} / {args.controller}: {res.status}" + (f" ({detail})" if detail else ""))
+    print(f"  {res.metadata['steps_done']} steps of {args.dt_s:g} s ({res.metadata['engine']} engine), "
           f"{res.metadata['us_per_step']:.1f} us/step, "
           f"real-time factor {res.time_s[-1] / max(res.metadata['wall_time_s'], 1e-12):.0f}x, seed {args.seed}")
     for o in model.output_names:
@@ -70,27 +78,31 @@ def _write(res, out: Path) -> None:
 def register(sub) -> None:
     """Register ``simulate``."""
     from labsuite.control.blocks.loops import CONTROLLERS
-    from labsuite.models.commands import add_plant_arguments
+    from labsuite.models.commands import add_plant_arguments, nonnegative_int, positive_float, positive_int
 
-    p = sub.add_parser("simulate", help="closed-loop co-simulation of a plant FMU (open loop, LQR, LQG, delayed PI)",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = sub.add_parser("simulate", help="closed-loop co-simulation of a plant FMU (open loop, LQR, LQG, delayed PI)")
     add_plant_arguments(p)
-    p.add_argument("--controller", choices=CONTROLLERS, default="lqg")
-    p.add_argument("--t-final", type=float, default=10.0, metavar="S", help="final time in s")
-    p.add_argument("--dt", type=float, default=1e-3, metavar="S", help="master step in s")
-    p.add_argument("--sample-time", type=float, default=None, metavar="S",
-                   help="controller/estimator sample time in s (a multiple of --dt; default --dt)")
-    p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the noise")
+    p.add_argument("--controller", choices=CONTROLLERS, default="lqg", help="the controller in the loop")
+    p.add_argument("--t-final-s", type=positive_float, default=10.0, metavar="S", help="final time in s")
+    p.add_argument("--dt-s", type=positive_float, default=1e-3, metavar="S", help="master step in s")
+    p.add_argument("--max-steps", type=positive_int, default=MAX_STEPS, metavar="N",
+                   help="refuse runs longer than N master steps (each step is recorded in memory, about 100 "
+                        "bytes)")
+    p.add_argument("--sample-time-s", type=positive_float, default=None, metavar="S",
+                   help="controller/estimator sample time in s, a multiple of --dt-s (default: --dt-s)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, metavar="N", help="seed of the noise")
     p.add_argument("--out", default=None, metavar="FILE", help="write the result (.csv or .npz)")
-    p.add_argument("--initial", action="append", default=[], metavar="STATE=VALUE",
-                   help="initial plant state (SI units), e.g. phi=0.3; repeatable")
+    p.add_argument("--initial", action="append", default=[], metavar="STATE=VALUE[,STATE=VALUE...]",
+                   help="initial plant state by name (SI units), e.g. phi=0.3 (default: the operating point); "
+                        "repeatable")
     p.add_argument("--no-noise", action="store_true", help="no process or measurement noise")
     p.add_argument("--quantize", action="store_true", help="encoder quantization of the measurements")
-    p.add_argument("--sweep", action="append", default=[], metavar="START:END",
+    p.add_argument("--sweep-window-s", action="append", default=[], metavar="START:END",
                    help="apply the paper's frequency-sweep disturbance on [START, END] s; repeatable")
-    p.add_argument("--fmi-version", type=int, choices=(2, 3), default=2)
+    p.add_argument("--fmi-version", type=int, choices=(2, 3), default=2, help="FMI version of labsuite's FMU")
     p.add_argument("--fmu", default=None, metavar="FILE", help="use this FMU instead of labsuite's")
-    p.add_argument("--interface", choices=("auto", "cs", "me"), default="auto")
+    p.add_argument("--interface", choices=("auto", "cs", "me"), default="auto",
+                   help="FMU interface: co-simulation, model exchange, or the FMU's preferred one")
     p.add_argument("--engine", choices=("auto", "python", "c"), default="auto",
                    help="step loop: compiled (c), generated Python, or c when every block allows it")
     p.set_defaults(func=_cmd_simulate)

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 
-from labsuite.errors import InputError, suggest
+from labsuite.errors import InputError
 
 #: Guide §3.2 item 8: measurement noise V (rad^2) and process noise W on the torque equations.
 GUIDE_V = {"phi": 8.6e-4, "theta": 3.0e-4}
@@ -58,35 +58,71 @@ def _plant_and_point(args):
     return model, tr, linearize(model, tr.op)
 
 
-def _named_diag(items, names, default, what) -> np.ndarray:
+def named_diag(items, names, default, what: str, *, positive: bool = False) -> np.ndarray:
+    """A diagonal weight from ``NAME=VALUE[,...]`` items by name; unspecified names keep ``default``.
+
+    Parameters
+    ----------
+    items : sequence of str
+        The option's values (``--q-diag phi=200,theta=100``).
+    names : sequence of str
+        The diagonal's names in order (states, controls, disturbances or outputs).
+    default : mapping, float or array_like
+        Default by name, one value for all, or the default diagonal (vector or matrix) in ``names`` order.
+    what : str
+        The option, for the messages.
+    positive : bool
+        Entries must be > 0 (R, V) instead of >= 0 (Q, W).
+
+    Raises
+    ------
+    InputError
+        Every bad item (see :func:`labsuite.models.commands.parse_assignments`) and every negative (or
+        zero, with ``positive``) entry.
+    """
     from labsuite.models.commands import parse_assignments
 
-    vals = parse_assignments(items, what=what)
-    bad = [f"{what} '{k}': unknown name{suggest(k, names)}; expected one of {', '.join(names)}"
-           for k in vals if k not in names]
+    names = list(names)
+    vals = parse_assignments(items, what=what, names=names, value_name="WEIGHT")
+    if isinstance(default, dict):
+        base = [float(default.get(n, 0.0)) for n in names]
+    elif np.ndim(default) == 0:
+        base = [float(default)] * len(names)
+    else:
+        d = np.asarray(default, float)
+        base = list(np.diag(d) if d.ndim == 2 else d)
+    diag = [vals.get(n, b) for n, b in zip(names, base, strict=True)]
+    bound = "> 0" if positive else ">= 0"
+    bad = [f"{what} {n}={v:g}: expected a weight {bound}" for n, v in zip(names, diag, strict=True)
+           if (v <= 0 if positive else v < 0)]
     if bad:
         raise InputError(bad)
-    return np.diag([vals.get(n, default.get(n, 0.0) if isinstance(default, dict) else default) for n in names])
+    return np.diag(diag)
 
 
 def _add_point_args(p) -> None:
     from labsuite.models.commands import add_plant_arguments
 
     add_plant_arguments(p)
-    p.add_argument("--at", action="append", default=[], metavar="NAME=VALUE",
-                   help="operating-point keyword (twin-rotor: phi0_rad, theta0_rad, dtheta0_rad_s; "
-                        "helicopter-3dof: eps0_rad, psi0_rad, dpsi0_rad_s); repeatable")
-    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--at", action="append", default=[], metavar="NAME=VALUE[,NAME=VALUE...]",
+                   help="operating-point keywords (twin-rotor: phi0_rad, theta0_rad, dtheta0_rad_s; "
+                        "helicopter-3dof: eps0_rad, psi0_rad, dpsi0_rad_s), inside the rig's range (`labsuite "
+                        "model PLANT`) (default: the plant's default point); repeatable")
+    p.add_argument("--json", action="store_true", help="machine-readable output (JSON on stdout)")
 
 
 # -- analyze -------------------------------------------------------------------------------------------------
-def _floats(text: str, what: str) -> list[float]:
+def _floats(text: str, what: str, *, positive: bool = False) -> list[float]:
     try:
         vals = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
         raise InputError(f"{what} '{text}': expected comma-separated numbers") from None
     if not vals:
         raise InputError(f"{what}: expected at least one number")
+    bad = [v for v in vals if not np.isfinite(v) or (positive and v <= 0)]
+    if bad:
+        raise InputError(f"{what} '{text}': expected finite numbers{' > 0' if positive else ''}, got "
+                         f"{', '.join(map(str, bad))}")
     return vals
 
 
@@ -95,8 +131,8 @@ def _cmd_sweep(args) -> int:
     from labsuite.models.commands import parse_assignments, plant_from_args
 
     model = plant_from_args(args)
-    sw = sweep_structure(model, positions=_floats(args.sweep_positions, "--sweep-positions"),
-                         rates=_floats(args.sweep_rates, "--sweep-rates"),
+    sw = sweep_structure(model, positions=_floats(args.sweep_positions_rad, "--sweep-positions-rad"),
+                         rates=_floats(args.sweep_rates_rad_s, "--sweep-rates-rad-s"),
                          fixed=parse_assignments(args.at, what="--at") or None)
     if args.json:
         _print_json({"plant": model.name, "sweep": sw.to_dict()})
@@ -120,9 +156,9 @@ def _cmd_analyze(args) -> int:
     from labsuite.control.design.linear import symbolic_linearization
     from labsuite.control.design.structure import analyze_structure
 
-    if args.sweep_positions or args.sweep_rates:
-        if not (args.sweep_positions and args.sweep_rates):
-            raise InputError("--sweep-positions and --sweep-rates must be given together")
+    if args.sweep_positions_rad or args.sweep_rates_rad_s:
+        if not (args.sweep_positions_rad and args.sweep_rates_rad_s):
+            raise InputError("--sweep-positions-rad and --sweep-rates-rad-s must be given together")
         return _cmd_sweep(args)
     from labsuite.control.design.decomposition import PARTS, kalman_decomposition
 
@@ -201,13 +237,13 @@ def _cmd_lqr(args) -> int:
     from labsuite.control.design.lqr import lqr
 
     model, tr, lm = _plant_and_point(args)
-    Q = _named_diag(args.q, lm.state_names, _default_Q(lm), "--q")
-    R = _named_diag(args.r, lm.control_names, 1.0, "--r")
+    Q = named_diag(args.q_diag, lm.state_names, _default_Q(lm), "--q-diag")
+    R = named_diag(args.r_diag, lm.control_names, 1.0, "--r-diag", positive=True)
     d = lqr(lm.A, lm.B, Q, R, state_names=lm.state_names)
     mg = lqr_margins(lm.A, lm.B, d.K, input_names=lm.control_names)
     x0 = np.zeros(lm.n_states)
     first = lm.output_names[0]
-    x0[lm.state_index(first)] = args.dx0
+    x0[lm.state_index(first)] = args.dx0_rad
     J = theoretical_cost(d.P, x0)
     if args.json:
         _print_json({"plant": model.name, "operating_point": tr.to_dict(model),
@@ -227,7 +263,7 @@ def _cmd_lqr(args) -> int:
     for c in mg.channels:
         print(f"  {c.input}: GM [{c.gain_margin_lower:.3g}, {c.gain_margin_upper:.3g}], PM {c.phase_margin_deg:.1f} "
               f"deg at {c.crossover_rad_s:.3g} rad/s")
-    print(f"J* = dx0' P dx0 = {J:.6g} for dx0.{first} = {args.dx0:g} (other deviations 0)")
+    print(f"J* = dx0' P dx0 = {J:.6g} for dx0.{first} = {args.dx0_rad:g} rad (other deviations 0)")
     return 0
 
 
@@ -247,10 +283,10 @@ def _cmd_kalman(args) -> int:
 
     model, tr, lm = _plant_and_point(args)
     W0, V0 = _default_noise(model, lm)
-    W = _named_diag(args.w, lm.disturbance_names, W0, "--w")
-    V = _named_diag(args.v, lm.output_names, V0, "--v")
+    W = named_diag(args.w_diag, lm.disturbance_names, W0, "--w-diag")
+    V = named_diag(args.v_diag, lm.output_names, V0, "--v-diag", positive=True)
     d = kalman(lm.A, lm.C, lm.G, W, V, H=lm.H, state_names=lm.state_names)
-    obs = discretize_observer(lm.A, lm.B, lm.C, lm.D, d.L, args.dt) if args.dt else None
+    obs = discretize_observer(lm.A, lm.B, lm.C, lm.D, d.L, args.dt_s) if args.dt_s is not None else None
     if args.json:
         out = {"plant": model.name, "operating_point": tr.to_dict(model),
                "W_diag": dict(zip(lm.disturbance_names, np.diag(W), strict=True)),
@@ -278,7 +314,7 @@ def _cmd_lmi(args) -> int:
     from labsuite.models.helicopter import PAPER_K0, PAPER_K1, PAPER_RESULTS
 
     model, tr, lm = _plant_and_point(args)
-    G = args.G
+    G = args.sweep_amplitude_rad_s2
     t = np.linspace(0.0, PAPER_RESULTS["T_rec_s"], 500001)
     eta_hat = np.zeros((t.size, lm.n_states + len(lm.output_names)))
     eta = dl.sweep_disturbance(t, G=G)
@@ -287,22 +323,22 @@ def _cmd_lmi(args) -> int:
         eta_hat[:, : lm.n_states] += np.outer(eta, col)
     gamma = args.gamma if args.gamma is not None else dl.disturbance_gamma(eta_hat)
     if args.mode == "design":
-        res = dl.proposition1(lm.A, lm.B, lm.C, args.h, args.sigma)
+        res = dl.proposition1(lm.A, lm.B, lm.C, args.delay_s, args.sigma_per_s)
     else:
-        res = dl.minimize_mu(lm.A, lm.B, lm.C, args.h, args.sigma)
+        res = dl.minimize_mu(lm.A, lm.B, lm.C, args.delay_s, args.sigma_per_s)
     mu_b = res.stability.mu_bound(gamma)
     T = res.stability.settling_time_s(gamma, args.phi_norm, args.mu_factor * mu_b)
-    checks = {"designed": dl.verify_gains(lm.A, lm.B, lm.C, res.K0, res.K1, args.h, args.sigma)}
+    checks = {"designed": dl.verify_gains(lm.A, lm.B, lm.C, res.K0, res.K1, args.delay_s, args.sigma_per_s)}
     if model.name == "helicopter-3dof" and lm.n_states + len(lm.output_names) == PAPER_K0.shape[1]:
-        checks["paper"] = dl.verify_gains(lm.A, lm.B, lm.C, PAPER_K0, PAPER_K1, args.h, args.sigma)
+        checks["paper"] = dl.verify_gains(lm.A, lm.B, lm.C, PAPER_K0, PAPER_K1, args.delay_s, args.sigma_per_s)
     cols = list(lm.state_names) + [f"int_{n}" for n in lm.output_names]
     mp = None
     if args.map:
-        sig = _floats(args.map_sigmas, "--map-sigmas")
-        hs = _floats(args.map_hs, "--map-hs")
+        sig = _floats(args.map_sigmas_per_s, "--map-sigmas-per-s", positive=True)
+        hs = _floats(args.map_delays_s, "--map-delays-s", positive=True)
         mp = dl.lmi_map(lm.A, lm.B, lm.C, sigmas=sig, hs_s=hs, gamma=gamma)
     if args.json:
-        _print_json({"plant": model.name, "mode": args.mode, "sigma": args.sigma, "h_s": args.h,
+        _print_json({"plant": model.name, "mode": args.mode, "sigma": args.sigma_per_s, "h_s": args.delay_s,
                      "gamma": gamma, "gamma_source": "given" if args.gamma is not None else
                      f"sup ||eta_hat|| of the sweep with G_j = {G:g}",
                      "z": cols, "design": res.to_dict(gamma, args.phi_norm), "mu": args.mu_factor * mu_b,
@@ -311,7 +347,7 @@ def _cmd_lmi(args) -> int:
                      "map": mp.to_dict() if mp is not None else None})
         return 0
     print(f"delay LMI ({'Proposition 1' if args.mode == 'design' else 'minimal mu'}) [{model.name}] "
-          f"sigma = {args.sigma:g} 1/s, h = {args.h:g} s; u = K0 z(t) + K1 z(t - h)")
+          f"sigma = {args.sigma_per_s:g} 1/s, h = {args.delay_s:g} s; u = K0 z(t) + K1 z(t - h)")
     print(f"certificate: max eig LMI {res.certificate.lmi_max_eig:.3e}, min eig Q0 {res.certificate.P_min_eig:.3e}, "
           f"Q1 {res.certificate.Q_min_eig:.3e} ({res.certificate.solver}, {res.certificate.status}, "
           f"{res.certificate.solve_time_s:.3f} s)")
@@ -334,48 +370,60 @@ def _cmd_lmi(args) -> int:
 
 def register(sub) -> None:
     """Register ``analyze``, ``lqr``, ``kalman`` and ``lmi``."""
+    from labsuite.models.commands import finite_float, nonnegative_float, positive_float
+
     p = sub.add_parser("analyze", help="operating point, linearization, controllability/observability report")
     _add_point_args(p)
     p.add_argument("--symbolic", action="store_true", help="also print the symbolic Jacobian entries")
     p.add_argument("--structured", action="store_true",
                    help="also print A, B through named intermediates (twin-rotor only)")
-    p.add_argument("--sweep-positions", default=None, metavar="LIST",
+    p.add_argument("--sweep-positions-rad", default=None, metavar="LIST",
                    help="sweep: comma-separated positions (phi0_rad / eps0_rad) instead of one point")
-    p.add_argument("--sweep-rates", default=None, metavar="LIST",
+    p.add_argument("--sweep-rates-rad-s", default=None, metavar="LIST",
                    help="sweep: comma-separated cyclic rates (dtheta0_rad_s / dpsi0_rad_s)")
     p.set_defaults(func=_cmd_analyze)
 
     p = sub.add_parser("lqr", help="LQR design at an operating point (K, P, poles, margins)")
     _add_point_args(p)
-    p.add_argument("--q", action="append", default=[], metavar="STATE=WEIGHT",
-                   help="diagonal state weight (default 1 on the measured states, 0 elsewhere); repeatable")
-    p.add_argument("--r", action="append", default=[], metavar="INPUT=WEIGHT",
-                   help="diagonal input weight (default 1); repeatable")
-    p.add_argument("--dx0", type=float, default=0.1, help="initial deviation of the first output for J* (SI)")
+    p.add_argument("--q-diag", action="append", default=[], metavar="STATE=WEIGHT[,STATE=WEIGHT...]",
+                   help="state weights by name, e.g. phi=200,theta=100; unspecified states keep the default "
+                        "(default: 1 on the measured states, 0 elsewhere); repeatable")
+    p.add_argument("--r-diag", action="append", default=[], metavar="INPUT=WEIGHT[,INPUT=WEIGHT...]",
+                   help="control weights (> 0) by name; unspecified inputs keep the default (default: 1); "
+                        "repeatable")
+    p.add_argument("--dx0-rad", type=finite_float, default=0.1,
+                   help="initial deviation of the first output (phi / eps) for J* = dx0' P dx0, in rad")
     p.set_defaults(func=_cmd_lqr)
 
     p = sub.add_parser("kalman", help="steady-state Kalman filter at an operating point (L, P, poles)")
     _add_point_args(p)
-    p.add_argument("--w", action="append", default=[], metavar="DISTURBANCE=INTENSITY",
-                   help="process-noise intensity (twin-rotor default: the guide's W)")
-    p.add_argument("--v", action="append", default=[], metavar="OUTPUT=INTENSITY",
-                   help="measurement-noise intensity (twin-rotor default: the guide's V)")
-    p.add_argument("--dt", type=float, default=None, help="also give the exact ZOH discrete observer (s)")
+    p.add_argument("--w-diag", action="append", default=[], metavar="DISTURBANCE=INTENSITY[,...]",
+                   help="process-noise intensities by disturbance name; unspecified ones keep the default "
+                        "(default: the guide's W for twin-rotor); repeatable")
+    p.add_argument("--v-diag", action="append", default=[], metavar="OUTPUT=INTENSITY[,...]",
+                   help="measurement-noise intensities (> 0) by output name; unspecified ones keep the default "
+                        "(default: the guide's V for twin-rotor); repeatable")
+    p.add_argument("--dt-s", type=positive_float, default=None, metavar="S",
+                   help="also give the exact ZOH discrete observer for this sample time in s (> 0; without the "
+                        "option only the continuous filter)")
     p.set_defaults(func=_cmd_kalman)
 
     p = sub.add_parser("lmi", help="delay LMI design (paper Proposition 1) and verification of gains")
     _add_point_args(p)
-    p.add_argument("--sigma", type=float, default=0.3, help="decay rate (1/s)")
-    p.add_argument("--h", type=float, default=0.01, help="delay (s)")
+    p.add_argument("--sigma-per-s", type=positive_float, default=0.3, help="decay rate sigma in 1/s")
+    p.add_argument("--delay-s", type=positive_float, default=0.01, help="delay h in s")
     p.add_argument("--mode", choices=("design", "min-mu"), default="min-mu",
                    help="plain feasibility (Proposition 1) or minimal certified mu")
-    p.add_argument("--G", type=float, default=0.003, help="sweep amplitude G_j for gamma (rad/s^2)")
-    p.add_argument("--gamma", type=float, default=None, help="override gamma instead of computing it")
-    p.add_argument("--phi-norm", dest="phi_norm", type=float, default=1.0, help="||phi||_h for T (17)")
-    p.add_argument("--mu-factor", dest="mu_factor", type=float, default=1.01,
-                   help="mu = factor x certified bound for T")
+    p.add_argument("--sweep-amplitude-rad-s2", type=nonnegative_float, default=0.003,
+                   help="sweep amplitude G_j for gamma, in rad/s^2")
+    p.add_argument("--gamma", type=nonnegative_float, default=None,
+                   help="override gamma (the disturbance bound, state units) instead of computing it")
+    p.add_argument("--phi-norm", type=nonnegative_float, default=1.0,
+                   help="||phi||_h of the initial function for T (17), state units")
+    p.add_argument("--mu-factor", type=positive_float, default=1.01,
+                   help="mu = factor x certified bound for T (dimensionless)")
     p.add_argument("--map", action="store_true", help="also compute the minimal-mu map over (sigma, h)")
-    p.add_argument("--map-sigmas", default="0.1,0.2,0.3,0.5,0.8,1.2", metavar="LIST", help="map decay rates")
-    p.add_argument("--map-hs", default="0.005,0.01,0.05,0.1,0.5", metavar="LIST", help="map delays (s)")
+    p.add_argument("--map-sigmas-per-s", default="0.1,0.2,0.3,0.5,0.8,1.2", metavar="LIST",
+                   help="map decay rates in 1/s")
+    p.add_argument("--map-delays-s", default="0.005,0.01,0.05,0.1,0.5", metavar="LIST", help="map delays in s")
     p.set_defaults(func=_cmd_lmi)
-

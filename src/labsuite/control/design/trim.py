@@ -202,7 +202,8 @@ def trim_point(model, **kwargs: float) -> TrimResult:
     Raises
     ------
     InputError
-        Unknown keyword (nearest suggested).
+        Unknown keyword (nearest suggested), a value that is not finite or lies outside the plant's
+        ``operating_ranges`` (e.g. an inverted Twin Rotor beam at ``phi0_rad = 3``).
     DesignError
         No equilibrium (see :func:`trim`).
     """
@@ -211,6 +212,7 @@ def trim_point(model, **kwargs: float) -> TrimResult:
         raise InputError(f"trim_point: no operating-point keywords known for plant '{model.name}'")
     bad = [f"trim_point: unknown keyword '{k}'{suggest(k, table)}; expected one of {', '.join(table)}"
            for k in kwargs if k not in table]
+    bad += model.operating_point_problems(kwargs)  # finite, inside the rig's physical range
     if bad:
         raise InputError(bad)
     mech = [n for n in model.state_names if n in set(table.values())

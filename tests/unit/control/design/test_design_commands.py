@@ -29,10 +29,10 @@ def test_analyze_text_with_symbolic(capsys):
 
 
 def test_lqr_and_kalman_json(capsys):
-    out = _json(capsys, ["lqr", "twin-rotor", "--at", "dtheta0_rad_s=0.5", "--q", "phi=10", "--json"])
+    out = _json(capsys, ["lqr", "twin-rotor", "--at", "dtheta0_rad_s=0.5", "--q-diag", "phi=10", "--json"])
     assert out["Q_diag"]["phi"] == 10 and out["Q_diag"]["theta"] == 1
     assert all(p[0] < 0 for p in out["lqr"]["poles"])
-    out = _json(capsys, ["kalman", "twin-rotor", "--dt", "0.001", "--json"])
+    out = _json(capsys, ["kalman", "twin-rotor", "--dt-s", "0.001", "--json"])
     assert out["V_diag"] == {"phi": 8.6e-4, "theta": 3.0e-4}
     assert out["discrete"]["max_abs_pole"] < 1
 
@@ -46,23 +46,46 @@ def test_lmi_json_helicopter(capsys):
 
 
 def test_cli_user_errors_exit_2(capsys):
-    assert main(["lqr", "twin-rotor", "--q", "phii=1"]) == 2
+    assert main(["lqr", "twin-rotor", "--q-diag", "phii=1"]) == 2
     assert "did you mean 'phi'" in capsys.readouterr().err
     assert main(["analyze", "twin-rotor", "--at", "phi0=0.1"]) == 2
-    assert main(["analyze", "twin-rotor", "--at", "phi0_rad=1.5707963267948966", "--at", "dtheta0_rad_s=1"]) == 1
+    # outside the rig's elevation range (an inverted beam): refused with the range, not solved
+    assert main(["analyze", "twin-rotor", "--at", "phi0_rad=1.5707963267948966", "--at", "dtheta0_rad_s=1"]) == 2
+    assert "outside the rig's range [-1, 1] rad" in capsys.readouterr().err
+
+
+def test_cli_refuses_non_finite_degenerate_and_ambiguous_input(capsys):
+    cases = [
+        (["lqr", "twin-rotor", "--at", "phi0_rad=nan"], "--at phi0_rad=nan: expected a finite number"),
+        (["lqr", "twin-rotor", "--at", "phi0_rad=3"], "phi0_rad = 3: outside the rig's range [-1, 1] rad"),
+        (["lqr", "twin-rotor", "--q-diag", "200,1,100"], "expected NAME=WEIGHT pairs by name, e.g. --q-diag phi=1"),
+        (["lqr", "twin-rotor", "--q-diag", "phi=1", "--q-diag", "phi=2"], "'phi': given twice"),
+        (["lqr", "twin-rotor", "--r-diag", "v_phi=0"], "--r-diag v_phi=0: expected a weight > 0"),
+        (["lqr", "twin-rotor", "--q-diag", "phi=-1"], "--q-diag phi=-1: expected a weight >= 0"),
+        (["kalman", "twin-rotor", "--dt-s", "0"], "argument --dt-s: expected a finite number > 0, got '0'"),
+        (["kalman", "twin-rotor", "--v-diag", "phi=inf"], "--v-diag phi=inf: expected a finite number"),
+        (["lmi", "helicopter-3dof", "--delay-s", "-0.01"], "argument --delay-s: expected a finite number > 0"),
+        (["lmi", "helicopter-3dof", "--h", "0.01"], "--h is now --delay-s"),
+        (["lqr", "twin-rotor", "--q", "phi=1"], "--q is now --q-diag"),
+        (["analyze", "helicopter-3dof", "--at", "eps0_rad=2"], "eps0_rad = 2: outside the rig's range"),
+    ]
+    for argv, message in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err, (argv, err)
 
 
 def test_analyze_sweep_json(capsys):
-    out = _json(capsys, ["analyze", "twin-rotor", "--sweep-positions", "0,0.3", "--sweep-rates", "0,0.5",
+    out = _json(capsys, ["analyze", "twin-rotor", "--sweep-positions-rad", "0,0.3", "--sweep-rates-rad-s", "0,0.5",
                          "--json"])
     sw = out["sweep"]
     assert sw["position_name"] == "phi0_rad" and len(sw["ranking"]) == 4
     assert sw["ranking"][-1]["score"] == 0.0  # hover: tail modes exactly unobservable
-    assert main(["analyze", "twin-rotor", "--sweep-positions", "0,0.3"]) == 2
+    assert main(["analyze", "twin-rotor", "--sweep-positions-rad", "0,0.3"]) == 2
 
 
 def test_lmi_map_text(capsys):
-    assert main(["lmi", "helicopter-3dof", "--map", "--map-sigmas", "0.3", "--map-hs", "0.01"]) == 0
+    assert main(["lmi", "helicopter-3dof", "--map", "--map-sigmas-per-s", "0.3", "--map-delays-s", "0.01"]) == 0
     assert "minimal certified mu" in capsys.readouterr().out
 
 
