@@ -22,7 +22,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
-import tomllib
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -114,6 +114,64 @@ def _type_name(types: tuple[type, ...]) -> str:
     return " or ".join(names.get(t, t.__name__) for t in types)
 
 
+def _finite(value: int | float) -> bool:
+    """Whether a TOML number is a finite float (an integer beyond the float range is not)."""
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:
+        return False
+
+
+#: Spec params that are durations of a simulation (s): each > 0; ``t_final_s / dt_s`` is bounded.
+DURATION_KEYS = ("t_final_s", "dt_s", "ctrl_dt_s")
+
+
+def check_physical_params(plant: str, params: Mapping[str, Any], *, source: str) -> list[str]:
+    """Problems of a spec's ``[params]`` that type checks cannot see (every problem listed).
+
+    * operating-point keywords (``phi0_rad``, ``eps0_rad``, also with a prefix such as ``design_phi0_rad``)
+      inside the plant's physical ``operating_ranges`` (e.g. ``phi0_rad = 3``, a typo for 0.3, is an
+      inverted Twin Rotor beam and is refused);
+    * durations (:data:`DURATION_KEYS`) > 0, and at most ``max_steps()`` simulation steps
+      (``t_final_s / dt_s``; the bound is ``$LABSUITE_MAX_STEPS`` or 2e6).
+
+    Parameters
+    ----------
+    plant : str
+        Plant registry name.
+    params : mapping
+        The type-checked params.
+    source : str
+        Origin used in the messages.
+    """
+    from labsuite.models.registry import PLANTS
+
+    problems: list[str] = []
+    ranges = {r.keyword: r for r in getattr(PLANTS.get(plant), "OPERATING_RANGES", ())}
+    for key, value in params.items():
+        if isinstance(value, bool) or not isinstance(value, int | float) or not _finite(value):
+            continue
+        rng = next((r for kw, r in ranges.items() if key == kw or key.endswith("_" + kw)), None)
+        if rng is not None and rng.problem(float(value)):
+            problems.append(f"{source}: params.{key} = {value!r}: outside the rig's range [{rng.low:g}, "
+                            f"{rng.high:g}] {rng.unit} of {rng.keyword} ({rng.source})")
+    durations = {k: params[k] for k in DURATION_KEYS if isinstance(params.get(k), int | float)
+                 and not isinstance(params.get(k), bool) and _finite(params[k])}
+    for key, value in durations.items():
+        if not value > 0:
+            problems.append(f"{source}: params.{key} = {value!r}: expected a duration > 0 s")
+    t_final, dt = durations.get("t_final_s"), durations.get("dt_s")
+    if t_final and dt and t_final > 0 and dt > 0:
+        from labsuite.control.blocks.loops import max_steps
+
+        limit = max_steps()
+        if t_final / dt > limit:
+            problems.append(f"{source}: params.t_final_s / params.dt_s = {t_final:g} / {dt:g} = {t_final / dt:.3g} "
+                            f"steps, more than {limit} (every step is recorded in memory); shorten t_final_s, "
+                            "enlarge dt_s, or raise $LABSUITE_MAX_STEPS")
+    return problems
+
+
 def _check_value(problems: list[str], where: str, value: Any, default: Any) -> Any:
     """Check ``value`` against the type of ``default``; return the (normalized) value."""
     if isinstance(default, bool):
@@ -126,6 +184,10 @@ def _check_value(problems: list[str], where: str, value: Any, default: Any) -> A
             return value
         if isinstance(default, int) and not isinstance(default, bool) and not isinstance(value, int):
             problems.append(f"{where} = {value!r}: expected an integer")
+            return value
+        if not _finite(value) and _finite(default):
+            problems.append(f"{where} = {value!r}: expected a finite number")
+            return value
         return float(value) if isinstance(default, float) else value
     if isinstance(default, str):
         if not isinstance(value, str):
@@ -139,6 +201,10 @@ def _check_value(problems: list[str], where: str, value: Any, default: Any) -> A
             bad = [v for v in value if isinstance(v, bool) or not isinstance(v, int | float)]
             if bad:
                 problems.append(f"{where}: entries {bad!r} are not numbers (expected an array of numbers)")
+                return value
+            bad = [v for v in value if not _finite(v)]
+            if bad:
+                problems.append(f"{where}: entries {bad!r} are not finite (expected an array of finite numbers)")
                 return value
             return [float(v) for v in value]
         return value
@@ -210,6 +276,14 @@ def parse_spec(data: Mapping[str, Any], *, source: str = "<dict>") -> Experiment
     if isinstance(plant, str) and plant not in PLANTS:
         problems.append(f"{source}: unknown plant '{plant}'{suggest(plant, PLANTS)}; expected one of "
                         f"{', '.join(PLANTS)}")
+    elif isinstance(plant, str):
+        problems += check_physical_params(plant, params, source=source)
+        variant = data.get("variant")
+        if isinstance(variant, str | dict) and not isinstance(variant, bool):
+            try:
+                PLANTS[plant].resolve_variant(variant)
+            except InputError as exc:
+                problems += [f"{source}: variant: {p}" for p in exc.problems]
     seed = data.get("seed")
     if isinstance(seed, int) and not isinstance(seed, bool) and seed < 0:
         problems.append(f"{source}: seed = {seed}: expected an integer >= 0")
@@ -233,13 +307,10 @@ def load_spec(path: str | Path) -> ExperimentSpec:
     Raises
     ------
     InputError
-        Missing file, invalid TOML, or any validation problem (all listed).
+        Missing, unreadable or non-UTF-8 file, a directory, invalid TOML, or any validation problem (all
+        listed).
     """
+    from labsuite.models.base import read_toml
+
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"spec file '{path}' does not exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"spec file '{path}': invalid TOML: {exc}") from None
-    return parse_spec(data, source=path.name)
+    return parse_spec(read_toml(path, what="spec file"), source=path.name)

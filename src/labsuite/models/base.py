@@ -30,6 +30,7 @@ __all__ = [
     "OperatingRange",
     "PlantModel",
     "load_parameter_file",
+    "read_toml",
     "validate_parameter_values",
     "resolve_variant",
     "check_overrides",
@@ -435,7 +436,10 @@ def validate_parameter_values(definitions: PlantModel | Sequence[Parameter], val
         if isinstance(value, bool) or not isinstance(value, int | float):
             problems.append(f"{origin}: parameter '{key}' = {value!r} is not a number (expected {q.unit})")
             continue
-        v = float(value)
+        try:
+            v = float(value)
+        except OverflowError:  # a TOML integer beyond the float range
+            v = math.inf
         if not math.isfinite(v):
             problems.append(f"{origin}: parameter '{key}' = {value!r} is not finite (expected a finite "
                             f"value in {q.unit})")
@@ -446,6 +450,40 @@ def validate_parameter_values(definitions: PlantModel | Sequence[Parameter], val
             if q.name not in values:
                 problems.append(f"{origin}: missing parameter '{q.name}' ({q.description}, {q.unit})")
     return problems
+
+
+def read_toml(path: str | Path, *, what: str) -> dict[str, Any]:
+    """Read a UTF-8 TOML file given by the user.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    what : str
+        What the file is, for the messages (``"parameter file"``, ``"spec file"``).
+
+    Raises
+    ------
+    InputError
+        The file is missing, a directory, unreadable, not UTF-8 or not valid TOML (the message names the
+        file and what was expected).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{what} '{path}' does not exist") from None
+    except IsADirectoryError:
+        raise InputError(f"{what} '{path}' is a directory; expected a TOML file") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{what} '{path}' is not UTF-8 text (byte {exc.start}); expected a UTF-8 TOML "
+                         "file") from None
+    except OSError as exc:
+        raise InputError(f"{what} '{path}' cannot be read: {exc.strerror or exc}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{what} '{path}': invalid TOML: {exc}") from None
 
 
 def load_parameter_file(path: str | Path, parameters: Sequence[Parameter], *, require_all: bool = True
@@ -475,13 +513,10 @@ def load_parameter_file(path: str | Path, parameters: Sequence[Parameter], *, re
         Listing every problem (unknown key with suggestion, missing key, NaN, non-positive).
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"parameter file '{path}' does not exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"parameter file '{path}': invalid TOML: {exc}") from None
+    data = read_toml(path, what="parameter file")
     table = data.get("parameters", data)
+    if not isinstance(table, dict):
+        raise InputError(f"{path.name}: 'parameters' = {table!r}: expected a table of name = value (SI units)")
     by_name = {q.name: q for q in parameters}
     values: dict[str, Any] = {}
     problems: list[str] = []
@@ -530,10 +565,15 @@ def resolve_variant(plant: str, decisions: Sequence[Decision], presets: Mapping[
             raise InputError(f"{plant}: unknown variant preset '{variant}'{suggest(variant, presets)}; "
                              f"expected one of {', '.join(presets)}")
         return dict(presets[variant])
+    if not isinstance(variant, Mapping):
+        raise InputError(f"{plant}: variant = {variant!r}: expected a preset name ({', '.join(presets)}) or a "
+                         "table decision = choice")
     problems = []
     preset = variant.get("preset", default_preset)
-    if preset not in presets:
-        problems.append(f"{plant} variant: unknown preset '{preset}'{suggest(preset, presets)}")
+    if not isinstance(preset, str) or preset not in presets:
+        problems.append(f"{plant} variant: unknown preset {preset!r}"
+                        f"{suggest(preset, presets) if isinstance(preset, str) else ''}; expected one of "
+                        f"{', '.join(presets)}")
         preset = default_preset
     out = dict(presets[preset])
     by_key = {d.key: d for d in decisions}
@@ -542,8 +582,8 @@ def resolve_variant(plant: str, decisions: Sequence[Decision], presets: Mapping[
             continue
         if key not in by_key:
             problems.append(f"{plant} variant: unknown decision '{key}'{suggest(key, by_key)}")
-        elif choice not in by_key[key].choices:
-            problems.append(f"{plant} variant: '{key}' = '{choice}' is not one of {', '.join(by_key[key].choices)}")
+        elif not isinstance(choice, str) or choice not in by_key[key].choices:
+            problems.append(f"{plant} variant: '{key}' = {choice!r} is not one of {', '.join(by_key[key].choices)}")
         else:
             out[key] = choice
     if problems:

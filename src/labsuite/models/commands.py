@@ -132,6 +132,10 @@ def _cmd_model(args) -> int:
         print(f"  x0.{k:10s} = {v: .6g}")
     for k, v in op["u0"].items():
         print(f"  u0.{k:10s} = {v: .6g}")
+    if s["operating_ranges"]:
+        print("\noperating-point range (points outside are refused):")
+        for k, r in s["operating_ranges"].items():
+            print(f"  {k:12s} in [{r['low']:g}, {r['high']:g}] {r['unit']}  <{r['source']}>")
     print("\ndecisions on the documents' typos and ambiguities:")
     for d in s["decisions"]:
         print(f"  [{d['key']}] {d['title']} ({d['equations']})")

@@ -100,6 +100,8 @@ def _progress(done: int, total: int, rep) -> None:
     state = "ok" if res.status == "ok" else "FAILED"
     how = " (cached)" if getattr(rep, "cached", False) else ""
     print(f"[{done}/{total}] {res.name}: {state}{how} {getattr(rep, 'wall_time_s', 0.0):.1f} s", file=sys.stderr)
+    if res.status != "ok" and res.error:
+        print(f"      error: {res.error}", file=sys.stderr)
 
 
 def _cmd_report(args) -> int:
@@ -128,8 +130,11 @@ def _cmd_report(args) -> int:
         print(f"warning: {len(files.missing_keys)} message keys missing from the '{args.lang}' catalog "
               f"(rendered as the key): {', '.join(files.missing_keys)}", file=sys.stderr)
     if files.failed:
-        print(f"{len(files.failed)} experiment(s) failed (marked in the report): {', '.join(files.failed)}",
+        print(f"{len(files.failed)} experiment(s) failed (marked in the report, with the reason):",
               file=sys.stderr)
+        for name in files.failed:
+            error = results[name].error if name in results else ""
+            print(f"  {name}: {error or 'failed'}", file=sys.stderr)
         return 1
     return 0
 

@@ -8,22 +8,20 @@ import numpy as np
 
 from labsuite.errors import InputError, SimulationError
 
-#: Default bound on the master steps of one `labsuite simulate` run (2e6 steps: 2000 s at 1 ms, a few hundred MB).
-MAX_STEPS = 2_000_000
-
 
 def _cmd_simulate(args) -> int:
-    from labsuite.control.blocks.loops import build_loop
+    from labsuite.control.blocks.loops import build_loop, max_steps
     from labsuite.fmu import ensure_fmu
     from labsuite.models.commands import parse_assignments, plant_from_args
 
     model = plant_from_args(args)
     problems = []
     n_steps = args.t_final_s / args.dt_s
-    if n_steps > args.max_steps:
+    limit = args.max_steps if args.max_steps is not None else max_steps()
+    if n_steps > limit:
         problems.append(f"--t-final-s {args.t_final_s:g} with --dt-s {args.dt_s:g} is {n_steps:.3g} steps, more "
-                        f"than --max-steps {args.max_steps} (every step is recorded in memory); give a shorter "
-                        "--t-final-s, a larger --dt-s, or raise --max-steps")
+                        f"than --max-steps {limit} (every step is recorded in memory); give a shorter "
+                        "--t-final-s, a larger --dt-s, or raise --max-steps (or $LABSUITE_MAX_STEPS)")
     out = Path(args.out) if args.out else None
     if out is not None and out.suffix not in (".csv", ".npz"):
         problems.append(f"--out {args.out}: expected a .csv or .npz file")
@@ -77,7 +75,7 @@ def _write(res, out: Path) -> None:
 
 def register(sub) -> None:
     """Register ``simulate``."""
-    from labsuite.control.blocks.loops import CONTROLLERS
+    from labsuite.control.blocks.loops import CONTROLLERS, DEFAULT_MAX_STEPS
     from labsuite.models.commands import add_plant_arguments, nonnegative_int, positive_float, positive_int
 
     p = sub.add_parser("simulate", help="closed-loop co-simulation of a plant FMU (open loop, LQR, LQG, delayed PI)")
@@ -85,9 +83,9 @@ def register(sub) -> None:
     p.add_argument("--controller", choices=CONTROLLERS, default="lqg", help="the controller in the loop")
     p.add_argument("--t-final-s", type=positive_float, default=10.0, metavar="S", help="final time in s")
     p.add_argument("--dt-s", type=positive_float, default=1e-3, metavar="S", help="master step in s")
-    p.add_argument("--max-steps", type=positive_int, default=MAX_STEPS, metavar="N",
-                   help="refuse runs longer than N master steps (each step is recorded in memory, about 100 "
-                        "bytes)")
+    p.add_argument("--max-steps", type=positive_int, default=None, metavar="N",
+                   help="refuse runs longer than N master steps, each recorded in memory (default: "
+                        f"$LABSUITE_MAX_STEPS or {DEFAULT_MAX_STEPS})")
     p.add_argument("--sample-time-s", type=positive_float, default=None, metavar="S",
                    help="controller/estimator sample time in s, a multiple of --dt-s (default: --dt-s)")
     p.add_argument("--seed", type=nonnegative_int, default=0, metavar="N", help="seed of the noise")

@@ -28,9 +28,37 @@ from labsuite.control.blocks.sources import FrequencySweep, MeasurementNoise, Qu
 from labsuite.cosim import FMUBlock, SimResult, Simulation
 from labsuite.errors import InputError
 
-__all__ = ["CONTROLLERS", "Loop", "build_loop", "default_weights", "GUIDE_W", "GUIDE_V"]
+__all__ = ["CONTROLLERS", "Loop", "build_loop", "default_weights", "GUIDE_W", "GUIDE_V", "DEFAULT_MAX_STEPS",
+           "max_steps"]
 
 CONTROLLERS = ("open-loop", "lqr", "lqg", "delayed-pi")
+
+#: Bound on the master steps of one run given by a user (``labsuite simulate``, a spec's t_final_s / dt_s):
+#: every step is recorded in memory (about 100 bytes a step for these loops, so 2e6 steps ~ 200 MB), and a
+#: typo like ``--t-final-s 1e7`` would otherwise try to allocate hundreds of GiB.
+DEFAULT_MAX_STEPS = 2_000_000
+
+
+def max_steps() -> int:
+    """The step bound: ``$LABSUITE_MAX_STEPS`` when set (a positive integer), else :data:`DEFAULT_MAX_STEPS`.
+
+    Raises
+    ------
+    InputError
+        ``LABSUITE_MAX_STEPS`` is not a positive integer.
+    """
+    import os
+
+    text = os.environ.get("LABSUITE_MAX_STEPS", "").strip()
+    if not text:
+        return DEFAULT_MAX_STEPS
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise InputError(f"LABSUITE_MAX_STEPS = {text!r}: expected a positive integer (master steps)")
+    return value
 
 #: The guide's noise intensities (§3.2 item 7): torque disturbances (N.m)^2 s and angle noise rad^2.
 GUIDE_W = np.diag([1.3e-6, 1.7e-6])

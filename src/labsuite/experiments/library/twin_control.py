@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -66,8 +66,30 @@ def closed_loop_run(lm, P: Mapping[str, Any], *, K, controller: str = "state_fee
 
 
 def J_of(tr: Traj, lm, Q, R) -> float:
-    """Guide eq. (20) on a run with the given weights."""
+    """Guide eq. (20) on a run with the given weights; NaN when the run diverged.
+
+    A run that stopped early (``status`` not ``"ok"``, e.g. ``"unstable"``) has no finite cost over the
+    horizon: its truncated integral (0 for a run that diverged in the first step) would read as a good
+    design, so it is reported as NaN.
+    """
+    if tr.status != "ok":
+        return float("nan")
     return cost_J(tr.t_s, tr.x, tr.u, lm.x0, u_op_of(lm), Q, R)
+
+
+def require_stable(trajs: Mapping[str, Traj], names: Sequence[str], *, what: str) -> None:
+    """Raise :class:`~labsuite.errors.DesignError` when a nominal run of the experiment diverged.
+
+    Called after the numbers are recorded (the runner keeps them in the failed result): an experiment whose
+    nominal closed loop is unstable has no meaningful J and must not be reported as ``ok``.
+    """
+    from labsuite.errors import DesignError
+
+    bad = [f"{n} ({trajs[n].status} at t = {float(trajs[n].t_s[-1]):.4g} s)" for n in names
+           if trajs[n].status != "ok"]
+    if bad:
+        raise DesignError(f"{what}: the nominal closed loop diverged: {', '.join(bad)}; J is undefined (NaN). "
+                          "Check the operating point and the weights (Q_diag, R_diag, V_diag, W_diag) of the spec")
 
 
 def _settle(tr: Traj, lm, band: float) -> float:
@@ -132,6 +154,10 @@ def lqr_sweep(ctx: Context) -> None:
         rows.append((q, r, round(J_own, 6), round(J_pred, 6), round(J_ref, 6), ts, round(_peak_du(tr, lm), 4),
                      round(float(d.poles[-1].real), 4), "ok" if ok else tr.status))
         phi_lines.append(line(tr.t_s, tr.state("phi"), f"Q×{q:g} R×{r:g}"))
+    by_tag = {f"q{q:g}_r{r:g}": tr for (_, _, q, r, _), tr in zip(designs, trajs, strict=True)}
+    nominal = [t for t in ("q1_r1",) if t in by_tag] or list(by_tag)
+    if all(by_tag[t].status != "ok" for t in nominal):
+        require_stable(by_tag, nominal, what="LQR sweep")
     ctx.table("sweep", "tab.lqr.sweep", ("Q scale", "R scale", "J (own Q,R)", "J* = Δx0'PΔx0", "J (base Q,R)",
                                          "t_s(φ)", "max|Δu|", "max Re(pole)", "status"), rows,
               units=("1", "1", "", "", "", "s", "V", "1/s", ""))
@@ -253,6 +279,7 @@ def kalman_filter(ctx: Context) -> None:
         else:
             ctx.number(f"{label}.J", J_of(tr, lm, Q, R))
         ctx.number(f"{label}.stable", tr.status == "ok")
+    require_stable(trajs, ["lqg_nominal"], what="Kalman filter (LQG with the nominal V, W)")
     tr = trajs["est_transient"]
     ctx.figure("estimate", "fig.kalman.estimate", [
         panel([line(tr.t_s, tr.state(n), n), line(tr.t_s, tr.est(n), n + "_hat", "--")], "t [s]",
@@ -310,6 +337,7 @@ def lqg(ctx: Context) -> None:
     for k, v in J.items():
         ctx.number(f"{k}.J", v)
         ctx.number(f"{k}.stable", trajs[k].status == "ok")
+    require_stable(trajs, ["lqr", "lqg_nominal"], what="LQG against LQR")
     ctx.finding("lqg.vs_lqr", pct=pct_change(J["lqg_nominal"], J["lqr"]), J_lqr=J["lqr"], J_lqg=J["lqg_nominal"])
     rows = [("LQR (true state)", "", "", round(J["lqr"], 6), 0.0), ("LQG nominal", 0.0, 0.0,
                                                                     round(J["lqg_nominal"], 6),
