@@ -307,3 +307,15 @@ def test_cli_simulate_keeps_the_partial_result_of_a_failed_run(tmp_path, fmus, c
     assert "fmi2DoStep returned status 3 at t = 0 s" in captured.err
     r = load_npz(out)
     assert r.status == "failed" and len(r.time_s) == 1 and r["plant.i_phi"][0] == 1e150  # the start, exactly
+
+
+def test_cli_simulate_prints_its_status_once(fmus, capsys):
+    from labsuite.cli import main
+
+    # a huge initial elevation rate: the LQR loop leaves the divergence bound within a few steps
+    rc = main(["simulate", "twin-rotor", "--controller", "lqr", "--t-final-s", "0.05", "--initial", "dphi=100",
+               "--no-noise", "--fmu", str(fmus["tr2"])])
+    out = capsys.readouterr().out
+    status_line = out.splitlines()[0]
+    assert rc == 1 and status_line.startswith("twin-rotor / lqr: unstable (at t = ")
+    assert status_line.count("unstable") == 1, status_line
