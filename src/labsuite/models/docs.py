@@ -24,5 +24,10 @@ def decisions_markdown() -> str:
             out.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
         out += ["", "Further typos that need no variant:", "", "| where | printed | used |", "|---|---|---|"]
         out += [f"| {a} | {b} | {c} |" for a, b, c in getattr(mod, "TEXT_NOTES", ())]
+        ranges = getattr(mod, "OPERATING_RANGES", ())
+        if ranges:
+            out += ["", "Operating-point ranges (a point outside is refused by `operating_point`, `trim_point`, the "
+                    "CLI's `--at` and the spec loader):", "", "| keyword | range | source |", "|---|---|---|"]
+            out += [f"| `{r.keyword}` | [{r.low:g}, {r.high:g}] {r.unit} | {r.source} |" for r in ranges]
         out.append("")
     return "\n".join(out)
