@@ -31,3 +31,32 @@ def test_reproduce_command_round_trips_through_the_parser():
 
     args = build_parser().parse_args(shlex.split(cmd)[1:])
     assert (args.lang, args.only, args.out, args.no_cache) == ("en", ["guide-3.2.7-lqr-sweep"], "my dir", True)
+
+
+def test_failed_experiments_print_their_reason_on_the_terminal(tmp_path, monkeypatch, capsys):
+    """`report --spec` with a bad design: the reason is on the terminal, not only in the report (issue 16)."""
+    from types import SimpleNamespace
+
+    import labsuite.report.build as build
+    import labsuite.report.commands as commands
+    from labsuite.cli import main
+    from labsuite.experiments.results import ExperimentResult
+
+    error = "DesignError: lqr: no stabilizing Riccati solution: give them a positive weight"
+    bad = ExperimentResult(name="guide-3.2.9-lqg", title_key="k", section="s", status="failed", error=error)
+
+    def fake_collect(names, *, progress=None, **kw):
+        progress(1, 1, SimpleNamespace(result=bad, cached=False, wall_time_s=0.1))
+        return {bad.name: bad}
+
+    def fake_write(results, out, **kw):
+        return SimpleNamespace(directory=Path(out), html=Path(out) / "report.html", pdf=None,
+                               results=Path(out) / "results.json", figures=(), missing_keys=(),
+                               failed=tuple(n for n, r in results.items() if r.status != "ok"))
+
+    monkeypatch.setattr(commands, "collect_results", fake_collect)
+    monkeypatch.setattr(build, "write_report", fake_write)
+    assert main(["report", "--no-pdf", "--out", str(tmp_path / "r")]) == 1
+    err = capsys.readouterr().err
+    assert f"[1/1] guide-3.2.9-lqg: FAILED 0.1 s\n      error: {error}" in err
+    assert f"1 experiment(s) failed (marked in the report, with the reason):\n  guide-3.2.9-lqg: {error}" in err
