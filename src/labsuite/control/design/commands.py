@@ -391,7 +391,7 @@ def register(sub) -> None:
     p.add_argument("--r-diag", action="append", default=[], metavar="INPUT=WEIGHT[,INPUT=WEIGHT...]",
                    help="control weights (> 0) by name; unspecified inputs keep the default (default: 1); "
                         "repeatable")
-    p.add_argument("--dx0-rad", type=finite_float, default=0.1,
+    p.add_argument("--dx0-rad", type=finite_float, default=0.1, metavar="RAD",
                    help="initial deviation of the first output (phi / eps) for J* = dx0' P dx0, in rad")
     p.set_defaults(func=_cmd_lqr)
 
@@ -410,17 +410,17 @@ def register(sub) -> None:
 
     p = sub.add_parser("lmi", help="delay LMI design (paper Proposition 1) and verification of gains")
     _add_point_args(p)
-    p.add_argument("--sigma-per-s", type=positive_float, default=0.3, help="decay rate sigma in 1/s")
-    p.add_argument("--delay-s", type=positive_float, default=0.01, help="delay h in s")
+    p.add_argument("--sigma-per-s", type=positive_float, default=0.3, metavar="PER_S", help="decay rate sigma in 1/s")
+    p.add_argument("--delay-s", type=positive_float, default=0.01, metavar="S", help="delay h in s")
     p.add_argument("--mode", choices=("design", "min-mu"), default="min-mu",
                    help="plain feasibility (Proposition 1) or minimal certified mu")
-    p.add_argument("--sweep-amplitude-rad-s2", type=nonnegative_float, default=0.003,
+    p.add_argument("--sweep-amplitude-rad-s2", type=nonnegative_float, default=0.003, metavar="RAD_S2",
                    help="sweep amplitude G_j for gamma, in rad/s^2")
-    p.add_argument("--gamma", type=nonnegative_float, default=None,
+    p.add_argument("--gamma", type=nonnegative_float, default=None, metavar="X",
                    help="override gamma (the disturbance bound, state units) instead of computing it")
-    p.add_argument("--phi-norm", type=nonnegative_float, default=1.0,
+    p.add_argument("--phi-norm", type=nonnegative_float, default=1.0, metavar="X",
                    help="||phi||_h of the initial function for T (17), state units")
-    p.add_argument("--mu-factor", type=positive_float, default=1.01,
+    p.add_argument("--mu-factor", type=positive_float, default=1.01, metavar="X",
                    help="mu = factor x certified bound for T (dimensionless)")
     p.add_argument("--map", action="store_true", help="also compute the minimal-mu map over (sigma, h)")
     p.add_argument("--map-sigmas-per-s", default="0.1,0.2,0.3,0.5,0.8,1.2", metavar="LIST",
