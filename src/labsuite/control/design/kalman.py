@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,7 +18,7 @@ from labsuite.control.design._checks import (
     psd_sqrt,
     raise_if,
 )
-from labsuite.errors import DesignError
+from labsuite.errors import DesignError, InputError
 
 __all__ = ["KalmanDesign", "kalman", "DiscreteObserver", "discretize_observer"]
 
@@ -220,7 +221,8 @@ def discretize_observer(A, B, C, D, L, dt_s: float) -> DiscreteObserver:
     Raises
     ------
     InputError
-        Wrong shapes, non-finite entries or ``dt_s <= 0`` (every problem listed).
+        Wrong shapes, non-finite entries or ``dt_s <= 0`` (every problem listed), or a ``dt_s`` so long that
+        the matrix exponential overflows.
     """
     problems: list[str] = []
     A = check_square(problems, "A", as_matrix(problems, "A", A))
@@ -245,7 +247,14 @@ def discretize_observer(A, B, C, D, L, dt_s: float) -> DiscreteObserver:
     M = np.zeros((n + k, n + k))
     M[:n, :n] = F
     M[:n, n:] = E
-    Phi = sla.expm(M * dt)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        Phi = sla.expm(M * dt)
+    if not np.all(np.isfinite(Phi)):
+        fastest = float(np.max(np.abs(np.linalg.eigvals(F)))) if n else 0.0
+        raise InputError(f"dt_s: {dt_s!r} s overflows the discrete observer (expm of F dt is not finite; the fastest "
+                         f"observer pole is {fastest:.3g} rad/s): expected a sample time well below the observer's "
+                         "time constants")
     Ad, Bd = Phi[:n, :n], Phi[:n, n:]
     return DiscreteObserver(Ad=Ad, Bd=Bd, Bu=Bd[:, :m], By=Bd[:, m:], C=C, D=D, dt_s=dt,
                             poles=np.linalg.eigvals(Ad))

@@ -64,6 +64,7 @@ def test_cli_refuses_non_finite_degenerate_and_ambiguous_input(capsys):
         (["lqr", "twin-rotor", "--q-diag", "phi=-1"], "--q-diag phi=-1: expected a weight >= 0"),
         (["kalman", "twin-rotor", "--dt-s", "0"], "argument --dt-s: expected a finite number > 0, got '0'"),
         (["kalman", "twin-rotor", "--v-diag", "phi=inf"], "--v-diag phi=inf: expected a finite number"),
+        (["kalman", "twin-rotor", "--dt-s", "1e300"], "dt_s: 1e+300 s overflows the discrete observer"),
         (["lmi", "helicopter-3dof", "--delay-s", "-0.01"], "argument --delay-s: expected a finite number > 0"),
         (["lmi", "helicopter-3dof", "--h", "0.01"], "--h is now --delay-s"),
         (["lqr", "twin-rotor", "--q", "phi=1"], "--q is now --q-diag"),
