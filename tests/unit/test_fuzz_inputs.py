@@ -237,10 +237,11 @@ def test_fuzz_specs(case):
 
 # -- CLI options --------------------------------------------------------------------------------------------
 OPTION_VALUES = st.one_of(
-    st.sampled_from(["0", "-1", "1", "0.1", "nan", "inf", "-inf", "1e400", "1e7", "abc", "", "3",
+    st.sampled_from(["0", "-1", "1", "0.1", "nan", "inf", "-inf", "1e400", "1e7", "1e300", "1e-300", "abc", "", "3",
                      "phi=0.1", "phi=nan", "phi0_rad=3", "phi0_rad=0.2", "eps0_rad=0.1", "phi=1,theta=2",
                      "200,1,100", "v_phi=0", "tau_d_phi=1e-6", "dphi=inf", "guide", "paper", "x=y",
-                     "a:b", "0:1", "m_e=-1", "g=nan", "K_phi=1e300"]),
+                     "a:b", "0:1", "m_e=-1", "g=nan", "K_phi=1e300", "phi=1e300", "v_phi=1e-300",
+                     "phi0_rad=0.9,dtheta0_rad_s=1e6"]),
     TEXT)
 FAST_COMMANDS = {
     "model": ["--variant", "--set", "--json", "--parameters"],
