@@ -27,8 +27,10 @@ __all__ = [
     "Parameter",
     "Decision",
     "OperatingPoint",
+    "OperatingRange",
     "PlantModel",
     "load_parameter_file",
+    "read_toml",
     "validate_parameter_values",
     "resolve_variant",
     "check_overrides",
@@ -149,6 +151,36 @@ class OperatingPoint:
     residual: float = 0.0
 
 
+@dataclass(frozen=True)
+class OperatingRange:
+    """The physical range of one operating-point keyword (a rig's mechanical stops).
+
+    Parameters
+    ----------
+    keyword : str
+        Operating-point keyword (``"phi0_rad"``), as accepted by :meth:`PlantModel.operating_point`.
+    low, high : float
+        Closed range in the keyword's unit; a point outside is refused (:class:`~labsuite.errors.InputError`).
+    unit : str
+        Unit of ``low`` and ``high``.
+    source : str
+        Where the range comes from (document, manual, or the labsuite assumption and its reason).
+    """
+
+    keyword: str
+    low: float
+    high: float
+    unit: str
+    source: str
+
+    def problem(self, value: float) -> str | None:
+        """The message for a value outside the range, or None."""
+        if self.low <= value <= self.high:
+            return None
+        return (f"{self.keyword} = {value:g}: outside the rig's range [{self.low:g}, {self.high:g}] {self.unit} "
+                f"({self.source})")
+
+
 class PlantModel:
     """A plant defined symbolically with CasADi.
 
@@ -181,6 +213,12 @@ class PlantModel:
         Overrides of the nominal values (already validated).
     description : str
         Equation summary (markdown) for ``labsuite model`` and the report.
+    default_operating_point_kwargs : mapping, optional
+        Keywords of the default operating point.
+    input_limits : mapping, optional
+        Input name -> (low, high) actuator limits in the input's unit.
+    operating_ranges : sequence of OperatingRange, optional
+        Physical ranges of the operating-point keywords; points outside are refused.
     """
 
     def __init__(self, *, name: str, title: str, states: Sequence[Variable], inputs: Sequence[Variable],
@@ -189,7 +227,8 @@ class PlantModel:
                  decisions: Sequence[Decision], operating_point, energy: ca.SX | None = None,
                  parameter_values: Mapping[str, float] | None = None, description: str = "",
                  default_operating_point_kwargs: Mapping[str, Any] | None = None,
-                 input_limits: Mapping[str, tuple[float, float]] | None = None):
+                 input_limits: Mapping[str, tuple[float, float]] | None = None,
+                 operating_ranges: Sequence[OperatingRange] = ()):
         self.name = name
         self.title = title
         self.states = tuple(states)
@@ -204,6 +243,7 @@ class PlantModel:
         self._op_kwargs = dict(default_operating_point_kwargs or {})
         self.description = description
         self.input_limits = dict(input_limits or {})
+        self.operating_ranges = {r.keyword: r for r in operating_ranges}
         if x.shape != (len(self.states), 1) or u.shape != (len(self.inputs), 1):
             raise ModelError(f"{name}: symbol sizes do not match the variable lists")
         if p.shape != (len(self.parameters), 1) or xdot.shape != x.shape:
@@ -293,8 +333,35 @@ class PlantModel:
         p = self.p_nominal if p is None else p
         return np.asarray(self.h(x, u, p), dtype=float).ravel()
 
+    def operating_point_problems(self, kwargs: Mapping[str, Any]) -> list[str]:
+        """Every problem of operating-point keywords: not a finite number, outside :attr:`operating_ranges`.
+
+        Unknown keywords are left to the plant's ``operating_point`` (and to ``trim_point``), which name
+        the valid ones.
+        """
+        problems = []
+        for key, value in kwargs.items():
+            if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+                problems.append(f"{self.name}: {key} = {value!r}: expected a number")
+            elif not math.isfinite(float(value)):
+                problems.append(f"{self.name}: {key} = {value!r}: expected a finite number")
+            elif key in self.operating_ranges:
+                msg = self.operating_ranges[key].problem(float(value))
+                if msg:
+                    problems.append(f"{self.name}: {msg}")
+        return problems
+
     def operating_point(self, p=None, **kwargs) -> OperatingPoint:
-        """Closed-form operating point of the plant (see the plant module for the keywords)."""
+        """Closed-form operating point of the plant (see the plant module for the keywords).
+
+        Raises
+        ------
+        InputError
+            A keyword that is not a finite number or lies outside the rig's :attr:`operating_ranges`.
+        """
+        problems = self.operating_point_problems(kwargs)
+        if problems:
+            raise InputError(problems)
         p = self.p_nominal if p is None else np.asarray(p, dtype=float)
         return self._operating_point(self, p, **kwargs)
 
@@ -333,6 +400,8 @@ class PlantModel:
                 "residual": op.residual,
             },
             "input_limits": {k: list(v) for k, v in self.input_limits.items()},
+            "operating_ranges": {k: {"low": r.low, "high": r.high, "unit": r.unit, "source": r.source}
+                                 for k, r in self.operating_ranges.items()},
         }
 
 
@@ -367,7 +436,10 @@ def validate_parameter_values(definitions: PlantModel | Sequence[Parameter], val
         if isinstance(value, bool) or not isinstance(value, int | float):
             problems.append(f"{origin}: parameter '{key}' = {value!r} is not a number (expected {q.unit})")
             continue
-        v = float(value)
+        try:
+            v = float(value)
+        except OverflowError:  # a TOML integer beyond the float range
+            v = math.inf
         if not math.isfinite(v):
             problems.append(f"{origin}: parameter '{key}' = {value!r} is not finite (expected a finite "
                             f"value in {q.unit})")
@@ -378,6 +450,40 @@ def validate_parameter_values(definitions: PlantModel | Sequence[Parameter], val
             if q.name not in values:
                 problems.append(f"{origin}: missing parameter '{q.name}' ({q.description}, {q.unit})")
     return problems
+
+
+def read_toml(path: str | Path, *, what: str) -> dict[str, Any]:
+    """Read a UTF-8 TOML file given by the user.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    what : str
+        What the file is, for the messages (``"parameter file"``, ``"spec file"``).
+
+    Raises
+    ------
+    InputError
+        The file is missing, a directory, unreadable, not UTF-8 or not valid TOML (the message names the
+        file and what was expected).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{what} '{path}' does not exist") from None
+    except IsADirectoryError:
+        raise InputError(f"{what} '{path}' is a directory; expected a TOML file") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{what} '{path}' is not UTF-8 text (byte {exc.start}); expected a UTF-8 TOML "
+                         "file") from None
+    except OSError as exc:
+        raise InputError(f"{what} '{path}' cannot be read: {exc.strerror or exc}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{what} '{path}': invalid TOML: {exc}") from None
 
 
 def load_parameter_file(path: str | Path, parameters: Sequence[Parameter], *, require_all: bool = True
@@ -407,13 +513,10 @@ def load_parameter_file(path: str | Path, parameters: Sequence[Parameter], *, re
         Listing every problem (unknown key with suggestion, missing key, NaN, non-positive).
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"parameter file '{path}' does not exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"parameter file '{path}': invalid TOML: {exc}") from None
+    data = read_toml(path, what="parameter file")
     table = data.get("parameters", data)
+    if not isinstance(table, dict):
+        raise InputError(f"{path.name}: 'parameters' = {table!r}: expected a table of name = value (SI units)")
     by_name = {q.name: q for q in parameters}
     values: dict[str, Any] = {}
     problems: list[str] = []
@@ -462,10 +565,15 @@ def resolve_variant(plant: str, decisions: Sequence[Decision], presets: Mapping[
             raise InputError(f"{plant}: unknown variant preset '{variant}'{suggest(variant, presets)}; "
                              f"expected one of {', '.join(presets)}")
         return dict(presets[variant])
+    if not isinstance(variant, Mapping):
+        raise InputError(f"{plant}: variant = {variant!r}: expected a preset name ({', '.join(presets)}) or a "
+                         "table decision = choice")
     problems = []
     preset = variant.get("preset", default_preset)
-    if preset not in presets:
-        problems.append(f"{plant} variant: unknown preset '{preset}'{suggest(preset, presets)}")
+    if not isinstance(preset, str) or preset not in presets:
+        problems.append(f"{plant} variant: unknown preset {preset!r}"
+                        f"{suggest(preset, presets) if isinstance(preset, str) else ''}; expected one of "
+                        f"{', '.join(presets)}")
         preset = default_preset
     out = dict(presets[preset])
     by_key = {d.key: d for d in decisions}
@@ -474,8 +582,8 @@ def resolve_variant(plant: str, decisions: Sequence[Decision], presets: Mapping[
             continue
         if key not in by_key:
             problems.append(f"{plant} variant: unknown decision '{key}'{suggest(key, by_key)}")
-        elif choice not in by_key[key].choices:
-            problems.append(f"{plant} variant: '{key}' = '{choice}' is not one of {', '.join(by_key[key].choices)}")
+        elif not isinstance(choice, str) or choice not in by_key[key].choices:
+            problems.append(f"{plant} variant: '{key}' = {choice!r} is not one of {', '.join(by_key[key].choices)}")
         else:
             out[key] = choice
     if problems:

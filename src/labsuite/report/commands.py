@@ -113,6 +113,8 @@ def _progress(done: int, total: int, rep) -> None:
     state = "ok" if res.status == "ok" else "FAILED"
     how = " (cached)" if getattr(rep, "cached", False) else ""
     print(f"[{done}/{total}] {res.name}: {state}{how} {getattr(rep, 'wall_time_s', 0.0):.1f} s", file=sys.stderr)
+    if res.status != "ok" and res.error:
+        print(f"      error: {res.error}", file=sys.stderr)
 
 
 def _cmd_report(args) -> int:
@@ -124,7 +126,7 @@ def _cmd_report(args) -> int:
     check_output_dir(out)  # refuse a user's folder or a file before running anything
     t0 = time.perf_counter()
     results: Mapping[str, ExperimentResult] = collect_results(
-        args.only or None, cache=not args.no_cache, cache_dir=args.cache_dir, workers=args.workers,
+        args.only or None, cache=not args.no_cache, cache_dir=args.cache_dir, workers=args.jobs,
         spec_files=args.spec, progress=None if args.quiet else _progress)
     t_exp = time.perf_counter() - t0
     command = reproduce_command(lang=args.lang, only=args.only, out=args.out, no_cache=args.no_cache,
@@ -144,8 +146,11 @@ def _cmd_report(args) -> int:
         print(f"warning: {len(files.missing_keys)} message keys missing from the '{args.lang}' catalog "
               f"(rendered as the key): {', '.join(files.missing_keys)}", file=sys.stderr)
     if files.failed:
-        print(f"{len(files.failed)} experiment(s) failed (marked in the report): {', '.join(files.failed)}",
+        print(f"{len(files.failed)} experiment(s) failed (marked in the report, with the reason):",
               file=sys.stderr)
+        for name in files.failed:
+            error = results[name].error if name in results else ""
+            print(f"  {name}: {error or 'failed'}", file=sys.stderr)
         return 1
     return 0
 
@@ -155,7 +160,9 @@ def register(sub) -> None:
     p = sub.add_parser("report", help="run (or reuse cached) experiments and write the HTML/PDF lab report",
                        description="Run the experiments (reusing cached results) and write report.html "
                                    "(self-contained), report.pdf, results.json and the figures, atomically.")
-    p.add_argument("--lang", choices=LANGUAGES, default="es", help="report language (default: es)")
+    from labsuite.models.commands import positive_int
+
+    p.add_argument("--lang", choices=LANGUAGES, default="es", help="report language")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="output directory: new, empty or a previous labsuite report (default: reports/lab-<lang>, or "
                         "reports/<names>-<lang> with --only); files labsuite did not write are never touched")
@@ -166,7 +173,9 @@ def register(sub) -> None:
     p.add_argument("--no-cache", action="store_true", help="recompute every experiment and figure")
     p.add_argument("--no-pdf", action="store_true", help="skip report.pdf (HTML, JSON and figures only)")
     p.add_argument("--png", action="store_true", help="also write every figure as PNG")
-    p.add_argument("--cache-dir", default=None, metavar="DIR", help="experiment cache directory")
-    p.add_argument("--workers", type=int, default=None, help="processes for the experiments (default: cores)")
+    p.add_argument("--cache-dir", default=None, metavar="DIR",
+                   help="experiment cache directory (default: $LABSUITE_CACHE_DIR or .labsuite-cache)")
+    p.add_argument("--jobs", "-j", type=positive_int, default=None, metavar="N",
+                   help="worker processes for the experiments (default: the local cores)")
     p.add_argument("--quiet", action="store_true", help="no per-experiment progress lines")
     p.set_defaults(func=_cmd_report)

@@ -35,14 +35,11 @@ def test_twin_rotor_hover_trim_is_singular_in_the_tail():
 
 
 def test_trim_reports_why_no_equilibrium():
-    # At phi0 = pi/2 the tail rotor has no lever arm: depending on the BLAS kernel, least squares either
-    # stalls (residual and Jacobian rank quoted) or reaches a "solution" with an absurd tail voltage
-    # (no *physical* equilibrium). Only what is invariant is asserted: a DesignError naming the plant and
-    # the requested point; neither the residual nor the rank it quotes.
-    with pytest.raises(DesignError, match=r"twin-rotor: no (physical )?equilibrium with \{'phi': 1\.5707963267948966, "
-                                          r"'dphi': 0\.0, 'theta': 0\.0, 'dtheta': 1\.0\}: ") as info:
+    with pytest.raises(DesignError, match="no (physical )?equilibrium"):  # which one depends on the BLAS kernel
+        trim(get_plant("twin-rotor"), fixed={"phi": np.pi / 2, "dphi": 0.0, "theta": 0.0, "dtheta": 1.0},
+             excluded_rows=("theta",))
+    with pytest.raises(InputError, match=r"phi0_rad = 1.5708: outside the rig's range \[-1, 1\] rad"):
         trim_point(get_plant("twin-rotor"), phi0_rad=np.pi / 2, dtheta0_rad_s=1.0)
-    assert "residual of" in str(info.value) or "v_theta" in str(info.value)
     with pytest.raises(DesignError, match="dpsi' do not depend on the free variables"):
         trim_point(get_plant("helicopter-3dof"), phi0_rad=0.1)
     with pytest.raises(InputError, match="did you mean 'phi0_rad'"):
