@@ -73,7 +73,7 @@ def test_failed_experiments_print_their_reason_on_the_terminal(tmp_path, monkeyp
     def fake_write(results, out, **kw):
         return SimpleNamespace(directory=Path(out), html=Path(out) / "report.html", pdf=None,
                                results=Path(out) / "results.json", figures=(), missing_keys=(),
-                               failed=tuple(n for n, r in results.items() if r.status != "ok"))
+                               failed=tuple(n for n, r in results.items() if r.status != "ok"), output=None)
 
     monkeypatch.setattr(commands, "collect_results", fake_collect)
     monkeypatch.setattr(build, "write_report", fake_write)

@@ -9,14 +9,14 @@ def test_simulate_out_replaces_only_its_own_results(tmp_path, monkeypatch, capsy
     monkeypatch.chdir(tmp_path)
     (tmp_path / "data.csv").write_text("my measurements\n")
     (tmp_path / "afile").write_text("mine")
-    assert main(["simulate", "twin-rotor", "--controller", "open-loop", "--t-final", "0.01", "--out", "data.csv"]) == 2
+    assert main(["simulate", "twin-rotor", "--controller", "open-loop", "--t-final-s", "0.01", "--out", "data.csv"]) == 2
     err = capsys.readouterr().err
     assert "--out 'data.csv': the file exists already and was not written by labsuite" in err
-    assert main(["simulate", "twin-rotor", "--t-final", "0.01", "--out", "afile/run.csv"]) == 2
+    assert main(["simulate", "twin-rotor", "--t-final-s", "0.01", "--out", "afile/run.csv"]) == 2
     assert "'" + str(tmp_path / "afile") + "' is a regular file" in capsys.readouterr().err
     assert (tmp_path / "data.csv").read_text() == "my measurements\n"
     for suffix in ("csv", "npz"):
-        args = ["simulate", "twin-rotor", "--controller", "open-loop", "--t-final", "0.01", "--no-noise",
+        args = ["simulate", "twin-rotor", "--controller", "open-loop", "--t-final-s", "0.01", "--no-noise",
                 "--out", f"run.{suffix}"]
         assert main(args) == 0
         first = (tmp_path / f"run.{suffix}").stat().st_mtime_ns
