@@ -22,7 +22,10 @@ import numpy as np
 
 from labsuite.errors import InputError, suggest
 
-__all__ = ["Signal", "Block", "ContinuousBlock", "signals", "units_compatible"]
+__all__ = ["Signal", "Block", "ContinuousBlock", "signals", "units_compatible", "kinds_compatible", "SIGNAL_KINDS"]
+
+#: Value types of signals; a source kind may drive the destination kinds listed for it.
+SIGNAL_KINDS = {"real": ("real",), "integer": ("integer", "real"), "boolean": ("boolean", "integer", "real")}
 
 
 @dataclass(frozen=True)
@@ -39,11 +42,16 @@ class Signal:
         dimensionless.
     description : str
         Human-readable description.
+    kind : {"real", "integer", "boolean"}
+        Value type on the bus (every value is stored as float64; integers and booleans exactly).
+        A real output cannot drive an integer or boolean input, an integer output cannot drive a
+        boolean input (checked when wiring).
     """
 
     name: str
     unit: str = ""
     description: str = ""
+    kind: str = "real"
 
 
 def signals(items: Iterable[tuple[str, str] | tuple[str, str, str] | Signal]) -> tuple[Signal, ...]:
@@ -76,6 +84,11 @@ def units_compatible(a: str, b: str) -> bool:
     a2 = norm.get(a.strip(), a.strip()).replace(" ", "")
     b2 = norm.get(b.strip(), b.strip()).replace(" ", "")
     return a2 == b2
+
+
+def kinds_compatible(src: str, dst: str) -> bool:
+    """Whether an output of value type ``src`` may drive an input of type ``dst`` (see :class:`Signal`)."""
+    return dst in SIGNAL_KINDS.get(src, ())
 
 
 class Block:

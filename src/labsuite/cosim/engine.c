@@ -4,7 +4,9 @@
  * labsuite/cosim/cengine.py, which builds the plan from the blocks' c_ops and FMUBlocks).
  * Discrete ops run in plan order when their block has a sample hit; then the bus is recorded;
  * then (k < n) the FMUs are advanced by calling the FMI functions through their pointers.
- * Returns 0, or the index (1-based) of the failing FMU op with *status and *k_fail set.
+ * Returns 0, or the index (1-based) of the failing FMU op with *status and *k_fail set (status =
+ * FMI status + 10 * call: 1 set, 2 do step, 3 get, 4 FMI 3 terminateSimulation, with
+ * lastSuccessfulTime stored in the op's s).
  */
 #include <math.h>
 #include <stddef.h>
@@ -113,7 +115,7 @@ int labsuite_run(op_t *dops, long nd, op_t *cops, long nc, double *bus, long nbu
                 which = 2;
                 if ((st = ((do3_t)o->f_do)(o->inst, t, dt, false, &flags[0], &flags[1], &flags[2], &last_t)) > 1)
                     goto fail;
-                if (flags[1]) { st = 3; goto fail; }
+                if (flags[1]) { o->s = last_t; st = 0; which = 4; goto fail; } /* termination requested */
                 which = 3;
                 if ((st = ((get3_t)o->f_get)(o->inst, o->vr_out, (size_t)o->n_out, o->c, (size_t)o->n_out)) > 1)
                     goto fail;

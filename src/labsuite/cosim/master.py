@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from labsuite.cosim.block import Block, ContinuousBlock, units_compatible
+from labsuite.cosim.block import Block, ContinuousBlock, kinds_compatible, units_compatible
 from labsuite.cosim.result import SimResult
 from labsuite.errors import InputError, SimulationError, suggest
 
@@ -207,6 +207,12 @@ class Simulation:
                        f"'{prev[0]}.{prev[1]}'")
             return out
         su, du = so[c.src_signal].unit, di[c.dst_signal].unit
+        sk, dk = getattr(so[c.src_signal], "kind", "real"), getattr(di[c.dst_signal], "kind", "real")
+        if not kinds_compatible(sk, dk):
+            out.append(f"connection '{c}': type mismatch, output '{c.src_block}.{c.src_signal}' is {sk} but input "
+                       f"'{c.dst_block}.{c.dst_signal}' is {dk} (a {sk} value cannot drive a {dk} input without "
+                       "rounding; give the source block an output of kind '" + dk + "')")
+            return out
         if not units_compatible(su, du):
             out.append(f"connection '{c}': unit mismatch, output '{c.src_block}.{c.src_signal}' is in [{su}] "
                        f"but input '{c.dst_block}.{c.dst_signal}' expects [{du}]")
@@ -372,6 +378,8 @@ class Simulation:
                         raise InputError(f"engine='c' is not possible: {why}")
                 self._engine_used = "c" if prog is not None else "python"
                 k = self._loop(n, bus, rec, bounds, plan, cplan, state, prog)
+                if k == -2:  # an FMU requested the end of the simulation (normal termination)
+                    k_last, term = self._finish_terminated(n, bus, rec, bounds, plan, cplan, state, prog)
             except SimulationError as exc:
                 rows = state.get("rows", 0)
                 exc.partial = self._result(rec[:rows], layout, rows, n, seed, ss, meta_blocks, "failed", str(exc),
@@ -396,7 +404,45 @@ class Simulation:
             msg = (f"unstable at t = {t:.6g} s: {b}.{s} = {rec[krow, col]:.6g} {unit} exceeds the divergence "
                    f"bound {bounds[col]:.6g} {unit}")
             return self._result(rec[:krow + 1], layout, krow, n, seed, ss, meta_blocks, "unstable", msg, wall0)
+        if k == -2:
+            t_term = term["time_s"]
+            msg = (f"terminated by FMU '{term['block']}' at t = {t_term:.6g} s: {term['reason']}"
+                   + ("" if term["complete"] else f" (the result ends at the last communication point, "
+                                                   f"t = {self.t0_s + k_last * self.dt_s:.6g} s)"))
+            res = self._result(rec[:k_last + 1], layout, k_last, n, seed, ss, meta_blocks, "ok", msg, wall0)
+            res.metadata["terminated"] = dict(term)
+            return res
         return self._result(rec, layout, n, n, seed, ss, meta_blocks, "ok", "", wall0)
+
+    def _finish_terminated(self, n, bus, rec, bounds, plan, cplan, state, prog):
+        """After an FMU asked to stop during the advance of step ``k``: the last row and the termination.
+
+        When every terminating FMU reached ``t_{k+1}`` the discrete blocks run at ``k + 1`` and that
+        row is recorded (the run ends there); otherwise the result ends at ``t_k``. Returns the last
+        row index and the termination record (the earliest, if several FMUs asked).
+        """
+        k = state["k"]
+        terms = [b.termination for b in self.continuous if getattr(b, "termination", None) is not None]
+        term = min(terms, key=lambda d: d["time_s"])
+        last = k
+        if all(d["complete"] for d in terms) and k + 1 <= n:
+            if prog is not None:
+                from labsuite.cosim import cengine
+
+                dops, nd, cops, nc, _keep, _cd = prog
+                cengine.run_chunk(dops, nd, cops, nc, bus, rec, k + 1, k + 2, k + 1, self.t0_s, self.dt_s)
+            else:
+                run, _names = self._compile(plan, cplan)
+                run(k + 1, self.t0_s, self.dt_s, bus, rec, state, lambda a, b: False, k + 1)
+            last = k + 1
+        seg = rec[:last + 1]
+        bad = ~(np.abs(seg) <= bounds)
+        if bad.any():
+            row = int(np.nonzero(bad.any(axis=1))[0][0])
+            if not np.all(np.isfinite(seg[row])):
+                state["rows_fixed"] = row + 1
+                self._raise_nonfinite(seg[row], self.t0_s + row * self.dt_s)
+        return last, term
 
     def _bus_layout(self) -> list[str]:
         """Order of the discrete blocks' outputs on the bus (not the execution order).
@@ -495,31 +541,69 @@ class Simulation:
             raise
 
     def _run_compiled(self, prog, n, bus, rec, state, check_rows) -> int:
-        """The compiled engine, in chunks of DIVERGENCE_CHECK_STEPS steps (checks in between)."""
+        """The compiled engine, in chunks of DIVERGENCE_CHECK_STEPS steps (checks in between).
+
+        FMUs waiting in initialization mode: step 0's discrete blocks run alone (``n = 0``), the
+        FMUs get those inputs and leave initialization, row 0 is re-recorded, then step 0's advance
+        runs without the discrete ops. Returns ``n``, ``-1`` (unstable) or ``-2`` (an FMU asked to stop).
+        """
         from labsuite.cosim import cengine
 
         dops, nd, cops, nc, _keep, cdicts = prog
         step = DIVERGENCE_CHECK_STEPS
-        for k0 in range(0, n + 1, step):
+        pending = [b for b in self.continuous if getattr(b, "_pending_init", False)]
+        k_start = 0
+        if pending:
+            cengine.run_chunk(dops, nd, cops, nc, bus, rec, 0, 1, 0, self.t0_s, self.dt_s)
+            state.update(k=0, cur=len(self.order))
+            for b in pending:
+                state["block_fixed"] = b.name
+                b.finish_initialization()
+            state.pop("block_fixed", None)
+            rc, k_fail, status = cengine.run_chunk(dops, 0, cops, nc, bus, rec, 0, 1, n, self.t0_s, self.dt_s)
+            if rc:
+                r = self._compiled_failure(prog, rc, k_fail, status, rec, state)
+                if r is not None:
+                    return r
+            k_start = 1
+        for k0 in range(k_start, n + 1, step):
             k1 = min(k0 + step, n + 1)
             rc, k_fail, status = cengine.run_chunk(dops, nd, cops, nc, bus, rec, k0, k1, n, self.t0_s, self.dt_s)
             if rc:
-                op = cdicts[rc - 1]
-                state.update(k=k_fail, rows_fixed=k_fail + 1, block_fixed=op["block"])
-                t = self.t0_s + k_fail * self.dt_s
-                finite = np.isfinite(rec[:k_fail + 1]).all(axis=1)
-                if not finite.all():  # a non-finite value recorded before is the cause
-                    row = int(np.nonzero(~finite)[0][0])
-                    state["rows_fixed"] = row + 1
-                    self._raise_nonfinite(rec[row], self.t0_s + row * self.dt_s)
-                which, st = divmod(status, 10)
-                self.blocks[op["block"]]._check(max(st, 2), op["names"][which - 1], t)
+                r = self._compiled_failure(prog, rc, k_fail, status, rec, state)
+                if check_rows(0 if k0 == 1 else k0, k_fail):
+                    state["k"] = k_fail
+                    return -1
+                return r
             state["k"] = k1 - 1
-            if check_rows(k0, k1 - 1):
+            if check_rows(0 if k0 == 1 else k0, k1 - 1):
                 state["k"] = k1 - 1
                 return -1
         state["k"] = n
         return n
+
+    def _compiled_failure(self, prog, rc, k_fail, status, rec, state) -> int:
+        """A failing FMU op of the compiled engine: a requested termination (returns -2) or the error."""
+        dops, nd, cops, nc, _keep, cdicts = prog
+        op = cdicts[rc - 1]
+        blk = self.blocks[op["block"]]
+        state.update(k=k_fail, rows_fixed=k_fail + 1, block_fixed=op["block"])
+        t = self.t0_s + k_fail * self.dt_s
+        which, st = divmod(status, 10)
+        if hasattr(blk, "c_terminated") and blk.c_terminated(st, which, cops[rc - 1].s, t, self.dt_s):
+            for later in cdicts[rc:]:  # the FMUs after it in the plan have not advanced yet (Jacobi: same inputs)
+                if later["kind"] != "gather" and later["block"] != op["block"]:
+                    self.blocks[later["block"]].advance(t, self.dt_s)
+            state.pop("rows_fixed")
+            state.pop("block_fixed")
+            return -2
+        finite = np.isfinite(rec[:k_fail + 1]).all(axis=1)
+        if not finite.all():  # a non-finite value recorded before is the cause
+            row = int(np.nonzero(~finite)[0][0])
+            state["rows_fixed"] = row + 1
+            self._raise_nonfinite(rec[row], self.t0_s + row * self.dt_s)
+        blk._check(max(st, 2), op["names"][which - 1], t)
+        return -2  # pragma: no cover - _check raised
 
     def _compiled_program(self, plan, cplan, n, bus):
         """The plan as compiled-engine ops, or ``(None, reason)`` when a block has no compiled form."""
@@ -571,9 +655,9 @@ class Simulation:
         return (cengine.build_ops(dops, keep), len(dops), cengine.build_ops(cdicts, keep), len(cdicts), keep,
                 cdicts), ""
 
-    @staticmethod
-    def _compile(plan, cplan):
+    def _compile(self, plan, cplan):
         """Generate the specialized step loop (see :meth:`_loop`)."""
+        blocks = [self.blocks[name] for (_a, _i, _u, name) in cplan]
         env: dict[str, Any] = {"CHECK": DIVERGENCE_CHECK_STEPS}
         ind = " " * 12
         body: list[str] = []
@@ -593,6 +677,17 @@ class Simulation:
                 body += ["    " + x for x in stmts]
         D = len(plan)
         names.append("(record)")
+        fin = [blk for (_a, _i, _u, _n), blk in zip(cplan, blocks or [None] * len(cplan), strict=True)
+               if blk is not None and getattr(blk, "_pending_init", False)]
+        if fin:  # FMUs waiting in initialization mode get the inputs computed at t0, then leave it
+            def finish():
+                for j, blk in enumerate(blocks):
+                    if getattr(blk, "_pending_init", False):
+                        blk.finish_initialization()
+                    env[f"a{j}"] = blk.advance
+
+            env["FIN"] = finish
+            body += [f"cur = {D + 1}", "if k == 0:", "    FIN()"]
         body += [f"cur = {D}", "rec[k] = bus",
                  "if k - last >= CHECK or k == n:", "    if check_rows(last, k):", "        state['k'] = k",
                  "        return -1", "    last = k + 1", "if k == n:", "    break"]
@@ -603,12 +698,18 @@ class Simulation:
                 body += [f"cur = {D + 1 + j}", f"take(ci{j}, out=cu{j})"]
         for j in range(len(cplan)):  # ... then advance them all (Jacobi)
             body += [f"cur = {D + 1 + j}", f"a{j}(t, dt)"]
+        term = [j for j, blk in enumerate(blocks or []) if hasattr(blk, "termination")]
+        if term:  # an FMU that asked to stop ends the run after this step (normal termination)
+            env.update({f"T{j}": blocks[j] for j in term})
+            body += ["if " + " or ".join(f"T{j}.termination is not None" for j in term) + ":",
+                     "    state['k'] = k", "    return -2"]
         src = "\n".join([
-            "def run(n, t0, dt, bus, rec, state, check_rows):",
+            "def run(n, t0, dt, bus, rec, state, check_rows, k0=0):",
             "    take = bus.take",
-            "    k = cur = last = 0",
+            "    k = cur = 0",
+            "    last = k0",
             "    try:",
-            "        for k in range(n + 1):",
+            "        for k in range(k0, n + 1):",
             "            t = t0 + k * dt",
             *[ind + line for line in body],
             "    except BaseException:",
