@@ -825,6 +825,9 @@ class FMUBlock(ContinuousBlock):
             if nx:
                 self._check(self._set_x(comp, self._x.ctypes.data, nx), "SetContinuousStates", t_e)
             return t_e, True
+        if nz:  # the signs at the end of the segment are the reference of the next one (zeros keep the old sign)
+            nonzero = self._z != 0
+            self._z_ref[nonzero] = self._z[nonzero]
         self._x[:] = x_end
         self._check(self._set_time(comp, tb), "SetTime", tb)
         if nx:

@@ -222,13 +222,13 @@ class TypeGroup:
         if self.is_bool:
             bad = np.nonzero((vals != 0) & (vals != 1))[0]
             if bad.size:
-                return f"{self.names[bad[0]]} = {vals[bad[0]]!r} (a boolean input takes 0 or 1)"
+                return f"{self.names[bad[0]]} = {float(vals[bad[0]])!r} (a boolean input takes 0 or 1)"
             self.buf[:] = vals != 0
             return None
         if self.is_int:
             bad = np.nonzero(~np.isfinite(vals) | (vals != np.round(vals)) | (vals < self.lo) | (vals > self.hi))[0]
             if bad.size:
-                return (f"{self.names[bad[0]]} = {vals[bad[0]]!r} (not an integer in [{self.lo:.0f}, "
+                return (f"{self.names[bad[0]]} = {float(vals[bad[0]])!r} (not an integer in [{self.lo:.0f}, "
                         f"{self.hi:.0f}])")
         self.buf[:] = vals
         return None

@@ -316,6 +316,9 @@ class Simulation:
         bus = np.zeros(nbus)
         rec = np.empty((n + 1, nbus))
         bounds = np.full(nbus, self.divergence_bound)
+        for i, (b, s, _u, _d) in enumerate(layout):  # counters, modes, flags: no default bound
+            if getattr(self._signal(b, s), "kind", "real") != "real":
+                bounds[i] = np.inf
         for key, val in self.divergence_bounds.items():
             b, _, s = key.partition(".")
             bounds[index[(b, s)]] = val
@@ -397,7 +400,7 @@ class Simulation:
         finally:
             for blk in opened:
                 blk.close()
-        if k < 0:  # unstable
+        if k == -1:  # unstable
             krow, col = state["unstable"]
             t = self.t0_s + krow * self.dt_s
             b, s, unit, _ = layout[col]
@@ -443,6 +446,9 @@ class Simulation:
                 state["rows_fixed"] = row + 1
                 self._raise_nonfinite(seg[row], self.t0_s + row * self.dt_s)
         return last, term
+
+    def _signal(self, block: str, name: str):
+        return next(s for s in self.blocks[block].outputs if s.name == name)
 
     def _bus_layout(self) -> list[str]:
         """Order of the discrete blocks' outputs on the bus (not the execution order).
@@ -556,6 +562,9 @@ class Simulation:
         if pending:
             cengine.run_chunk(dops, nd, cops, nc, bus, rec, 0, 1, 0, self.t0_s, self.dt_s)
             state.update(k=0, cur=len(self.order))
+            for g in cdicts:  # the inputs at t0 (the engine gathers private buffers only before advancing)
+                if g["kind"] == "gather":
+                    g["c"][:] = bus[g["vr_in"]]
             for b in pending:
                 state["block_fixed"] = b.name
                 b.finish_initialization()
@@ -680,14 +689,17 @@ class Simulation:
         fin = [blk for (_a, _i, _u, _n), blk in zip(cplan, blocks or [None] * len(cplan), strict=True)
                if blk is not None and getattr(blk, "_pending_init", False)]
         if fin:  # FMUs waiting in initialization mode get the inputs computed at t0, then leave it
-            def finish():
+            def finish(bus):
+                for _adv, idx, ubuf, _name in cplan:  # the inputs at t0 (private buffers are gathered later)
+                    if idx is not None:
+                        bus.take(idx, out=ubuf)
                 for j, blk in enumerate(blocks):
                     if getattr(blk, "_pending_init", False):
                         blk.finish_initialization()
                     env[f"a{j}"] = blk.advance
 
             env["FIN"] = finish
-            body += [f"cur = {D + 1}", "if k == 0:", "    FIN()"]
+            body += [f"cur = {D + 1}", "if k == 0:", "    FIN(bus)"]
         body += [f"cur = {D}", "rec[k] = bus",
                  "if k - last >= CHECK or k == n:", "    if check_rows(last, k):", "        state['k'] = k",
                  "        return -1", "    last = k + 1", "if k == n:", "    break"]
