@@ -55,9 +55,10 @@ class Model:
         return out
 
 
-def _ft_vars() -> tuple[tuple[Var, ...], tuple[str, ...]]:
+def _ft_vars() -> tuple[list[tuple], list[tuple]]:
     # FMI 2 table: 1/2 Real, 3/4 discrete Real, 5/6 Integer, 7/8 Boolean, 9/10 String, 11/12 Enumeration
-    v2 = [("f64", "Float64", "continuous", "0"), ("f64d", "Float64", "discrete", "0"), ("int", "Int32", "discrete", "0"),
+    v2 = [("f64", "Float64", "continuous", "0"), ("f64d", "Float64", "discrete", "0"),
+          ("int", "Int32", "discrete", "0"),
           ("bool", "Boolean", "discrete", "false"), ("str", "String", "discrete", ""),
           ("enum", "Enumeration", "discrete", "1")]
     # FMI 3 table (value references of cf feedthrough.c)
@@ -123,10 +124,6 @@ MODELS = {
         Var("y_b", 1, "Boolean", "output", "discrete", "calculated"),
     ), versions=(2,)),
 }
-
-
-def _initial_ok(v: Var) -> str | None:
-    return v.initial
 
 
 def model_description(model: Model, version: int, *, variables: tuple[Var, ...] | None = None,
