@@ -343,3 +343,90 @@ def test_unsupported_features_are_refused_up_front_naming_the_variable(cf, tmp_p
     assert "'u_bool' is Boolean: expected true/false" in text
     assert "'u_arr' has shape (3,): expected 3 value(s)" in text
     assert "output 'y_str' is a String variable" in text
+
+
+# -- the command line: a TOML system description ----------------------------------------------------
+SYSTEM = """
+[simulation]
+dt_s = 0.1
+t_final_s = 2.0
+seed = 3
+out = "result.npz"
+divergence_bounds = {{ "ft.y_f64" = 100.0 }}
+
+[[fmu]]
+name = "ft"
+path = "{ft}"
+interface = "{interface}"
+start_values = {{ u_str = "from TOML" }}
+
+[[fmu]]
+name = "stair"
+path = "{stair}"
+start_values = {{ period = 0.5 }}
+
+[[block]]
+name = "ref"
+type = "reference"
+signals = {{ u = {{ unit = "", steps = [[0.0, 1.0], [0.55, 30.0]] }} }}
+
+[[block]]
+name = "sat"
+type = "saturation"
+limits = {{ u = ["", -5.0, 5.0] }}
+
+[wiring]
+connections = ["ref.u -> sat.u", "sat.u -> ft.u_f64", "stair.counter -> ft.u_int"]
+"""
+
+
+@pytest.mark.parametrize("interface", ["cs", "me"])
+def test_cli_runs_a_toml_system_description(cf, tmp_path, interface, capsys):
+    from labsuite.cli import main
+    from labsuite.cosim import load_npz
+
+    for key in (("feedthrough", 2), ("stair", 3)):
+        shutil.copy(cf[key], tmp_path / cf[key].name)
+    toml = tmp_path / "system.toml"
+    toml.write_text(SYSTEM.format(ft="feedthrough_fmi2.fmu", stair="stair_fmi3.fmu", interface=interface))
+    assert main(["simulate", str(toml)]) == 0
+    text = capsys.readouterr().out
+    assert "system.toml: ok" in text and "wrote" in text
+    r = load_npz(tmp_path / "result.npz")
+    assert r.status == "ok" and r.metadata["blocks"]["ft"]["parameters"]["interface"] == interface
+    drive = np.where(r.time_s >= 0.55, 5.0, 1.0)  # the reference steps to 30, saturated at 5
+    np.testing.assert_array_equal(r["ft.y_f64"], np.concatenate([drive[:1], drive[:-1]]))
+    counter = 1 + np.floor(r.time_s / 0.5 + 1e-9)
+    np.testing.assert_array_equal(r["stair.counter"], counter)
+    np.testing.assert_array_equal(r["ft.y_int"], np.concatenate([counter[:1], counter[:-1]]))
+    assert r.metadata["blocks"]["ft"]["parameters"]["start_values"] == {"u_str": "from TOML"}
+
+
+def test_cli_lists_every_problem_of_a_system_description(cf, tmp_path, capsys):
+    from labsuite.cli import main
+
+    shutil.copy(cf[("stair", 2)], tmp_path / "stair.fmu")
+    toml = tmp_path / "bad.toml"
+    toml.write_text("""
+[simulation]
+dt_s = 0.1
+t_finall_s = 1.0
+
+[[fmu]]
+name = "stair"
+path = "stair.fmu"
+start_values = { period = "slow", perod = 1.0 }
+
+[[block]]
+name = "ref"
+type = "referense"
+
+[wiring]
+connections = ["stair.counter -> nowhere.u"]
+""")
+    assert main(["simulate", str(toml)]) == 2
+    err = capsys.readouterr().err
+    assert "unknown key 't_finall_s' (did you mean 't_final_s'?)" in err
+    assert "missing 't_final_s'" in err
+    assert "start value period = 'slow'" in err and "'perod' is unknown (did you mean 'period'?)" in err
+    assert "unknown block type 'referense' (did you mean 'reference'?)" in err

@@ -2,7 +2,8 @@
 
 * :class:`Block` / :class:`ContinuousBlock`: the block protocols (named, unit-carrying signals).
 * :class:`FMUBlock`: any FMI 2.0 / 3.0 FMU, co-simulation or model exchange through the master's
-  stiff integrator.
+  stiff integrator (time, state and step events), variables of every type by type.
+* :func:`load_system`: a TOML system description (FMUs + blocks + wires) -> :class:`System`.
 * :class:`Simulation`: wiring by name (``"plant.phi -> kalman.y_phi"``), checked before the run, and
   the fixed-step sample-and-hold master (``t = t0 + k*dt``).
 * :class:`SimResult`: time + named signals with units, metadata, CSV/NPZ export.
@@ -12,8 +13,8 @@ This layer knows nothing about control (see :mod:`labsuite.control.blocks`).
 
 from __future__ import annotations
 
-from labsuite.cosim.block import Block, ContinuousBlock, Signal, signals, units_compatible
-from labsuite.cosim.fmu_block import FMUBlock, fmu_sha256
+from labsuite.cosim.block import Block, ContinuousBlock, Signal, kinds_compatible, signals, units_compatible
+from labsuite.cosim.fmu_block import EVENT_TIME_TOL_S, FMUBlock, FMUTermination, fmu_sha256
 from labsuite.cosim.master import (
     DEFAULT_DIVERGENCE_BOUND,
     DIVERGENCE_CHECK_STEPS,
@@ -22,6 +23,7 @@ from labsuite.cosim.master import (
     parse_connection,
 )
 from labsuite.cosim.result import SimResult, load_npz
+from labsuite.cosim.system import System, load_system
 
 __all__ = [
     "Block",
@@ -29,7 +31,10 @@ __all__ = [
     "Signal",
     "signals",
     "units_compatible",
+    "kinds_compatible",
     "FMUBlock",
+    "FMUTermination",
+    "EVENT_TIME_TOL_S",
     "fmu_sha256",
     "Simulation",
     "Connection",
@@ -38,4 +43,6 @@ __all__ = [
     "DIVERGENCE_CHECK_STEPS",
     "SimResult",
     "load_npz",
+    "System",
+    "load_system",
 ]

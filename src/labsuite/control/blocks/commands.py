@@ -1,4 +1,4 @@
-"""``labsuite simulate PLANT --controller lqr|lqg|delayed-pi|open-loop ...``."""
+"""``labsuite simulate PLANT --controller lqr|lqg|delayed-pi|open-loop ...`` or ``labsuite simulate SYSTEM.toml``."""
 
 from __future__ import annotations
 
@@ -10,7 +10,38 @@ import numpy as np
 from labsuite.errors import InputError, SimulationError
 
 
+def _cmd_simulate_system(args) -> int:
+    """Run a TOML system description (any FMUs wired to labsuite's blocks, see docs/cosim.md)."""
+    from labsuite.control.blocks.system import BLOCK_TYPES
+    from labsuite.cosim.system import load_system
+
+    system = load_system(args.plant, block_types=BLOCK_TYPES)
+    out = Path(args.out) if args.out else system.out
+    if out is not None and out.suffix not in (".csv", ".npz"):
+        raise InputError(f"--out {out}: expected a .csv or .npz file")
+    try:
+        res = system.run()
+    except SimulationError as exc:
+        if out is not None and exc.partial is not None and len(exc.partial.time_s):
+            _write(exc.partial, out)
+            print(f"  wrote the partial result ({len(exc.partial.time_s)} samples, status failed) to {out}")
+        raise
+    print(f"{system.path.name}: {res.status} {res.message}".rstrip())
+    print(f"  {res.metadata['steps_done']} steps of {system.simulation.dt_s:g} s ({res.metadata['engine']} engine), "
+          f"{res.metadata['us_per_step']:.1f} us/step")
+    for key in list(res.signals)[:20]:
+        print(f"  {key:24s} final {res[key][-1]: .6g} {res.unit(key)}")
+    if len(res.signals) > 20:
+        print(f"  ... {len(res.signals) - 20} more signals")
+    if out is not None:
+        _write(res, out)
+        print(f"  wrote {out}")
+    return 0 if res.ok else 1
+
+
 def _cmd_simulate(args) -> int:
+    if str(args.plant).endswith(".toml"):
+        return _cmd_simulate_system(args)
     from labsuite.control.blocks.loops import build_loop
     from labsuite.fmu import ensure_fmu
     from labsuite.models.commands import parse_assignments, plant_from_args
@@ -72,7 +103,9 @@ def register(sub) -> None:
     from labsuite.control.blocks.loops import CONTROLLERS
     from labsuite.models.commands import add_plant_arguments
 
-    p = sub.add_parser("simulate", help="closed-loop co-simulation of a plant FMU (open loop, LQR, LQG, delayed PI)",
+    p = sub.add_parser("simulate", help="closed-loop co-simulation of a plant FMU (open loop, LQR, LQG, delayed PI), "
+                       "or of a TOML system description (PLANT = FILE.toml: any FMUs wired to labsuite's blocks; "
+                       "the run settings come from the file, --out overrides its output)",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     add_plant_arguments(p)
     p.add_argument("--controller", choices=CONTROLLERS, default="lqg")
