@@ -430,3 +430,12 @@ connections = ["stair.counter -> nowhere.u"]
     assert "missing 't_final_s'" in err
     assert "start value period = 'slow'" in err and "'perod' is unknown (did you mean 'period'?)" in err
     assert "unknown block type 'referense' (did you mean 'reference'?)" in err
+
+
+@pytest.mark.parametrize("engine", ["python", "c"])
+def test_a_bound_exceeded_before_the_termination_is_unstable(cf, engine):
+    plant = FMUBlock(cf[("terminate", 3)], start_values={"t_stop": 0.5}, outputs=["x"])
+    sim = Simulation([plant], [], dt_s=0.1, divergence_bounds={"plant.x": 0.25})
+    r = sim.run(t_final_s=1.0, engine=engine)
+    assert r.status == "unstable" and r.message.startswith("unstable at t = 0.3 s: plant.x = 0.3")
+    assert r.time_s[-1] == pytest.approx(0.3, abs=1e-12)

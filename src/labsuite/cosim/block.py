@@ -185,6 +185,12 @@ class ContinuousBlock:
     then per step :meth:`advance` (after writing the wired inputs into the bound input buffer), and
     finally :meth:`close` (always, also after an error).
 
+    Optional (used by :class:`~labsuite.cosim.FMUBlock`): a true attribute ``_pending_init`` after
+    :meth:`open` makes the master call ``finish_initialization()`` at ``t0`` once the discrete
+    blocks have computed the inputs (then read the outputs again); an attribute ``termination``
+    that becomes a mapping ``{"block", "time_s", "reason", "complete"}`` during :meth:`advance`
+    ends the run normally (``status="ok"``).
+
     Attributes
     ----------
     name, inputs, outputs

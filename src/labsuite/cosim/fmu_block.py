@@ -1,21 +1,32 @@
 """FMU wrapper for the master: FMI 2.0 / 3.0 co-simulation, or model exchange through an integrator.
 
 :class:`FMUBlock` wraps any FMU (labsuite's or another tool's). It parses the model description
-once into name -> value reference maps with units, runs the instance lifecycle with fmpy
-(instantiate, start values, initialization, terminate, free), and in the hot loop calls the FMI
-C functions directly through ctypes prototypes on preallocated value-reference and value arrays
-(no per-call Python wrapper, no per-step allocation), writing the outputs straight into the
-master's signal bus.
+once into typed records (:mod:`labsuite.cosim.fmu_vars`: value references per type, arrays with
+their dimensions), refuses up front what the master does not support (naming the feature and the
+variable), runs the instance lifecycle with fmpy (instantiate, start values through each type's
+setter, initialization with the wired inputs applied in initialization mode, terminate, free), and
+in the hot loop calls the FMI C functions directly through ctypes prototypes on preallocated
+value-reference and value arrays, writing the outputs straight into the master's signal bus.
 
+* **Real-only fast path**: when every input and output is a scalar Real / Float64 (the Twin
+  Rotor's plant), one ``fmi2SetReal`` / ``DoStep`` / ``GetReal`` per step (and the compiled engine).
+* **Typed path**: otherwise one get/set per API type (``fmi2GetInteger``, ``fmi3GetUInt8`` ...)
+  with the FMI 3 ``nValues`` = number of values (array elements), integers and booleans converted
+  exactly to and from the float64 bus (a non-integral value for an integer input is an error).
 * **Co-simulation** (``interface="cs"``, the default when the FMU has it): one ``fmi2DoStep`` /
-  ``fmi3DoStep`` of the master step ``dt_s`` per step; the FMU's own solver does the integration.
-* **Model exchange** (``interface="me"``, the only choice for ME-only FMUs such as CasADi's
-  ``DaeBuilder.export_fmu``): the master integrates the FMU's state derivatives from ``t_k`` to
-  ``t_{k+1}`` with inputs held, using ``scipy.integrate.solve_ivp`` with an implicit, stiff-capable
-  method (Radau IIA by default: the Twin Rotor's armature poles are near -9300 rad/s, far beyond
-  the stability limit of explicit methods at a 1 ms step). The solver is restarted at each
-  communication point, which is exact for inputs that jump there (sample-and-hold). FMUs with
-  event indicators are rejected (the master has no event location).
+  ``fmi3DoStep`` of the master step per step; the FMU's own solver does the integration and its
+  events. A requested end (FMI 2 ``fmi2Discard`` + ``fmi2Terminated``, FMI 3
+  ``terminateSimulation``) sets :attr:`FMUBlock.termination`; the master ends the run ``ok``.
+* **Model exchange** (``interface="me"``): the master integrates the FMU's state derivatives from
+  ``t_k`` to ``t_{k+1}`` with inputs held, using ``scipy.integrate.solve_ivp`` with an implicit,
+  stiff-capable method (Radau IIA by default: the Twin Rotor's armature poles are near -9300 rad/s,
+  far beyond the stability limit of explicit methods at a 1 ms step), restarted at each
+  communication point. Time events (``nextEventTime``) end an integration segment; state events
+  (a sign change of an event indicator) are located by bisection on the integrator's dense output
+  to :data:`EVENT_TIME_TOL_S`; step events (``enterEventMode`` of ``CompletedIntegratorStep``);
+  each event runs the event iteration until no new discrete states are needed, and the states are
+  re-read when the FMU re-initialized them. Discrete inputs are set in event mode at the
+  communication points where they change.
 """
 
 from __future__ import annotations
@@ -401,6 +412,7 @@ class FMUBlock(ContinuousBlock):
                 if self.interface == "cs":
                     break
             self._u_applied = None
+            self._disc_slots = np.array(sorted(int(i) for g in self._in_groups["disc"] for i in g.slots), dtype=np.intp)
             by_api = {}
             pos = 0
             for v in self._out_vars:
@@ -697,10 +709,11 @@ class FMUBlock(ContinuousBlock):
             else:
                 if self._in_groups["cont"]:
                     self._set_inputs(t_s, part="cont")
-                if self._in_groups["disc"]:
+                if self._in_groups["disc"]:  # discrete inputs change only in event mode: an event when they do
                     self._u_full[self._wired_pos] = self._u
-                    if self._u_applied is None or not np.array_equal(self._u_applied, self._u_full):
-                        self._u_applied = self._u_full.copy()
+                    now = self._u_full[self._disc_slots]
+                    if self._u_applied is None or not np.array_equal(self._u_applied, now):
+                        self._u_applied = now.copy()
                         self._check(self._set_time(comp, t_s), "SetTime", t_s)
                         self._handle_event(t_s, discrete_inputs=True)
                         if self._terminate_pending:

@@ -383,6 +383,8 @@ class Simulation:
                 k = self._loop(n, bus, rec, bounds, plan, cplan, state, prog)
                 if k == -2:  # an FMU requested the end of the simulation (normal termination)
                     k_last, term = self._finish_terminated(n, bus, rec, bounds, plan, cplan, state, prog)
+                    if term is None:  # a signal beyond its bound before the end: unstable
+                        k = -1
             except SimulationError as exc:
                 rows = state.get("rows", 0)
                 exc.partial = self._result(rec[:rows], layout, rows, n, seed, ss, meta_blocks, "failed", str(exc),
@@ -445,6 +447,8 @@ class Simulation:
             if not np.all(np.isfinite(seg[row])):
                 state["rows_fixed"] = row + 1
                 self._raise_nonfinite(seg[row], self.t0_s + row * self.dt_s)
+            state["unstable"] = (row, int(np.nonzero(bad[row])[0][0]))
+            return row, None
         return last, term
 
     def _signal(self, block: str, name: str):
