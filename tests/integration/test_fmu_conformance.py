@@ -128,6 +128,19 @@ def test_bouncing_ball_state_events(cf, version, interface):
     assert r.metadata["blocks"]["plant"]["parameters"]["event_time_tolerance_s"] == 1e-12
 
 
+@pytest.mark.parametrize(("version", "interface"), CASES)
+def test_step_events(cf, version, interface):
+    # CompletedIntegratorStep asks for event mode once x = t passed the next multiple of 0.25 s; the
+    # master calls it at every communication point (as fmpy does), the FMU's CS solver at its sub-steps
+    path = cf[("stepevent", version)]
+    r = _lab(path, interface, t_final_s=2.0, dt_s=0.1)
+    ref = _fmpy(path, interface, t_final_s=2.0, dt_s=0.1)
+    np.testing.assert_array_equal(r["plant.hits"], ref["hits"].astype(float))
+    np.testing.assert_allclose(r["plant.x"], ref["x"], rtol=1e-9, atol=1e-12)
+    if interface == "me":  # seen at the first communication point at or after each multiple of 0.25 s
+        np.testing.assert_array_equal(r["plant.hits"], np.floor(r.time_s / 0.25 + 1e-9))
+
+
 # -- feedthrough of every type --------------------------------------------------------------------
 FT3_SCALARS = {"f64": "real", "f64d": "real", "f32": "real", "i8": "integer", "u8": "integer", "i16": "integer",
                "u16": "integer", "i32": "integer", "u32": "integer", "i64": "integer", "u64": "integer",
@@ -281,6 +294,17 @@ def test_termination_in_the_compiled_engine(cf, version):
     np.testing.assert_allclose(r_c["plant.x"], r_py["plant.x"], rtol=1e-15, atol=0)  # same FMU calls
 
 
+def test_termination_with_several_fmus_ends_all_at_the_same_point(cf):
+    # Jacobi coupling: the stair advances to 0.5 s as well, and its row at 0.5 s is recorded
+    term = FMUBlock(cf[("terminate", 3)], name="term", start_values={"t_stop": 0.5})
+    stair = FMUBlock(cf[("stair", 2)], name="stair", start_values={"period": 0.25})
+    r = Simulation([term, stair], [], dt_s=0.1).run(t_final_s=2.0)
+    assert r.status == "ok" and "terminated by FMU 'term' at t = 0.5 s" in r.message
+    assert r.time_s[-1] == pytest.approx(0.5, abs=1e-12)
+    ref = _fmpy(cf[("stair", 2)], "cs", t_final_s=0.5, dt_s=0.1, start={"period": 0.25})
+    np.testing.assert_array_equal(r["stair.counter"], ref["counter"].astype(float))
+
+
 # -- resources and aliases ------------------------------------------------------------------------------
 @pytest.mark.parametrize(("version", "interface"), CASES)
 def test_resource_file_is_found(cf, version, interface):
@@ -334,6 +358,14 @@ def test_unsupported_features_are_refused_up_front_naming_the_variable(cf, tmp_p
     path = _xml_fmu(cf, tmp_path, "_clock", xml)
     with pytest.raises(InputError, match="clock variable\\(s\\) 'tick'"):
         FMUBlock(path)
+    xml = build.model_description(m, 3).replace(
+        "  </ModelVariables>",
+        '    <Binary name="blob" valueReference="9" causality="output" variability="discrete"/>\n'
+        "  </ModelVariables>").replace("  </ModelStructure>", '    <Output valueReference="9"/>\n  </ModelStructure>')
+    path = _xml_fmu(cf, tmp_path, "_binary", xml)
+    assert FMUBlock(path).parameters()["not_on_bus"] == ["blob"]  # left off the bus by default, and listed
+    with pytest.raises(InputError, match="output 'blob' is a Binary variable"):
+        FMUBlock(path, outputs=["counter", "blob"])
     ft = cf[("feedthrough", 3)]
     with pytest.raises(InputError) as info:
         FMUBlock(ft, start_values={"n": 4, "u_i8": 2.5, "u_bool": 3, "u_arr": [1.0, 2.0]}, outputs=["y_str"])

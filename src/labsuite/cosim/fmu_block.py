@@ -820,8 +820,14 @@ class FMUBlock(ContinuousBlock):
         def state_at(tau):
             return sol.sol(tau) if sol is not None else self._x
 
+        a0 = 0.0
+        if nz and np.any(self._z_ref == 0):  # an indicator at 0 (e.g. just re-initialized there): its sign
+            a0 = min(span, max(span * 1e-6, EVENT_TIME_TOL_S))  # just after the start is the reference
+            z0 = self._eval_z(ta + a0, state_at(a0))
+            fill = (self._z_ref == 0) & (z0 != 0)
+            self._z_ref[fill] = z0[fill]
         if nz and self._crossed(self._eval_z(tb, x_end)):
-            a, b = 0.0, span
+            a, b = a0, span
             tol = EVENT_TIME_TOL_S * max(1.0, abs(tb))
             while b - a > tol:
                 mid = 0.5 * (a + b)

@@ -110,6 +110,12 @@ MODELS = {
         Var("t_stop", 3, "Float64", "parameter", "fixed", "exact", "0.55", unit="s"),
         Var("steps", 4, "Int32", "output", "discrete", "exact", "0"),
     )),
+    "stepevent": Model("stepevent", (
+        Var("x", 1, "Float64", "output", "continuous", "exact", "0", unit="s"),
+        Var("der(x)", 2, "Float64", "local", "continuous", "calculated", derivative="x"),
+        Var("spacing", 3, "Float64", "parameter", "fixed", "exact", "0.25", unit="s"),
+        Var("hits", 4, "Int32", "output", "discrete", "exact", "0"),
+    )),
     "resource": Model("resource", (
         Var("value", 1, "Float64", "output", "constant", "exact", "0"),
         Var("count", 2, "Int32", "output", "constant", "exact", "0"),
@@ -196,7 +202,7 @@ def model_description(model: Model, version: int, *, variables: tuple[Var, ...] 
     lines.append(f'<fmiModelDescription fmiVersion="3.0" modelName="{ident}" instantiationToken="{guid}" '
                  'generationTool="labsuite conformance" variableNamingConvention="structured">')
     if "ME" in interfaces:
-        lines.append(f'  <ModelExchange modelIdentifier="{ident}"/>')
+        lines.append(f'  <ModelExchange modelIdentifier="{ident}" needsCompletedIntegratorStep="true"/>')
     if "CS" in interfaces:
         lines.append(f'  <CoSimulation modelIdentifier="{ident}" canHandleVariableCommunicationStepSize="true"'
                      f'{extra_cs}/>')
