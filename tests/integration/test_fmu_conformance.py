@@ -173,15 +173,19 @@ class Source(Block):
         self.name = "src"
         self.kinds, self.dt_s, self.arrays = kinds, dt_s, arrays
         outs = [(f"u_{n}", "", "", kind) for n, kind in kinds.items()]
-        outs += [(f"u_{a}[{i + 1}]", "", "", "real") for a, m in arrays.items() for i in range(m)]
+        outs += [(f"u_{a}[{e}]", "", "", "real") for a, elems in arrays.items() for e in elems]
         self.outputs = signals(outs)
 
     def step(self, t_s, u):
         k = np.array([round(t_s / self.dt_s)])
         vals = [float(_u(n, k)[0]) for n in self.kinds]
-        vals += [float(k[0]) * (i + 1) + (10.0 if a == "vec" else 0.0) for a, m in self.arrays.items()
-                 for i in range(m)]
+        vals += [float(_arr(j, i, k[0])) for j, elems in enumerate(self.arrays.values()) for i in range(len(elems))]
         return np.array(vals)
+
+
+def _arr(j: int, i: int, k):
+    """Element i (row-major) of the j-th array input at step k."""
+    return k * (i + 1) + 10.0 * j
 
 
 @pytest.mark.parametrize(("version", "interface"), CASES)
@@ -190,7 +194,9 @@ def test_feedthrough_every_type(cf, version, interface):
 
     path = cf[("feedthrough", version)]
     scal = FT3_SCALARS if version == 3 else FT2_SCALARS
-    arrays = {"arr": 3, "vec": 3} if version == 3 else {}
+    # FMI 3 arrays: Float64[3], Float64[n] (structural parameter n = 3), Float64[2, 3] (1-based, row-major names)
+    mat = [f"{r},{c}" for r in (1, 2) for c in (1, 2, 3)]
+    arrays = {"arr": ["1", "2", "3"], "vec": ["1", "2", "3"], "mat": mat} if version == 3 else {}
     dt, tf = 0.1, 2.0
     src = Source(scal, dt, arrays)
     wires = [f"src.{s.name} -> plant.{s.name}" for s in src.outputs]
@@ -223,11 +229,13 @@ def test_feedthrough_every_type(cf, version, interface):
         for n in scal:
             np.testing.assert_allclose(r[f"plant.y_{n}"][1:], ref_me[f"y_{n}"][:-1].astype(float), rtol=1e-9,
                                        atol=0, err_msg=n)
-    for a, m in arrays.items():
-        for i in range(m):
-            y = r[f"plant.y_{a}[{i + 1}]"]
-            drive = k * (i + 1) + (10.0 if a == "vec" else 0.0)
-            np.testing.assert_array_equal(y, np.concatenate([drive[:1], drive[:-1]]), err_msg=f"{a}[{i + 1}]")
+    for j, (a, elems) in enumerate(arrays.items()):
+        for i, e in enumerate(elems):
+            drive = _arr(j, i, k)
+            np.testing.assert_array_equal(r[f"plant.y_{a}[{e}]"], np.concatenate([drive[:1], drive[:-1]]),
+                                          err_msg=f"{a}[{e}]")
+    if version == 3:  # fmpy returns the matrix output as (time, 2, 3): the same row-major elements
+        np.testing.assert_array_equal(ref["y_mat"][0], [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
 
 
 def test_integer_input_refuses_a_non_integer_value_at_run_time(cf):

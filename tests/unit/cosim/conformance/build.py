@@ -86,6 +86,9 @@ def _feedthrough(v: int) -> tuple[Var, ...]:
         st = start if typ != "String" else ""
         out.append(Var(f"u_{nm}", 2 * k + 1, typ, "input", var, None, st, dims=dims))
         out.append(Var(f"y_{nm}", 2 * k + 2, typ, "output", var, None, None, dims=dims))
+    if v == 3:
+        out.append(Var("u_mat", 35, "Float64", "input", "continuous", None, "0 0 0 0 0 0", dims=(2, 3)))
+        out.append(Var("y_mat", 36, "Float64", "output", "continuous", None, None, dims=(2, 3)))
     return tuple(out)
 
 

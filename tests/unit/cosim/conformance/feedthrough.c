@@ -2,12 +2,12 @@
  * variable type of the FMI version: FMI 2 Real (continuous and discrete), Integer, Boolean,
  * String, Enumeration; FMI 3 Float64 (continuous and discrete), Float32, Int8..UInt64, Boolean,
  * String, Enumeration, a Float64 array [3] and a Float64 array [n] sized by the structural
- * parameter n (value reference 33, start 3). No states. */
+ * parameter n (value reference 33, start 3), a Float64 matrix [2, 3] (value references 35/36). No states. */
 #include "cf_util.h"
 #define CF_NX 0
 #define CF_NZ 0
 #define CF_H 0.1
-#define NV 34
+#define NV 37
 #define MAXN 8
 #if CF_FMI == 2
 typedef int cf_bool_t;
@@ -19,8 +19,8 @@ typedef bool cf_bool_t;
 static const cf_type vtype[NV] = {T_F64, T_F64, T_F64, T_F64, T_F64, T_F32, T_F32, T_I8, T_I8, T_U8, T_U8,
                                   T_I16, T_I16, T_U16, T_U16, T_I32, T_I32, T_U32, T_U32, T_I64, T_I64, T_U64,
                                   T_U64, T_BOOL, T_BOOL, T_STR, T_STR, T_I64, T_I64, T_F64, T_F64, T_F64, T_F64,
-                                  T_U64};
-#define NVR 34
+                                  T_U64, T_F64, T_F64, T_F64};
+#define NVR 37
 #endif
 struct cf_data { unsigned char raw[NV][8 * MAXN]; char str[NV][128]; const char *sp[NV]; };
 
@@ -40,6 +40,7 @@ static size_t m_size(cf_type t, unsigned vr) {
     (void)t;
 #if CF_FMI == 3
     if ((vr == 29 || vr == 30)) return 3;
+    if ((vr == 35 || vr == 36)) return 6;
     if ((vr == 31 || vr == 32) && g_last) {
         uint64_t n;
         memcpy(&n, g_last->raw[33], 8);
@@ -69,7 +70,7 @@ static bool m_discrete(unsigned vr) { return vr == 3; }
 static int m_get(cf_inst *c, cf_type t, unsigned vr, void *values, size_t *i) {
     if (vr == 0 || vr >= NVR || vtype[vr] != t) return 1;
     g_last = c->d;
-    unsigned src = (vr % 2 == 0 && vr != 0 && !(CF_FMI == 3 && vr == 33)) ? vr - 1 : vr;
+    unsigned src = (vr == 36) ? 35 : (vr % 2 == 0 && vr != 0 && !(CF_FMI == 3 && vr == 33) && vr < 34) ? vr - 1 : vr;
     size_t n = m_size(t, vr);
     if (t == T_STR) {
         ((const char **)values)[(*i)++] = c->d->str[src];
@@ -82,7 +83,7 @@ static int m_get(cf_inst *c, cf_type t, unsigned vr, void *values, size_t *i) {
 static int m_set(cf_inst *c, cf_type t, unsigned vr, const void *values, size_t *i) {
     if (vr == 0 || vr >= NVR || vtype[vr] != t) return 1;
     g_last = c->d;
-    if (vr % 2 == 0 && !(CF_FMI == 3 && vr == 33)) return 2; /* outputs */
+    if ((vr % 2 == 0 && vr < 34 && !(CF_FMI == 3 && vr == 33)) || vr == 36) return 2; /* outputs */
 #if CF_FMI == 3
     if (vr == 33 && c->mode != 1) return 2; /* structural parameter: only before initialization */
 #endif
