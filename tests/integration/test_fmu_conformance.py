@@ -47,7 +47,9 @@ def _build_module():
 def cf(tmp_path_factory, request):
     """``{(model, fmi_version): path}`` of every conformance FMU, plus the builder module under ``"build"``."""
     build = _build_module()
-    cache = Path(request.config.cache.mkdir("labsuite-conformance"))
+    cache_provider = getattr(request.config, "cache", None)  # absent with -p no:cacheprovider: no reuse
+    cache = (Path(cache_provider.mkdir("labsuite-conformance")) if cache_provider is not None
+             else tmp_path_factory.mktemp("conformance-cache"))
     fmus = build.build_all(tmp_path_factory.mktemp("conformance"), cache)
     fmus["build"] = build
     return fmus
