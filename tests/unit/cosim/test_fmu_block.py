@@ -154,3 +154,14 @@ def test_nan_fed_into_an_fmu_is_blamed_on_its_source(labsuite_fmus):
     assert (err.block, err.signal) == ("u", "v_phi")
     assert err.time_s == pytest.approx(0.02, abs=1e-12) and "non-finite value at t = 0.02 s" in str(err)
     assert len(err.partial.time_s) == 21 and np.isnan(err.partial["u.v_phi"][-1])
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_real_only_plant_keeps_the_fast_path_and_the_compiled_engine(labsuite_fmus, twin_rotor, version):
+    # the Twin Rotor's plant FMU has only scalar Real inputs and outputs: no typed get/set per step
+    plant = FMUBlock(labsuite_fmus[version])
+    assert plant.real_only and plant.c_compatible
+    assert all(s.kind == "real" for s in plant.inputs + plant.outputs)
+    r, _ = _open_loop(labsuite_fmus[version], twin_rotor, t_final_s=0.1)
+    assert r.metadata["engine"] == "python"  # the Hold block is a user block; the FMU itself allows "c"
+    assert r.metadata["blocks"]["plant"]["parameters"]["real_only_fast_path"] is True
