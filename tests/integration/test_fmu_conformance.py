@@ -481,3 +481,20 @@ def test_a_bound_exceeded_before_the_termination_is_unstable(cf, engine):
     r = sim.run(t_final_s=1.0, engine=engine)
     assert r.status == "unstable" and r.message.startswith("unstable at t = 0.3 s: plant.x = 0.3")
     assert r.time_s[-1] == pytest.approx(0.3, abs=1e-12)
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_zeno_bouncing_ball_stops_the_run_instead_of_falling_through(cf, version, monkeypatch):
+    # without a rest speed the bounces accumulate at t* = t1 + 2 e v1 / (g (1 - e)) (Zeno): the master must
+    # neither miss a bounce (the ball would fall through the floor with status ok) nor loop forever
+    from labsuite.cosim import fmu_block
+
+    monkeypatch.setattr(fmu_block, "MAX_EVENTS_PER_STEP", 50)  # the guard's value only changes the run time
+    plant = FMUBlock(cf[("bouncing", version)], interface="me", start_values={"v_min": 0.0, "e": 0.5})
+    with pytest.raises(SimulationError, match="more than 50 events in the step .* Zeno") as info:
+        Simulation([plant], [], dt_s=0.01).run(t_final_s=2.0)
+    g, e = 9.81, 0.5
+    t1 = math.sqrt(2.0 / g)
+    t_zeno = t1 + 2 * e * g * t1 / (g * (1 - e))
+    assert info.value.time_s == pytest.approx(t_zeno, abs=0.01)  # within the master step of the Zeno point
+    assert np.all(info.value.partial["plant.h"] >= -1e-9)  # no fall-through before it

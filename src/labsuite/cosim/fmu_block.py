@@ -674,9 +674,12 @@ class FMUBlock(ContinuousBlock):
         return changed
 
     def _store_z(self, t_s: float) -> None:
+        """The indicators' signs after an event: the reference of the next crossing (zeros keep the old sign)."""
         if self.n_event_indicators:
-            self._check(self._get_z(self._comp, self._z_ref.ctypes.data, self.n_event_indicators),
+            self._check(self._get_z(self._comp, self._z.ctypes.data, self.n_event_indicators),
                         "GetEventIndicators", t_s)
+            nonzero = self._z != 0
+            self._z_ref[nonzero] = self._z[nonzero]
 
     def _handle_event(self, t_s: float, *, discrete_inputs: bool = False) -> None:
         """Event mode at ``t_s`` (time, state, step or input event): iteration and re-initialization."""
@@ -821,8 +824,8 @@ class FMUBlock(ContinuousBlock):
             return sol.sol(tau) if sol is not None else self._x
 
         a0 = 0.0
-        if nz and np.any(self._z_ref == 0):  # an indicator at 0 (e.g. just re-initialized there): its sign
-            a0 = min(span, max(span * 1e-6, EVENT_TIME_TOL_S))  # just after the start is the reference
+        if nz and np.any(self._z_ref == 0):  # an indicator that has never left 0: its sign just after the
+            a0 = min(span, max(span * 1e-6, EVENT_TIME_TOL_S))  # start is the reference
             z0 = self._eval_z(ta + a0, state_at(a0))
             fill = (self._z_ref == 0) & (z0 != 0)
             self._z_ref[fill] = z0[fill]
