@@ -10,6 +10,8 @@ from labsuite.fmu.build import (
     ensure_fmu,
     fmu_build_info,
     model_hash,
+    published_fmu,
+    published_models,
     read_manifest,
 )
 from labsuite.fmu.codegen import GENERATOR_VERSION, INTERNAL_STEP_MAX_S, variable_table
@@ -25,6 +27,8 @@ __all__ = [
     "ensure_fmu",
     "fmu_build_info",
     "model_hash",
+    "published_fmu",
+    "published_models",
     "read_manifest",
     "validate",
     "variable_table",

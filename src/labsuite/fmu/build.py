@@ -46,6 +46,8 @@ __all__ = [
     "fmu_build_info",
     "model_hash",
     "platform_dir",
+    "published_fmu",
+    "published_models",
     "read_manifest",
 ]
 
@@ -352,18 +354,64 @@ def ensure_fmu(plant: str | PlantModel, *, fmi_version: int = 2, variant=None, o
         model = plant
     else:
         model = get_plant(plant, variant=variant, parameters=parameters)
-    digest = model_hash(model, fmi_version=fmi_version)
     if model is not plant and variant is None and not parameters:
-        is_default = True
+        published: tuple[str, str] | None = (model.name, default_identifier(model))
     else:
-        try:
-            is_default = model_hash(get_plant(model.name), fmi_version=fmi_version) == digest
-        except InputError:  # not a registered plant
-            is_default = False
-    name = f"{model.name}-fmi{fmi_version}.fmu" if is_default else f"{model.name}-{digest[:12]}-fmi{fmi_version}.fmu"
-    out = Path(out_dir) if out_dir is not None else default_fmu_dir(default_model=is_default)
+        published = published_fmu(model, fmi_version=fmi_version)
+    ident = published[1] if published else default_identifier(model)
+    digest = model_hash(model, fmi_version=fmi_version, model_identifier=ident)
+    name = (f"{published[0]}-fmi{fmi_version}.fmu" if published
+            else f"{model.name}-{digest[:12]}-fmi{fmi_version}.fmu")
+    out = Path(out_dir) if out_dir is not None else default_fmu_dir(default_model=published is not None)
     path = out / name
     info = fmu_build_info(path) if path.exists() else None
     if info is not None and info.get("model_hash") == digest:
         return path
-    return build_fmu(model, fmi_version=fmi_version, out_dir=out, file_name=name)
+    return build_fmu(model, fmi_version=fmi_version, out_dir=out, file_name=name, model_identifier=ident)
+
+
+def published_models(name: str) -> list[tuple[str, str, PlantModel]]:
+    """The models of plant ``name`` whose FMUs are committed in ``fmus/``: ``(file stem, identifier, model)``.
+
+    The default model (``twin-rotor``, identifier ``twin_rotor``) and every entry of the plant module's
+    ``FMU_VARIANTS`` (suffix -> decision choices), e.g. ``twin-rotor-reduced`` / ``twin_rotor_reduced``
+    for the quasi-static-current Twin Rotor.
+    """
+    from labsuite.models import get_plant, plant_module
+
+    mod = plant_module(name)
+    default = get_plant(name)
+    out = [(name, default_identifier(default), default)]
+    for suffix, choices in getattr(mod, "FMU_VARIANTS", {}).items():
+        model = get_plant(name, variant=choices)
+        out.append((f"{name}-{suffix}", f"{default_identifier(model)}_{suffix.replace('-', '_')}", model))
+    return out
+
+
+def published_fmu(model: PlantModel, *, fmi_version: int) -> tuple[str, str] | None:
+    """``(file stem, identifier)`` when ``model`` is one of its plant's published models, else None.
+
+    Parameters
+    ----------
+    model : PlantModel
+        The plant.
+    fmi_version : {2, 3}
+        FMI version.
+    """
+    from labsuite.models import PLANTS
+
+    mod = PLANTS.get(model.name)
+    if mod is None:
+        return None
+    candidates = [(model.name, None)] + [(f"{model.name}-{k}", v) for k, v in getattr(mod, "FMU_VARIANTS", {}).items()]
+    for stem, choices in candidates:
+        try:
+            if mod.resolve_variant(choices) != dict(model.variant):  # cheap filter before the hash
+                continue
+        except InputError:
+            continue
+        for stem2, ident, ref in published_models(model.name):
+            if stem2 == stem and (model_hash(ref, fmi_version=fmi_version, model_identifier=ident)
+                                  == model_hash(model, fmi_version=fmi_version, model_identifier=ident)):
+                return stem, ident
+    return None

@@ -7,21 +7,23 @@ from pathlib import Path
 
 
 def _cmd_build_fmus(args) -> int:
-    from labsuite.fmu.build import build_fmu, default_fmu_dir, ensure_fmu
+    from labsuite.fmu.build import build_fmu, default_fmu_dir, ensure_fmu, published_models
     from labsuite.models import get_plant, list_plants
 
     plants = [args.plant] if args.plant else [name for name, _ in list_plants()]
     versions = [args.fmi] if args.fmi else [2, 3]
     out = Path(args.out) if args.out else default_fmu_dir()
     for name in plants:
-        model = get_plant(name)
-        for v in versions:
-            t0 = time.perf_counter()
-            if args.force:
-                path = build_fmu(model, fmi_version=v, out_dir=out)
-            else:
-                path = ensure_fmu(model, fmi_version=v, out_dir=out)
-            print(f"{path}  ({time.perf_counter() - t0:.2f} s)")
+        get_plant(name)  # a clear error for an unknown plant name
+        for stem, ident, model in published_models(name):  # the default model and the published variants
+            for v in versions:
+                t0 = time.perf_counter()
+                if args.force:
+                    path = build_fmu(model, fmi_version=v, out_dir=out, model_identifier=ident,
+                                     file_name=f"{stem}-fmi{v}.fmu")
+                else:
+                    path = ensure_fmu(model, fmi_version=v, out_dir=out)
+                print(f"{path}  ({time.perf_counter() - t0:.2f} s)")
     return 0
 
 

@@ -33,6 +33,8 @@ __all__ = [
     "resolve_variant",
     "check_overrides",
     "make_symbols",
+    "QuasiSteadyReduction",
+    "quasi_steady_reduction",
 ]
 
 
@@ -497,3 +499,97 @@ def make_symbols(states: Sequence[Variable], inputs: Sequence[Variable], paramet
     u = ca.SX.sym("u", len(inputs))
     p = ca.SX.sym("p", len(parameters))
     return x, u, p, {q.name: p[i] for i, q in enumerate(parameters)}
+
+
+@dataclass(frozen=True)
+class QuasiSteadyReduction:
+    """A model reduced by singular perturbation: fast states replaced by their quasi-steady values.
+
+    Parameters
+    ----------
+    x_slow : casadi.SX
+        Fresh column symbol of the kept (slow) states.
+    xdot_slow : casadi.SX
+        Right-hand side of the slow states in ``(x_slow, u, p)``.
+    fast_expr : casadi.SX
+        The quasi-steady fast states ``z*(x_slow, u, p)`` (the root of the fast equations).
+    slow_indices, fast_indices : tuple of int
+        Positions of the kept and the eliminated states in the full state vector.
+    fast_jacobian : casadi.SX
+        ``d f_fast / d z`` (constant in ``z``: the fast equations are affine in ``z``); its eigenvalues are
+        the boundary-layer poles, which must have negative real parts for the reduction to be valid
+        (Tikhonov).
+    x_full : casadi.SX
+        The full state symbol the reduction was made from.
+    """
+
+    x_slow: ca.SX
+    xdot_slow: ca.SX
+    fast_expr: ca.SX
+    slow_indices: tuple[int, ...]
+    fast_indices: tuple[int, ...]
+    fast_jacobian: ca.SX
+    x_full: ca.SX
+
+    def substitute(self, expr: ca.SX) -> ca.SX:
+        """An expression of the full state rewritten in ``(x_slow, u, p)`` (fast states at quasi-steady state)."""
+        z = ca.vertcat(*[self.x_full[i] for i in self.fast_indices])
+        xs = ca.vertcat(*[self.x_full[i] for i in self.slow_indices])
+        out = ca.substitute(expr, z, self.fast_expr_full)
+        return ca.substitute(out, xs, self.x_slow)
+
+    @property
+    def fast_expr_full(self) -> ca.SX:
+        """``z*`` in terms of the full state's slow symbols (before renaming to ``x_slow``)."""
+        xs = ca.vertcat(*[self.x_full[i] for i in self.slow_indices])
+        return ca.substitute(self.fast_expr, self.x_slow, xs)
+
+
+def quasi_steady_reduction(x: ca.SX, xdot: ca.SX, fast: Sequence[int]) -> QuasiSteadyReduction:
+    """Singular-perturbation reduction: set the fast equations to zero and solve them for the fast states.
+
+    With ``eps z' = g(x_s, z, u, p)`` and ``eps -> 0`` the fast states follow ``g = 0``. The model's own
+    expressions ``g = xdot[fast]`` are solved symbolically: they must be affine in ``z`` (checked), so
+    ``z* = -(dg/dz)^-1 g(x_s, 0, u, p)`` is exact; ``z*`` is then substituted into the slow equations.
+    Nothing is retyped.
+
+    Parameters
+    ----------
+    x : casadi.SX
+        Full state column symbol.
+    xdot : casadi.SX
+        Full right-hand side.
+    fast : sequence of int
+        Indices of the fast states to eliminate.
+
+    Returns
+    -------
+    QuasiSteadyReduction
+
+    Raises
+    ------
+    ModelError
+        Bad indices, fast equations not affine in the fast states, or a structurally singular ``dg/dz``.
+    """
+    n = x.shape[0]
+    fast = tuple(int(i) for i in fast)
+    if not fast or len(set(fast)) != len(fast) or any(not 0 <= i < n for i in fast):
+        raise ModelError(f"quasi_steady_reduction: fast = {fast}: expected distinct state indices in [0, {n})")
+    slow = tuple(i for i in range(n) if i not in fast)
+    z = ca.vertcat(*[x[i] for i in fast])
+    g = ca.vertcat(*[xdot[i] for i in fast])
+    Jz = ca.jacobian(g, z)
+    if ca.depends_on(Jz, z):
+        raise ModelError("quasi_steady_reduction: the fast equations are not affine in the fast states; "
+                         "no closed-form quasi-steady state")
+    if ca.sprank(Jz) < len(fast):
+        raise ModelError("quasi_steady_reduction: d f_fast / d z is structurally singular")
+    g0 = ca.substitute(g, z, ca.SX.zeros(len(fast)))
+    z_star = -ca.mtimes(ca.inv(Jz), g0)
+    xs_old = ca.vertcat(*[x[i] for i in slow])
+    x_slow = ca.SX.sym("x", len(slow))
+    rhs = ca.substitute(ca.vertcat(*[xdot[i] for i in slow]), z, z_star)
+    rhs = ca.substitute(rhs, xs_old, x_slow)
+    return QuasiSteadyReduction(x_slow=x_slow, xdot_slow=rhs, fast_expr=ca.substitute(z_star, xs_old, x_slow),
+                                slow_indices=slow, fast_indices=fast,
+                                fast_jacobian=ca.substitute(Jz, xs_old, x_slow), x_full=x)

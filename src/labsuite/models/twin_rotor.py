@@ -33,9 +33,11 @@ from labsuite.models.base import (
     OperatingPoint,
     Parameter,
     PlantModel,
+    QuasiSteadyReduction,
     Variable,
     check_overrides,
     make_symbols,
+    quasi_steady_reduction,
 )
 from labsuite.models.base import resolve_variant as _resolve_variant
 
@@ -197,14 +199,39 @@ DECISIONS: tuple[Decision, ...] = (
         justification="Off reproduces the guide's model; the virtual rig switches it on as the force the "
                       "model lacks.",
     ),
+    Decision(
+        key="motor_dynamics",
+        title="Motor electrical dynamics: armature currents as states or quasi-static (singular perturbation)",
+        equations="(31)-(32)",
+        document_says="L_a di/dt = v - R_a i - G w: the two armature currents are states (8 states).",
+        physics_says="The electrical time constant L_a/R_a = 0.11 ms (poles at -R_a/L_a = -9302 rad/s) is four "
+                     "orders of magnitude below the mechanical ones (|lambda| <= 2 rad/s): with L_a di/dt -> 0 "
+                     "the currents follow the algebraic root of the model's own current equations, "
+                     "i = (v - G w)/R_a (Tikhonov; the boundary layer -R_a/L_a is stable), and the model has 6 "
+                     "states.",
+        choices=("full", "quasi-static"),
+        default="full",
+        justification="'full' is the guide's model. 'quasi-static' is derived symbolically from it "
+                      "(models.base.quasi_steady_reduction: the current equations solved for i and substituted, "
+                      "nothing retyped); it removes the stiffness, so its model-exchange FMU runs with fixed-step "
+                      "explicit solvers and the delay LMI is well conditioned. Its error against the full model "
+                      "is bounded in tests (docs/models.md).",
+    ),
 )
+
+#: Published variants whose FMUs are committed in ``fmus/`` next to the default model's:
+#: file-name suffix -> decision choices (``fmus/twin-rotor-reduced-fmi2.fmu``, ...).
+FMU_VARIANTS: dict[str, dict[str, str]] = {"reduced": {"motor_dynamics": "quasi-static"}}
+
+#: Title of the reduced variant.
+TITLE_REDUCED = "Twin Rotor MIMO system (6 states, quasi-static motor currents)"
 
 #: Named presets of the decisions.
 PRESETS: dict[str, dict[str, str]] = {
     "physical": {d.key: d.default for d in DECISIONS},
     "guide": {"friction_assignment": "subscripts", "offset_torque_sign": "guide", "tail_torque_cos": "guide",
               "local_inertia": "fixed", "coriolis_signs": "lagrange", "gravity_lever": "guide",
-              "reaction_torque": "off"},
+              "reaction_torque": "off", "motor_dynamics": "full"},
 }
 
 
@@ -418,15 +445,31 @@ def _operating_point(model: PlantModel, p: np.ndarray, *, phi0_rad: float = 0.0,
     i_theta = B_tail * w_theta / P["G_theta"]
     v_phi = P["R_a_phi"] * i_phi + P["G_phi"] * w_phi
     v_theta = P["R_a_theta"] * i_theta + P["G_theta"] * w_theta
-    x0 = np.array([phi0, 0.0, theta0_rad, dtheta0_rad_s, w_phi, w_theta, i_phi, i_theta])
+    x_full = dict(zip((v.name for v in STATES),
+                      (phi0, 0.0, theta0_rad, dtheta0_rad_s, w_phi, w_theta, i_phi, i_theta), strict=True))
+    x0 = np.array([x_full[name] for name in model.state_names])  # the reduced model has no current states
     u0 = np.array([v_theta, v_phi, 0.0, 0.0])
     res = model.eval_f(x0, u0, p)
-    res[2] -= dtheta0_rad_s
+    res[model.state_names.index("theta")] -= dtheta0_rad_s
     label = f"phi0 = {phi0:g} rad, theta0 = {theta0_rad:g} rad"
     if dtheta0_rad_s:
         label += f", steady yaw rate {dtheta0_rad_s:g} rad/s (relative equilibrium)"
     del w_theta_sign
     return OperatingPoint(x0, u0, label, float(np.max(np.abs(res))))
+
+
+#: The fast states of the singular-perturbation reduction (decision ``motor_dynamics``).
+CURRENT_STATES = ("i_phi", "i_theta")
+
+
+def reduce_motor_currents(x, xdot) -> QuasiSteadyReduction:
+    """The quasi-static-current reduction of the full model's ``(x, xdot)`` (``L_a di/dt -> 0``).
+
+    The current equations (31)-(32) of ``xdot`` are solved for ``i_phi, i_theta`` symbolically
+    (:func:`labsuite.models.base.quasi_steady_reduction`) and substituted into the other six.
+    """
+    names = [v.name for v in STATES]
+    return quasi_steady_reduction(x, xdot, [names.index(c) for c in CURRENT_STATES])
 
 
 def build(*, variant: str | Mapping[str, str] | None = None,
@@ -451,10 +494,18 @@ def build(*, variant: str | Mapping[str, str] | None = None,
     phidd, thetadd = matrix_form_accelerations(x, u, P, choice)
     xdot = ca.vertcat(x[1], phidd, x[3], thetadd, _motor_rhs(x, u, P, choice))
     y = ca.vertcat(x[0], x[2])
+    energy = mechanical_energy(x, P, choice)
+    states, title = STATES, TITLE
+    if choice["motor_dynamics"] == "quasi-static":
+        red = reduce_motor_currents(x, xdot)
+        x, xdot = red.x_slow, red.xdot_slow
+        y, energy = red.substitute(y), red.substitute(energy)
+        states = tuple(STATES[i] for i in red.slow_indices)
+        title = TITLE_REDUCED
     return PlantModel(
-        name=NAME, title=TITLE, states=STATES, inputs=INPUTS, outputs=OUTPUTS, parameters=PARAMETERS,
+        name=NAME, title=title, states=states, inputs=INPUTS, outputs=OUTPUTS, parameters=PARAMETERS,
         x=x, u=u, p=p, xdot=xdot, y=y, variant=choice, decisions=DECISIONS,
-        operating_point=_operating_point, energy=mechanical_energy(x, P, choice),
+        operating_point=_operating_point, energy=energy,
         parameter_values=parameters, description=__doc__ or "", input_limits=INPUT_LIMITS,
         default_operating_point_kwargs={"phi0_rad": 0.0},
     )
