@@ -238,12 +238,7 @@ def test_cli_simulate_every_controller_and_plant(tmp_path, fmus, capsys, plant, 
     rc = main(argv)
     captured = capsys.readouterr()
     assert "Traceback" not in captured.err + captured.out
-    if plant == "twin-rotor" and controller == "delayed-pi":
-        # the paper's gains K0, K1 are the helicopter's, and the delay LMI has no certified solution for the
-        # twin rotor: a clear user error (exit 2), nothing written
-        assert rc == 2 and "paper's gains K0, K1 are for helicopter-3dof" in captured.err
-        assert not out.exists()
-        return
+    # twin-rotor delayed-pi: the gains of the delay LMI on the reduced model (control.design.twin_delay)
     assert rc == 0, captured.err
     assert f"{plant} / {controller}: ok" in captured.out
     lines = out.read_text().splitlines()

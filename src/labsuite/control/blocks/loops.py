@@ -90,7 +90,8 @@ def build_loop(model, fmu_path: str | Path, *, controller: str = "lqg", dt_s: fl
                K0=None, K1=None, delay_s: float | None = None, sweep: Mapping[str, Any] | None = None,
                saturate: bool = True, interface: str = "auto", divergence_bounds: Mapping[str, float] | None = None,
                fmu_start_values: Mapping[str, float] | None = None,
-               references: Mapping[str, Sequence[tuple[float, float]]] | None = None) -> Loop:
+               references: Mapping[str, Sequence[tuple[float, float]]] | None = None,
+               operating_point: Mapping[str, float] | None = None) -> Loop:
     """Assemble a standard closed loop around a plant FMU.
 
     Parameters
@@ -120,7 +121,11 @@ def build_loop(model, fmu_path: str | Path, *, controller: str = "lqg", dt_s: fl
     kalman_mode : {"continuous", "discrete"}
         See :class:`~labsuite.control.blocks.KalmanFilter`.
     K0, K1, delay_s : optional
-        Delayed-PI gains and delay (default: the paper's printed gains, ``h = 0.01`` s; helicopter only).
+        Delayed-PI gains and delay. Defaults: the helicopter's printed gains with ``h = 0.01`` s; for the
+        Twin Rotor (any variant) the mu-minimizing LMI design on the reduced model at the guide's design
+        point ``phi0 = 0.2 rad`` (:func:`labsuite.control.design.twin_delay.design_twin_delayed_pi`, sigma =
+        0.2 1/s, h = 0.01 s), with the loop's operating point moved there (the plant starts where its FMU
+        starts unless ``initial_state`` says otherwise, so from hover the law first steers to phi0).
     sweep : mapping, optional
         Add the paper's frequency-sweep disturbance: keyword arguments of
         :class:`~labsuite.control.blocks.FrequencySweep` (e.g. ``{"intervals": [(5, 10)]}``), applied
@@ -136,6 +141,9 @@ def build_loop(model, fmu_path: str | Path, *, controller: str = "lqg", dt_s: fl
     references : mapping of str to sequence of (float, float), optional
         LQR/LQG state references, ``{"phi": [(0.0, 0.0), (5.0, 0.1)]}`` (absolute values from each
         time on); the other states keep ``x0`` as reference.
+    operating_point : mapping, optional
+        Operating-point keywords of the loop (e.g. ``{"phi0_rad": 0.2}``; default: the model's default
+        operating point, or the Twin Rotor delayed PI's design point).
 
     Returns
     -------
@@ -168,12 +176,22 @@ def build_loop(model, fmu_path: str | Path, *, controller: str = "lqg", dt_s: fl
             problems.append(f"references: unknown state '{key}'{suggest(key, model.state_names)}")
     if references and controller not in ("lqr", "lqg"):
         problems.append(f"references are used by the lqr and lqg controllers, not '{controller}'")
-    if controller == "delayed-pi" and K0 is None and model.name != "helicopter-3dof":
-        problems.append(f"controller 'delayed-pi': the paper's gains K0, K1 are for helicopter-3dof; pass K0 and "
-                        f"K1 for {model.name}")
+    if controller == "delayed-pi" and K0 is None and model.name not in ("helicopter-3dof", "twin-rotor"):
+        problems.append(f"controller 'delayed-pi': default gains exist for helicopter-3dof (the paper's) and "
+                        f"twin-rotor (designed); pass K0 and K1 for {model.name}")
     if problems:
         raise InputError(problems)
-    op = model.default_operating_point()
+    twin_pi = None
+    if controller == "delayed-pi" and K0 is None and model.name == "twin-rotor":
+        from labsuite.control.design.twin_delay import H_S, PHI0_RAD, design_twin_delayed_pi
+
+        phi0 = float(dict(operating_point or {}).get("phi0_rad", PHI0_RAD))
+        twin_pi = design_twin_delayed_pi(phi0_rad=phi0, h_s=H_S if delay_s is None else float(delay_s),
+                                         variant=dict(model.variant), parameters=dict(model.parameter_values))
+        K0, K1 = twin_pi.gains_for(model.state_names)
+        operating_point = {"phi0_rad": phi0, **dict(operating_point or {})}
+    op = (model.default_operating_point() if operating_point is None
+          else model.operating_point(**dict(operating_point)))
     weights = default_weights(model)
     Q = weights["Q"] if Q is None else np.asarray(Q, float)
     R = weights["R"] if R is None else np.asarray(R, float)
@@ -271,6 +289,8 @@ def build_loop(model, fmu_path: str | Path, *, controller: str = "lqg", dt_s: fl
         h = 0.01 if delay_s is None else float(delay_s)
         pi = DelayedPI.from_model(model, K0, K1, op, delay_s=h, sample_time_s=Ts, saturate=saturate)
         designs["delayed_pi"] = {"K0": np.asarray(K0).tolist(), "K1": np.asarray(K1).tolist(), "delay_s": h}
+        if twin_pi is not None:
+            designs["twin_delay"] = twin_pi
         blocks.append(pi)
         wires += [f"plant.{s} -> delayed_pi.{s}" for s in model.state_names]
         wires += [f"{meas}.{o.name} -> delayed_pi.y_{o.name}" for o in outs]
