@@ -32,6 +32,8 @@ SMOKE = {
     "guide-3.3.8-rig-reaction-torque": {"t_final_s": 5.0},
     "paper-4.2-lmi": {"map_sigmas": [0.3, 1.2], "map_hs_s": [0.01, 0.5]},
     "paper-4.3-simulation": {"t_final_s": 20.0, "intervals_s": [[5.0, 10.0], [12.0, 1e9]], "sweep_T_rec_s": 20.0},
+    "twin-delay-pi": {"t_final_s": 30.0, "intervals_s": [[10.0, 20.0], [22.0, 1e9]], "sweep_T_rec_s": 30.0,
+                      "map_sigmas": [0.1, 0.2, 0.3], "map_hs_s": [0.01, 0.1], "step_t_final_s": 5.0},
 }
 
 
@@ -45,7 +47,7 @@ def results(tmp_path_factory):
 def test_all_ok(results):
     failed = {n: r.error for n, r in results.items() if r.status != "ok"}
     assert not failed
-    assert len(results) == 21
+    assert len(results) == 22
 
 
 def _patterns(path: Path) -> dict[str, list[re.Pattern]]:

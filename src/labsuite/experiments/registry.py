@@ -26,6 +26,7 @@ LIBRARY_MODULES = (
     "labsuite.experiments.library.twin_concepts",
     "labsuite.experiments.library.twin_rig",
     "labsuite.experiments.library.heli",
+    "labsuite.experiments.library.twin_delay",
 )
 
 SPEC_DIR = Path(__file__).parent / "specs"

@@ -66,7 +66,7 @@ def concept_of_key(key: str) -> str | None:
 
 #: Chapter keys in report order (catalog keys ``chapter.<key>``); experiments go to the chapter
 #: :func:`chapter_of` gives their ``section``.
-CHAPTERS = ("concepts", "model", "simulation", "rig", "paper", "other", "appendix")
+CHAPTERS = ("concepts", "model", "simulation", "rig", "paper", "paper_on_guide", "other", "appendix")
 
 #: Packages whose versions the appendix lists.
 VERSIONED_PACKAGES = ("labsuite", "numpy", "scipy", "casadi", "fmpy", "control", "cvxpy", "clarabel", "scs",
@@ -126,7 +126,8 @@ def chapter_of(section: str) -> str:
     """Chapter key of an experiment's ``section``.
 
     ``guide-3.1[.k]`` -> concepts, ``guide-2*``/``model*`` -> model, ``guide-3.2*`` -> simulation,
-    ``guide-3.3*``/``rig*`` -> rig, ``paper*`` -> paper, anything else -> other.
+    ``guide-3.3*``/``rig*`` -> rig, ``paper-on-guide*`` -> paper_on_guide, ``paper*`` -> paper, anything
+    else -> other.
     """
     s = section.strip().lower().replace(" ", "-")
     if re.match(r"guide-?3[.-]1(\D|$)", s):
@@ -137,6 +138,8 @@ def chapter_of(section: str) -> str:
         return "simulation"
     if re.match(r"guide-?3[.-]3(\D|$)", s) or s.startswith("rig"):
         return "rig"
+    if s.startswith("paper-on-guide"):  # the paper's method on the guide's plant (twin-delay-pi)
+        return "paper_on_guide"
     if s.startswith("paper"):
         return "paper"
     return "other"
@@ -701,10 +704,11 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
     tables: list[TableView] = []
     experiments: dict[str, ExperimentView] = {}
     templates = {"concepts": "concepts.html.j2", "model": "model.html.j2", "simulation": "experiments.html.j2",
-                 "rig": "experiments.html.j2", "paper": "paper.html.j2", "other": "experiments.html.j2",
+                 "rig": "experiments.html.j2", "paper": "paper.html.j2", "paper_on_guide": "experiments.html.j2",
+                 "other": "experiments.html.j2",
                  "appendix": "appendix.html.j2"}
     for ckey in CHAPTERS:
-        if ckey in ("other", "rig") and not by_chapter[ckey]:
+        if ckey in ("other", "rig", "paper_on_guide") and not by_chapter[ckey]:
             continue
         number = str(len(chapters) + 1) if ckey != "appendix" else "A"
         ch = Chapter(key=ckey, id=f"ch-{ckey}", number=number, title=cat.html(f"chapter.{ckey}"),

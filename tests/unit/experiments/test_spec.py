@@ -14,8 +14,8 @@ BASE = {"name": "t", "kind": "twin.operating_point", "section": "s", "title_key"
 
 def test_every_shipped_spec_loads_and_names_are_unique():
     specs = shipped_specs()
-    # guide 3.1, 3.2.1-9, 3.3.1-8, paper 4.1-3
-    assert len(specs) == 1 + 9 + 8 + 3
+    # guide 3.1, 3.2.1-9, 3.3.1-8, paper 4.1-3, the paper's method on the guide's plant (twin-delay-pi)
+    assert len(specs) == 1 + 9 + 8 + 3 + 1
     for name, path in specs.items():
         spec = load_spec(path)
         assert spec.name == name

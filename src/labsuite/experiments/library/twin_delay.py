@@ -1,0 +1,441 @@
+"""The paper's method on the guide's plant: the delayed PI law (Theorem 1 / Proposition 1) on the Twin Rotor.
+
+One experiment kind, ``twin.delay_pi`` (spec ``twin-delay-pi``):
+
+1. the reduction: the quasi-static-current Twin Rotor (decision ``motor_dynamics``) against the full 8-state
+   model, open-loop voltage steps and closed-loop LQG on both FMUs, and the time-scale separation that makes
+   it valid;
+2. the design: the (sigma, h) map of the mu-minimizing LMI on the reduced model, the choice of sigma by a
+   stated rule, K0, K1, mu, T, the certificate re-verified from the raw LMI variables, hover's infeasibility;
+3. the verification on the full nonlinear FMU with the delay and the paper's frequency sweep on the two
+   disturbance torques: ||z(t)|| against the bound (18);
+4. the comparison with the guide's LQG on the same runs: J (guide eq. 20), peak deviation, settling time and
+   disturbance rejection, each with a verdict from a stated relative threshold.
+
+Every verdict's threshold is a spec parameter.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from labsuite.experiments.context import Context, grid, line, panel
+from labsuite.experiments.library._common import matrix_rows
+from labsuite.experiments.library._metrics import cost_J, rms, settling_time_s
+from labsuite.experiments.registry import kind
+
+REDUCED = {"motor_dynamics": "quasi-static"}
+
+DEFAULTS: dict[str, Any] = {
+    # design
+    "sigma": 0.2, "h_s": 0.01, "phi0_rad": 0.2,
+    "map_sigmas": [0.05, 0.1, 0.2, 0.3, 0.5, 0.8], "map_hs_s": [0.005, 0.01, 0.05, 0.1, 0.2, 0.5],
+    "sigma_rule_mu_factor": 2.0, "map_flat_rel": 0.01,
+    "prop1_budget_s": 1.0, "map_budget_s": 30.0,
+    # disturbance (the paper's sweep, on both torque inputs, N.m)
+    "G_N_m": 0.003, "T_rec_s": 500.0, "omega_min_rad_s": 0.3, "omega_max_rad_s": 12.0, "q1": 4.0, "q2": 0.0187,
+    "sweep_T_rec_s": 150.0, "intervals_s": [[40.0, 80.0], [100.0, 1e9]],
+    # runs
+    "t_final_s": 150.0, "dt_s": 0.002, "ctrl_dt_s": 0.002, "phi_init_offset_rad": 0.1,
+    "Q_diag": [200.0, 1.0, 100.0, 1.0, 0.0, 0.0], "R_diag": [1.0, 1.0],
+    "V_diag": [8.6e-4, 3.0e-4], "W_diag": [1.3e-6, 1.7e-6],
+    "settle_band_rad": 0.01, "compare_rel": 0.05, "norm_floor": 1e-8,
+    # reduction
+    "step_dv_V": 0.5, "step_t_final_s": 10.0, "reduction_atol_rad": 1e-3, "separation_max": 0.01,
+}
+
+
+#: Table cells of the comparison (English labels; the report's catalogs translate them as ``text.<label>``).
+METRIC_LABELS = {"J": "J (guide eq. 20)", "overshoot_phi_rad": "overshoot of φ [rad]",
+                 "peak_theta_rad": "peak |θ − θ0| [rad]", "peak_u_V": "peak |u − u0| [V]",
+                 "settling_s": "settling of φ [s]", "reject_rms_rad": "RMS angle deviation under the sweep [rad]",
+                 "reject_peak_rad": "peak angle deviation under the sweep [rad]"}
+BETTER_LABELS = {"pi": "delayed PI", "lqg": "LQG", "comparable": "comparable", "undetermined": "undetermined"}
+
+
+def _sweep_kw(P: Mapping[str, Any]) -> dict[str, Any]:
+    return {"amplitude": float(P["G_N_m"]), "intervals": [tuple(float(v) for v in iv) for iv in P["intervals_s"]],
+            "T_rec_s": float(P["sweep_T_rec_s"]), "omega_min_rad_s": float(P["omega_min_rad_s"]),
+            "omega_max_rad_s": float(P["omega_max_rad_s"]), "q1": float(P["q1"]), "q2": float(P["q2"])}
+
+
+def _run(args) -> dict[str, Any]:
+    """Worker: one closed-loop or open-loop run on a Twin Rotor FMU (module level: it pickles)."""
+    from labsuite.control.blocks.loops import build_loop
+    from labsuite.fmu import ensure_fmu
+    from labsuite.models import get_plant
+
+    variant, controller, kw, t_final_s, seed = args
+    model = get_plant("twin-rotor", variant=dict(variant))
+    fmu = ensure_fmu(model, fmi_version=2)
+    if controller == "open-step":
+        return _open_step(model, fmu, kw, t_final_s)
+    loop = build_loop(model, fmu, controller=controller, process_noise=False, measurement_noise=False, **kw)
+    res = loop.run(t_final_s=t_final_s, seed=seed)
+    ctrl = "delayed_pi" if controller == "delayed-pi" else "lqr"
+    out = {"t_s": np.asarray(res.time_s), "status": res.status, "states": model.state_names,
+           "x": np.column_stack([res[f"plant.{s}"] for s in model.state_names]),
+           "u": np.column_stack([res[f"{ctrl}.{c}"] for c in ("v_theta", "v_phi")])}
+    if controller == "delayed-pi":
+        out["int"] = np.column_stack([res[f"delayed_pi.int_{o}"] for o in model.output_names])
+    if kw.get("sweep") is not None:
+        out["tau"] = np.column_stack([res[f"sweep.{d}"] for d in ("tau_d_phi", "tau_d_theta")])
+    return out
+
+
+def _open_step(model, fmu, kw, t_final_s):
+    from labsuite.control.blocks.sources import Reference
+    from labsuite.cosim import FMUBlock, Simulation
+
+    op = model.operating_point(phi0_rad=float(kw["phi0_rad"]))
+    start = dict(zip(model.state_names, op.x0.tolist(), strict=True))
+    table = {}
+    for i in model.control_indices:
+        c = model.inputs[i]
+        u0 = float(op.u0[i])
+        table[c.name] = (c.unit, [(-np.inf, u0), (0.5, u0 + float(kw["dv"].get(c.name, 0.0)))])
+    blocks = [FMUBlock(fmu, name="plant", start_values=start), Reference(table, name="u")]
+    wires = [f"u.{c} -> plant.{c}" for c in table]
+    res = Simulation(blocks, wires, dt_s=float(kw["dt_s"])).run(t_final_s=t_final_s, seed=0)
+    return {"t_s": np.asarray(res.time_s), "status": res.status, "states": model.state_names,
+            "x": np.column_stack([res[f"plant.{s}"] for s in model.state_names])}
+
+
+def _col(run: Mapping[str, Any], name: str) -> np.ndarray:
+    return run["x"][:, list(run["states"]).index(name)]
+
+
+def _better(pi: float, lqg: float, rel: float) -> str:
+    """``"pi"``/``"lqg"`` when one is lower by more than ``rel`` of the larger, else ``"comparable"``."""
+    if not (np.isfinite(pi) and np.isfinite(lqg)):
+        return "undetermined"
+    scale = max(abs(pi), abs(lqg))
+    if scale == 0 or abs(pi - lqg) <= rel * scale:
+        return "comparable"
+    return "pi" if pi < lqg else "lqg"
+
+
+@kind("twin.delay_pi", plant="twin-rotor", uses_fmu=True, cost=6.0, defaults=DEFAULTS)
+def delay_pi(ctx: Context) -> None:
+    """The paper's delayed PI law and LMI (Theorem 1 / Proposition 1) on the Twin Rotor, through its reduced
+    (quasi-static-current) model; verified on the full nonlinear FMU and compared with the guide's LQG."""
+    from labsuite.control.design import linearize
+    from labsuite.control.design.delay_lmi import disturbance_gamma, lmi_map, sweep_disturbance
+    from labsuite.control.design.twin_delay import design_twin_delayed_pi
+    from labsuite.errors import DesignError, InputError
+
+    P = ctx.params
+    full = ctx.plant()
+    if full.variant.get("motor_dynamics") != "full":
+        raise InputError("variant: twin.delay_pi compares the reduced model with the full one; the spec's plant "
+                         "must have motor_dynamics = 'full'")
+    red_variant = dict(full.variant) | REDUCED
+    red = ctx.plant(variant=red_variant)
+    sigma, h, phi0 = float(P["sigma"]), float(P["h_s"]), float(P["phi0_rad"])
+    lm_r = linearize(red, {"phi0_rad": phi0})
+    lm_f = linearize(full, {"phi0_rad": phi0})
+    n_r = lm_r.n_states
+
+    # ---- 1. time-scale separation -----------------------------------------------------------------
+    ef = np.linalg.eigvals(lm_f.A)
+    electrical = float(np.max(np.abs(ef)))  # the two poles -R_a/L_a
+    ctx.number("reduction.electrical_pole_rad_s", -electrical)
+    ctx.number("reduction.slowest_pole_rad_s_full", float(np.min(np.abs(ef))))
+
+    # ---- 2. design: map, choice, gains, certificate -------------------------------------------------
+    t_sw = np.arange(0.0, float(P["T_rec_s"]) + 0.005, 0.01)
+    sw = sweep_disturbance(t_sw, G=float(P["G_N_m"]), T_rec_s=float(P["T_rec_s"]),
+                           omega_min_rad_s=float(P["omega_min_rad_s"]), omega_max_rad_s=float(P["omega_max_rad_s"]),
+                           q1=float(P["q1"]), q2=float(P["q2"]))
+    Gh = np.vstack([lm_r.G, np.zeros((len(lm_r.output_names), lm_r.G.shape[1]))])
+    gamma = disturbance_gamma(np.column_stack([sw, sw]) @ Gh.T)
+    ctx.number("gamma", gamma)
+    ctx.number("G_N_m", float(P["G_N_m"]))
+    mp = lmi_map(lm_r.A, lm_r.B, lm_r.C, sigmas=P["map_sigmas"], hs_s=P["map_hs_s"], gamma=gamma)
+    ctx.number("map.n_feasible", int(np.sum(mp.feasible)))
+    ctx.number("map.n_points", int(mp.feasible.size))
+    ctx.number("map.elapsed_s", mp.elapsed_s)
+    ctx.finding("twin_delay.map_time", elapsed_s=mp.elapsed_s, budget_s=float(P["map_budget_s"]),
+                within=bool(mp.elapsed_s <= float(P["map_budget_s"])), n=int(mp.feasible.size))
+    mu_map = np.where(mp.feasible, mp.mu, np.nan)
+    ctx.figure("map", "fig.twin_delay.map", [
+        panel([grid(np.log10(mp.hs_s), mp.sigmas)], "log10(h / 1 s) [1]", "σ [1/s]", kind="heatmap",
+              z=np.log10(mu_map), title="log10 μ (blank: infeasible)"),
+    ], sigmas=list(map(float, mp.sigmas)), hs_s=list(map(float, mp.hs_s)))
+    ctx.table("map", "tab.twin_delay.map", ("σ \\ h", *[f"{v:g}" for v in mp.hs_s]),
+              [(float(s), *[(float(f"{v:.4g}") if f else "infeasible") for v, f in zip(mp.mu[i], mp.feasible[i],
+                                                                                        strict=True)])
+               for i, s in enumerate(mp.sigmas)], units=("1/s", *["s"] * len(mp.hs_s)))
+    if np.any(mp.feasible):
+        # how much h matters: the largest relative spread of mu over h at a fixed sigma
+        spread = [float((np.nanmax(r) - np.nanmin(r)) / np.nanmin(r)) for r in mu_map if np.any(np.isfinite(r))]
+        h_spread = max(spread)
+        ctx.number("map.mu_rel_spread_over_h", h_spread)
+        ib = np.unravel_index(np.nanargmin(mu_map), mu_map.shape)
+        ctx.finding("twin_delay.map", n_feasible=int(np.sum(mp.feasible)), n=int(mp.feasible.size),
+                    sigma_best=float(mp.sigmas[ib[0]]), h_best=float(mp.hs_s[ib[1]]), mu_best=float(mu_map[ib]),
+                    spread=h_spread, flat=bool(h_spread <= float(P["map_flat_rel"])),
+                    flat_rel=float(P["map_flat_rel"]))
+        # the rule for sigma: the largest map sigma whose mu (at the spec's h column, or the nearest) is within
+        # sigma_rule_mu_factor of the smallest mu of that column
+        j = int(np.argmin(np.abs(mp.hs_s - h)))
+        col = mu_map[:, j]
+        ok = np.isfinite(col) & (col <= float(P["sigma_rule_mu_factor"]) * np.nanmin(col))
+        sigma_rule = float(np.max(mp.sigmas[ok]))
+        ctx.number("sigma_rule", sigma_rule)
+        ctx.finding("twin_delay.sigma_choice", sigma=sigma, sigma_rule=sigma_rule,
+                    factor=float(P["sigma_rule_mu_factor"]), mu_min=float(np.nanmin(col)),
+                    sigma_min_mu=float(mp.sigmas[int(np.nanargmin(col))]),
+                    follows=bool(abs(sigma_rule - sigma) < 1e-12))
+    try:
+        design_twin_delayed_pi(phi0_rad=0.0, sigma=sigma, h_s=h, variant=full.variant,
+                               parameters=dict(full.parameter_values))
+        ctx.finding("twin_delay.hover", feasible=True, status="optimal")
+        ctx.number("hover.feasible", True)
+    except DesignError as exc:
+        status = "infeasible" if "infeasible" in str(exc) else "failed"
+        ctx.finding("twin_delay.hover", feasible=False, status=status)
+        ctx.number("hover.feasible", False)
+    t0 = time.perf_counter()
+    des = design_twin_delayed_pi(sigma=sigma, h_s=h, phi0_rad=phi0, variant=full.variant,
+                                 parameters=dict(full.parameter_values))
+    prop1_s = time.perf_counter() - t0
+    feas = design_twin_delayed_pi(sigma=sigma, h_s=h, phi0_rad=phi0, method="feasibility", variant=full.variant,
+                                  parameters=dict(full.parameter_values))
+    d = des.design
+    ctx.number("design.prop1_time_s", prop1_s)
+    ctx.finding("twin_delay.design_time", elapsed_s=prop1_s, budget_s=float(P["prop1_budget_s"]),
+                within=bool(prop1_s <= float(P["prop1_budget_s"])))
+    zn = des.z_names
+    phi_norm = float(P["phi_init_offset_rad"])  # z(0) = [phi offset, 0, ...]: the constant initial function
+    rows = []
+    for label, dd in (("min_mu", d), ("feasibility", feas.design)):
+        mb = dd.stability.mu_bound(gamma)
+        T = dd.stability.settling_time_s(gamma, phi_norm, 1.01 * mb)
+        # the certificate, re-verified from the raw LMI variables (the LMI (14) assembled here)
+        A, B = dd.Ahat, dd.Bhat
+        tl = A @ dd.Q0 + dd.Q0 @ A.T + B @ dd.Y0 + dd.Y0.T @ B.T + dd.Q1 + 2 * sigma * dd.Q0
+        M = np.block([[tl, B @ dd.Y1], [(B @ dd.Y1).T, -np.exp(-2 * sigma * h) * dd.Q1]])
+        lmax = float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T))))
+        qmin = float(min(np.min(np.linalg.eigvalsh(dd.Q0)), np.min(np.linalg.eigvalsh(dd.Q1))))
+        abscissa = float(np.max(np.linalg.eigvals(A + B @ (dd.K0 + dd.K1)).real))
+        for k, v in (("kappa_Q0", dd.kappa), ("mu", mb), ("T_s", T), ("lmi_max_eig", lmax), ("Q_min_eig", qmin),
+                     ("solver_status", dd.certificate.status), ("K0_max_abs", float(np.max(np.abs(dd.K0)))),
+                     ("K1_max_abs", float(np.max(np.abs(dd.K1)))), ("delay_free_abscissa_1_s", abscissa)):
+            ctx.number(f"{label}.{k}", v)
+        ctx.finding("twin_delay.certificate", design=label, lmi_max_eig=lmax, q_min_eig=qmin,
+                    verified=bool(lmax < 0 and qmin > 0))
+        ctx.table(f"K0_{label}", "tab.twin_delay.K0", ("", *zn),
+                  [(c, *[float(f"{v:.4g}") for v in dd.K0[i]]) for i, c in enumerate(lm_r.control_names)],
+                  design=label)
+        ctx.table(f"K1_{label}", "tab.twin_delay.K1", ("", *zn),
+                  [(c, *[float(f"{v:.4g}") for v in dd.K1[i]]) for i, c in enumerate(lm_r.control_names)],
+                  design=label)
+        rows.append((label, bool(dd.certificate.valid), float(f"{dd.kappa:.5g}"), float(f"{mb:.5g}"),
+                     float(f"{T:.4g}"), lmax))
+    ctx.table("design", "tab.twin_delay.design", ("design", "certified", "κ(Q0)", "μ", "T", "max eig (14)"), rows,
+              units=("", "", "1", "1", "s", "1"), sigma=sigma, h_s=h, gamma=gamma)
+    ctx.table("A_hat", "tab.twin_delay.A_hat", ("", *zn), matrix_rows(d.Ahat, zn, zn))
+    mu = d.stability.mu_bound(gamma)
+    T_s = d.stability.settling_time_s(gamma, phi_norm, 1.01 * mu)
+    ctx.number("sigma", sigma)
+    ctx.number("h_s", h)
+    ctx.number("mu", mu)
+    ctx.number("T_s", T_s)
+    ctx.finding("twin_delay.design", sigma=sigma, h_s=h, kappa=d.kappa, mu=mu, T_s=T_s, gamma=gamma,
+                k1_zero=bool(np.max(np.abs(d.K1)) <= 1e-6 * max(1.0, float(np.max(np.abs(d.K0))))))
+
+    # the delay margin of the design: the whole law on measurements delayed by h (u = K0 z(t - h)); the
+    # LMI never needs K1 (symmetric under Y1 -> -Y1, and its top-left block needs Ahat + Bhat K0 + sigma I
+    # Hurwitz), so this is where a real loop delay shows
+    from labsuite.control.design.delay_lmi import delay_spectrum
+
+    hs = [float(v) for v in P["map_hs_s"]]
+    absc = []
+    for j, hh in enumerate(hs):
+        sp = delay_spectrum(d.Ahat, d.Bhat @ (d.K0 + d.K1), hh)
+        absc.append(sp.abscissa)
+        ctx.number(f"delay_margin.{j}.h_s", hh)
+        ctx.number(f"delay_margin.{j}.abscissa_1_s", sp.abscissa)
+    keep = [hh for hh, a in zip(hs, absc, strict=True) if a <= -sigma]
+    stable = [hh for hh, a in zip(hs, absc, strict=True) if a < 0]
+    ctx.finding("twin_delay.delay_margin", sigma=sigma, h_decay_s=max(keep) if keep else 0.0,
+                h_stable_s=max(stable) if stable else 0.0, h_max_s=max(hs), all_decay=len(keep) == len(hs),
+                all_stable=len(stable) == len(hs))
+
+    # ---- 3./4. runs on the FMUs ------------------------------------------------------------------
+    Q6 = np.diag(np.asarray(P["Q_diag"], float))
+    if Q6.shape != (n_r, n_r):
+        raise InputError(f"params.Q_diag: {len(P['Q_diag'])} entries, expected {n_r} ({', '.join(lm_r.state_names)})")
+    R = np.diag(np.asarray(P["R_diag"], float))
+    W, V = np.diag(np.asarray(P["W_diag"], float)), np.diag(np.asarray(P["V_diag"], float))
+
+    def Q_for(model):
+        Q = np.zeros((len(model.state_names),) * 2)
+        for i, s in enumerate(lm_r.state_names):
+            Q[model.state_names.index(s), model.state_names.index(s)] = Q6[i, i]
+        return Q
+
+    def x_init(model):
+        op = model.operating_point(phi0_rad=phi0)
+        x = dict(zip(model.state_names, op.x0.tolist(), strict=True))
+        x["phi"] += float(P["phi_init_offset_rad"])
+        return x
+
+    sweep = _sweep_kw(P)
+    base = {"dt_s": float(P["dt_s"]), "sample_time_s": float(P["ctrl_dt_s"]), "operating_point": {"phi0_rad": phi0}}
+    cases: dict[str, tuple] = {}
+    for label, variant, model in (("full", dict(full.variant), full), ("reduced", red_variant, red)):
+        K0, K1 = des.gains_for(model.state_names)
+        pi_kw = base | {"K0": K0, "K1": K1, "delay_s": h, "initial_state": x_init(model)}
+        lqg_kw = base | {"Q": Q_for(model), "R": R, "W": W, "V": V, "initial_state": x_init(model)}
+        for dist in (False, True):
+            tag = "sweep" if dist else "nominal"
+            cases[f"pi.{label}.{tag}"] = (variant, "delayed-pi", pi_kw | {"sweep": sweep if dist else None})
+            cases[f"lqg.{label}.{tag}"] = (variant, "lqg", lqg_kw | {"sweep": sweep if dist else None})
+            if label == "full":  # the LQR on the true states, as the delayed PI law (the LQG sees an estimate)
+                lqr_kw = {k: v for k, v in lqg_kw.items() if k not in ("W", "V")}
+                cases[f"lqr.full.{tag}"] = (variant, "lqr", lqr_kw | {"sweep": sweep if dist else None})
+        if label == "full":  # the same law on measurements delayed by h (u = K0 z(t - h)), under the sweep
+            cases["pi_delayed.full.sweep"] = (variant, "delayed-pi", pi_kw | {"K0": np.zeros_like(K0), "K1": K0 + K1,
+                                                                             "sweep": sweep})
+        for c in ("v_phi", "v_theta"):
+            cases[f"step.{label}.{c}"] = (variant, "open-step", {"phi0_rad": phi0, "dt_s": float(P["dt_s"]),
+                                                                "dv": {c: float(P["step_dv_V"])}})
+    seed = int(ctx.spec.seed)
+    items = [(v, c, kw, float(P["step_t_final_s"]) if c == "open-step" else float(P["t_final_s"]), seed)
+             for v, c, kw in cases.values()]
+    runs = dict(zip(cases, ctx.map(_run, items), strict=True))
+    for k, r in runs.items():
+        ctx.number(f"run.{k}.ok", r["status"] == "ok")
+
+    # reduction error: open-loop steps and closed-loop LQG (nominal), full FMU against reduced FMU
+    tol = float(P["reduction_atol_rad"])
+    errs = {}
+    for tag in ("step.{}.v_phi", "step.{}.v_theta", "lqg.{}.nominal", "pi.{}.nominal"):
+        a, b = runs[tag.format("full")], runs[tag.format("reduced")]
+        n = min(len(a["t_s"]), len(b["t_s"]))
+        e = max(float(np.max(np.abs(_col(a, o)[:n] - _col(b, o)[:n]))) for o in ("phi", "theta"))
+        moved = max(float(np.ptp(_col(a, o))) for o in ("phi", "theta"))
+        key = tag.format("x").replace(".x", "")
+        errs[key] = e
+        ctx.number(f"reduction.{key}.max_angle_err_rad", e)
+        ctx.number(f"reduction.{key}.angle_range_rad", moved)
+    ol = max(errs["step.v_phi"], errs["step.v_theta"])
+    ctx.finding("twin_delay.reduction_open_loop", max_err_rad=ol, tol_rad=tol, held=bool(ol <= tol),
+                dv_V=float(P["step_dv_V"]), t_s=float(P["step_t_final_s"]))
+    ctx.finding("twin_delay.reduction_closed_loop", max_err_rad=errs["lqg.nominal"], tol_rad=tol,
+                held=bool(errs["lqg.nominal"] <= tol))
+    # validity: the fastest closed-loop pole (LQG on the reduced model, delayed PI) far below R_a/L_a
+    from labsuite.control.design import lqr
+
+    Kl = lqr(lm_r.A, lm_r.B, Q6, R).K
+    fastest = max(float(np.max(np.abs(np.linalg.eigvals(lm_r.A - lm_r.B @ Kl)))),
+                  float(np.max(np.abs(np.linalg.eigvals(d.Ahat + d.Bhat @ (d.K0 + d.K1))))))
+    ratio = fastest / electrical
+    ctx.number("reduction.fastest_closed_loop_rad_s", fastest)
+    ctx.number("reduction.separation_ratio", ratio)
+    ctx.finding("twin_delay.separation", fastest_rad_s=fastest, electrical_rad_s=electrical, ratio=ratio,
+                max_ratio=float(P["separation_max"]), valid=bool(ratio <= float(P["separation_max"])))
+
+    # bound (18) on the full nonlinear FMU (and on the reduced one), under the sweep and without
+    x0r = lm_r.x0
+    for label in ("full", "reduced"):
+        for tag in ("nominal", "sweep"):
+            r = runs[f"pi.{label}.{tag}"]
+            z = np.column_stack([*(_col(r, s) - x0r[i] for i, s in enumerate(lm_r.state_names)), r["int"]])
+            znorm = np.linalg.norm(z, axis=1)
+            g = gamma if tag == "sweep" else 0.0
+            bound = d.stability.bound(r["t_s"], g, phi_norm)
+            judged = np.maximum(znorm, bound) > float(P["norm_floor"])
+            ratio_b = float(np.max(znorm[judged] / bound[judged])) if np.any(judged) else float("nan")
+            held = bool(r["status"] == "ok" and ratio_b <= 1.0)
+            k = f"bound.{label}.{tag}"
+            ctx.number(f"{k}.max_ratio", ratio_b)
+            ctx.number(f"{k}.held", held)
+            ctx.number(f"{k}.z_norm_max", float(np.max(znorm)))
+            ctx.number(f"{k}.z_norm_final", float(znorm[-1]))
+            after = r["t_s"] >= T_s
+            ult = bool(np.any(after) and np.max(znorm[after]) <= 1.01 * d.stability.mu_bound(g)) if g > 0 else None
+            ctx.number(f"{k}.ultimate_held", ult)
+            if label == "full":
+                ctx.finding("twin_delay.bound", plant=label, disturbance=tag == "sweep", held=held, max_ratio=ratio_b,
+                            mu=d.stability.mu_bound(g), z_max=float(np.max(znorm)))
+                ctx.figure(f"pi_{tag}", "fig.twin_delay.pi", [
+                    panel([line(r["t_s"], _col(r, "phi"), "φ"), line(r["t_s"], _col(r, "theta"), "θ", "--")],
+                          "t [s]", "angle [rad]"),
+                    panel([line(r["t_s"], r["u"][:, 1], "v_φ"), line(r["t_s"], r["u"][:, 0], "v_θ", "--")],
+                          "t [s]", "u [V]"),
+                    panel([line(r["t_s"], znorm, "‖z(t)‖"), line(r["t_s"], bound, "bound (18)", ":")],
+                          "t [s]", "norm [1]", kind="semilogy",
+                          hlines=((d.stability.mu_bound(g), "μ"),) if g > 0 else ()),
+                ], ncols=3, disturbance=tag == "sweep", intervals_s=[list(iv) for iv in P["intervals_s"]] if g else [])
+
+    # comparison with the LQG on the same runs (full FMU)
+    x0f = lm_f.x0
+    u0 = np.array([lm_f.u0[list(lm_f.input_names).index(c)] for c in ("v_theta", "v_phi")])
+    Qf = Q_for(full)
+    iv = np.asarray(P["intervals_s"], float)
+    rel = float(P["compare_rel"])
+    table = []
+    sgn = float(np.sign(float(P["phi_init_offset_rad"])) or 1.0)
+    for metric in ("J", "overshoot_phi_rad", "peak_theta_rad", "peak_u_V", "settling_s", "reject_rms_rad",
+                   "reject_peak_rad"):
+        vals = {}
+        for ctrl in ("pi", "lqg", "lqr"):
+            nom, swr = runs[f"{ctrl}.full.nominal"], runs[f"{ctrl}.full.sweep"]
+            if metric == "J":
+                v = cost_J(nom["t_s"], nom["x"], nom["u"], x0f, u0, Qf, R)
+            elif metric == "overshoot_phi_rad":  # the swing past phi0 (the run starts offset from it)
+                v = max(0.0, float(np.max(sgn * (x0f[0] - _col(nom, "phi")))))
+            elif metric == "peak_theta_rad":  # the yaw excursion the elevation manoeuvre couples in
+                v = float(np.max(np.abs(_col(nom, "theta") - x0f[2])))
+            elif metric == "peak_u_V":
+                v = float(np.max(np.abs(nom["u"] - u0)))
+            elif metric == "settling_s":
+                v = settling_time_s(nom["t_s"], _col(nom, "phi"), x0f[0], band=float(P["settle_band_rad"]))
+            else:
+                t = swr["t_s"]
+                mask = np.zeros(t.size, bool)
+                for a, b in iv:
+                    mask |= (t >= a) & (t <= b)
+                dev = np.column_stack([_col(swr, "phi") - x0f[0], _col(swr, "theta") - x0f[2]])[mask]
+                v = rms(dev) if metric == "reject_rms_rad" else float(np.max(np.abs(dev)))
+            vals[ctrl] = float(v)
+            ctx.number(f"compare.{ctrl}.{metric}", float(v))
+        verdict = _better(vals["pi"], vals["lqg"], rel)
+        ctx.number(f"compare.{metric}.better", verdict)
+        ctx.finding("twin_delay.compare", metric=metric, pi=vals["pi"], lqg=vals["lqg"], lqr=vals["lqr"],
+                    better=verdict, rel=rel)
+        table.append((METRIC_LABELS[metric], vals["pi"], vals["lqg"], BETTER_LABELS[verdict], vals["lqr"]))
+    ctx.table("compare", "tab.twin_delay.compare", ("metric", "delayed PI", "LQG", "better", "LQR (true states)"),
+              table, units=("", "", "", "", ""), rel=rel)
+    rd, rs = runs["pi_delayed.full.sweep"], runs["pi.full.sweep"]
+    J_d, J_s = (cost_J(r["t_s"], r["x"], r["u"], x0f, u0, Qf, R) for r in (rd, rs))
+    ctx.number("delayed_measurement.J", J_d)
+    ctx.number("delayed_measurement.J_pct", 100.0 * (J_d - J_s) / J_s if J_s else float("nan"))
+    ctx.finding("twin_delay.delayed_measurement", h_s=h, ok=rd["status"] == "ok", J=J_d, J_undelayed=J_s,
+                pct=100.0 * (J_d - J_s) / J_s if J_s else float("nan"))
+    nom_pi, nom_lqg = runs["pi.full.nominal"], runs["lqg.full.nominal"]
+    ctx.figure("compare", "fig.twin_delay.compare", [
+        panel([line(nom_pi["t_s"], _col(nom_pi, "phi"), "φ delayed PI"),
+               line(nom_lqg["t_s"], _col(nom_lqg, "phi"), "φ LQG", "--")], "t [s]", "φ [rad]"),
+        panel([line(runs["pi.full.sweep"]["t_s"], _col(runs["pi.full.sweep"], "theta"), "θ delayed PI"),
+               line(runs["lqg.full.sweep"]["t_s"], _col(runs["lqg.full.sweep"], "theta"), "θ LQG", "--")],
+              "t [s]", "θ [rad]"),
+    ], ncols=2)
+    # what the reduction costs: the delayed PI on the full FMU against the reduced FMU (J), and the certificate
+    # holds for the reduced linear model only
+    J_full = ctx.numbers["compare.pi.J"]
+    rr = runs["pi.reduced.nominal"]
+    J_red = cost_J(rr["t_s"], rr["x"], rr["u"], lm_r.x0, u0, Q6, R)
+    ctx.number("reduction.pi.J_reduced", J_red)
+    ctx.finding("twin_delay.reduction_cost", J_full=J_full, J_reduced=J_red,
+                pct=100.0 * (J_full - J_red) / J_red if J_red else float("nan"),
+                err_rad=errs["pi.nominal"], tol_rad=tol, held=bool(errs["pi.nominal"] <= tol))
+    ctx.meta["solver"] = d.certificate.solver
+    ctx.meta["reduced_variant"] = red_variant
