@@ -398,20 +398,22 @@ def published_fmu(model: PlantModel, *, fmi_version: int) -> tuple[str, str] | N
     fmi_version : {2, 3}
         FMI version.
     """
-    from labsuite.models import PLANTS
+    from labsuite.models import PLANTS, get_plant
 
     mod = PLANTS.get(model.name)
     if mod is None:
         return None
-    candidates = [(model.name, None)] + [(f"{model.name}-{k}", v) for k, v in getattr(mod, "FMU_VARIANTS", {}).items()]
-    for stem, choices in candidates:
+    base = default_identifier(model)
+    candidates = [(model.name, base, None)] + [(f"{model.name}-{k}", f"{base}_{k.replace('-', '_')}", v)
+                                               for k, v in getattr(mod, "FMU_VARIANTS", {}).items()]
+    for stem, ident, choices in candidates:
         try:
             if mod.resolve_variant(choices) != dict(model.variant):  # cheap filter before the hash
                 continue
         except InputError:
             continue
-        for stem2, ident, ref in published_models(model.name):
-            if stem2 == stem and (model_hash(ref, fmi_version=fmi_version, model_identifier=ident)
-                                  == model_hash(model, fmi_version=fmi_version, model_identifier=ident)):
-                return stem, ident
+        ref = get_plant(model.name, variant=choices)
+        if (model_hash(ref, fmi_version=fmi_version, model_identifier=ident)
+                == model_hash(model, fmi_version=fmi_version, model_identifier=ident)):
+            return stem, ident
     return None
