@@ -111,3 +111,20 @@ def test_full_fmu_diverges_with_forward_euler_at_1_ms():
     with pytest.raises(Exception, match="status 3|not finite|error"):
         fmpy.simulate_fmu(str(REPO_FMUS / "twin-rotor-fmi2.fmu"), fmi_type="ModelExchange", solver="Euler",
                           step_size=1e-3, output_interval=1e-3, stop_time=STOP_TIME_S, start_values=start)
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_fmutool_check_passes_on_the_reduced_fmu(version):
+    # the same third-party checker as tests/integration/test_fmu_importers.py (skipped when it is missing)
+    import subprocess
+    import sys
+
+    pytest.importorskip("fmu_manipulation_toolbox")
+    exe = shutil.which("fmutool") or str(Path(sys.executable).with_name("fmutool"))
+    if not Path(exe).exists():
+        pytest.skip("fmutool not on PATH")
+    proc = subprocess.run([exe, "-input", str(_path(version)), "-check"], capture_output=True, text=True, check=False)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out
+    assert f"This FMU seems to be compliant with FMI-{version}.0" in out, out
+    assert "ERROR" not in out, out
