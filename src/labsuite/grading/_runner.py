@@ -1,13 +1,17 @@
-"""Sandbox runner: executed as a script (``python -I _runner.py ...``) in a separate process; never imported.
+"""Sandbox runner: run as a script (``python -I -S /sandbox/runner.py ARGS``) inside the sandbox; never imported.
 
-It runs the student's controller in a fresh working directory and speaks a line-delimited JSON protocol with
-the grader over its original stdin/stdout (the student's own prints go to stderr). Before any student code
-runs it (1) sets resource limits (CPU, address space, file size, processes, open files, no core dumps),
-(2) drops to an unprivileged uid when started as root, and (3) installs an audit hook (PEP 578) that refuses
-process creation, sockets, ``ctypes`` library loading, signals to other processes, and file access outside
-the working directory and the Python installation. The grader additionally starts this script inside a
-fresh network namespace (``unshare -n``) when that is available. The controller only ever receives the
-measurements of one sample (``t_s`` and ``y``) and returns ``u``; the plant is stepped by the grader.
+It runs the student's controller in the sandbox's work directory and speaks a line-delimited JSON protocol
+with the grader over its original stdin/stdout (the student's own prints go to stderr). The isolation is the
+operating system's (``sandbox.py``: bubblewrap namespaces, an unprivileged uid, read-only mounts, seccomp);
+this script only adds what must be set from inside before any student code runs: (1) resource limits (CPU,
+address space, file size, processes, open files, no core dumps), (2) ``sys.path`` = the read-only
+site-packages the grader exposed (``-S``: no ``.pth`` file is ever executed), and (3) optionally a Python audit
+hook (PEP 578) that refuses process creation, sockets, ``ctypes`` and file access outside the work directory
+with a readable message. The hook is a courtesy, not a boundary: student code can switch it off, and the
+attack tests show that nothing depends on it. In ``--unsafe-no-isolation`` mode the same script is started
+as a plain process (then it also drops to uid ``nobody`` when started as root and the interpreter allows it).
+The controller only ever receives the measurements of one sample (``t_s`` and ``y``) and returns ``u``; the
+plant is stepped by the grader.
 
 Protocol (one JSON object per line)::
 
@@ -32,7 +36,8 @@ def _limits(args):
     resource.setrlimit(resource.RLIMIT_AS, (int(args["memory_bytes"]),) * 2)
     resource.setrlimit(resource.RLIMIT_FSIZE, (int(args["file_bytes"]),) * 2)
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
-    resource.setrlimit(resource.RLIMIT_NOFILE, (64, 64))
+    nofile = int(args.get("nofile", 64))
+    resource.setrlimit(resource.RLIMIT_NOFILE, (nofile, nofile))
     if os.geteuid() == 0 and args.get("uid") is not None:
         os.setgroups([])
         os.setgid(int(args["gid"]))
@@ -178,6 +183,7 @@ def main():
 
     try:
         _limits(args)
+        sys.path.extend(p for p in args.get("path", []) if p not in sys.path)
         os.chdir(args["workdir"])
         import numpy  # noqa: F401  (pre-imported: the hook below would otherwise refuse its C libraries)
         import scipy.linalg  # noqa: F401
@@ -188,8 +194,9 @@ def main():
         def _denied(*_a, **_k):
             raise PermissionError("sandbox: process creation is not allowed in a controller")
 
-        _posixsubprocess.fork_exec = _denied  # the one spawn primitive without its own audit event
-        _install_hook(args["workdir"])
+        if args.get("hook", True):
+            _posixsubprocess.fork_exec = _denied  # the one spawn primitive without its own audit event
+            _install_hook(args["workdir"])
     except Exception as exc:  # the runner's own setup, or loading a controller FMU
         send({"error": f"sandbox setup failed: {type(exc).__name__}: {exc}"[:500], "where": "setup"})
         return 3

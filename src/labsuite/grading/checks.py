@@ -44,10 +44,31 @@ def _field(answers: Mapping[str, Any], name: str):
     return answers[name]
 
 
+def _short(value) -> str:
+    """A bounded repr of an untrusted value (huge integers and deep nesting never raise)."""
+    import reprlib
+
+    r = reprlib.Repr()
+    r.maxstring = r.maxother = r.maxlong = 40
+    r.maxlevel = 2
+    try:
+        return r.repr(value)
+    except (ValueError, RecursionError, OverflowError):
+        return f"<{type(value).__name__}>"
+
+
+def _detail(spec) -> bool:
+    """Whether the feedback may give exact relative errors (``[assignment] feedback = "relative-error"``)."""
+    return bool(getattr(spec, "reveal_expected", False)) or getattr(spec, "feedback", "band") == "relative-error"
+
+
 def _number(value, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise FieldError(f"{where}: expected a number, got {type(value).__name__} {value!r:.40}")
-    v = float(value)
+        raise FieldError(f"{where}: expected a number, got {type(value).__name__} {_short(value)}")
+    try:
+        v = float(value)
+    except OverflowError:
+        raise FieldError(f"{where}: an integer of {value.bit_length()} bits is too large for a number") from None
     if not math.isfinite(v):
         raise FieldError(f"{where}: {v} is not a finite number")
     return v
@@ -105,11 +126,12 @@ def read_modes(answers, name: str) -> np.ndarray:
     return np.array(out, dtype=complex)
 
 
-def match_modes(student: np.ndarray, ref: np.ndarray, *, rtol: float, scale: float, reveal: bool = True
-                ) -> tuple[bool, str]:
+def match_modes(student: np.ndarray, ref: np.ndarray, *, rtol: float, scale: float, reveal: bool = True,
+                detail: bool = True) -> tuple[bool, str]:
     """Multiset match of eigenvalues: greedy nearest pairing, ``|ds| <= rtol max(|r|, 1e-6 scale)``.
 
-    With ``reveal = False`` the message names neither the expected eigenvalues nor their number.
+    With ``reveal = False`` the message names neither the expected eigenvalues nor their number; with
+    ``detail = False`` also not the relative error of a wrong eigenvalue (only the tolerance band).
     """
     if len(student) != len(ref):
         return False, (f"{len(student)} eigenvalues given, {len(ref)} expected" if reveal
@@ -122,7 +144,9 @@ def match_modes(student: np.ndarray, ref: np.ndarray, *, rtol: float, scale: flo
         worst = max(worst, err)
         if err > rtol:
             return False, (f"no eigenvalue within rtol {rtol:g} of {_fmt_c(r)} (nearest {_fmt_c(left[j])})" if reveal
-                           else f"your eigenvalue {_fmt_c(left[j])} is off by {err:.2e} relative (rtol {rtol:g})")
+                           else f"your eigenvalue {_fmt_c(left[j])} is off by {err:.2e} relative (rtol {rtol:g})"
+                           if detail else f"your eigenvalue {_fmt_c(left[j])} is not within rtol {rtol:g} of an "
+                           "expected one (check the model, the operating point and the closed-loop matrix)")
         left.pop(j)
     return True, f"eigenvalues match (worst relative difference {worst:.2e} <= {rtol:g})"
 
@@ -132,7 +156,7 @@ def _fmt_c(z: complex) -> str:
 
 
 def _compare_scaled(S: np.ndarray, R: np.ndarray, rows: Sequence[str], cols: Sequence[str], r_scale, c_scale,
-                    rtol: float, what: str, reveal: bool = True) -> tuple[bool, str]:
+                    rtol: float, what: str, reveal: bool = True, detail: bool = True) -> tuple[bool, str]:
     Sb = S / r_scale[:, None] * c_scale[None, :]
     Rb = R / r_scale[:, None] * c_scale[None, :]
     floor = 1e-6 * max(float(np.max(np.abs(Rb))), 1e-300)
@@ -140,8 +164,9 @@ def _compare_scaled(S: np.ndarray, R: np.ndarray, rows: Sequence[str], cols: Seq
     i, j = np.unravel_index(int(np.argmax(err)), err.shape)
     if err[i, j] > rtol:
         exp = f", expected {R[i, j]:.6g}" if reveal else ""
-        return False, (f"{what}[{rows[i]}, {cols[j]}] = {S[i, j]:.6g}{exp} "
-                       f"(relative error {err[i, j]:.2e} > rtol {rtol:g}, in balanced coordinates)")
+        how = f"relative error {err[i, j]:.2e} > rtol {rtol:g}" if detail or reveal else \
+            f"outside the band: relative error > rtol {rtol:g}; check this entry's partial derivative"
+        return False, f"{what}[{rows[i]}, {cols[j]}] = {S[i, j]:.6g}{exp} ({how}, in balanced coordinates)"
     return True, f"{what} matches (worst relative error {err[i, j]:.2e} <= {rtol:g}, balanced coordinates)"
 
 
@@ -155,8 +180,12 @@ def grade_numeric(task, answers: Mapping[str, Any] | None, ref: Reference, spec)
         return _GRADERS[task.kind](task, answers, ref, spec)
     except FieldError as exc:
         return 0.0, [f"{exc}; 0 points for this task"]
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        return 0.0, [f"the answers could not be evaluated ({exc}); 0 points for this task"]
+    except (np.linalg.LinAlgError, ValueError, OverflowError, FloatingPointError, ZeroDivisionError) as exc:
+        return 0.0, [f"the answers could not be evaluated ({str(exc)[:200]}); 0 points for this task"]
+    except (RecursionError, MemoryError, TypeError, KeyError, IndexError, AttributeError) as exc:
+        # never a grader crash on a student's file: one specific line, zero for this task
+        return 0.0, [f"the answers of this task could not be read ({type(exc).__name__}); check the format in "
+                     "the assignment; 0 points for this task"]
 
 
 def _op(task, ans, ref, spec):
@@ -172,9 +201,14 @@ def _op(task, ans, ref, spec):
         bad = np.flatnonzero(err > rtol * np.abs(r) + atol)
         if bad.size:
             ok = False
-            lines += [f"{what}.{names[i]} = {s[i]:.6g}" + (f", expected {r[i]:.6g}" if spec.reveal_expected else
-                                                            f", off by {err[i] / max(abs(r[i]), 1e-300):.2e} relative")
-                      + f" (rtol {rtol:g})" for i in bad]
+            lines += [f"{what}.{names[i]} = {s[i]:.6g}" + (
+                f", expected {r[i]:.6g}" if spec.reveal_expected else
+                f", off by {err[i] / max(abs(r[i]), 1e-300):.2e} relative" if _detail(spec) else
+                " is outside the band |yours - reference| <= rtol |reference| + atol") + f" (rtol {rtol:g})"
+                for i in bad]
+            if not _detail(spec):
+                lines.append(f"check {what}: f(x0, u0) = 0 with your own parameters and the assignment's "
+                             "operating-point conditions")
         else:
             lines.append(f"{what} matches (rtol {rtol:g})")
     u_all = ref["u0_all"].copy()
@@ -193,13 +227,15 @@ def _matrix(task, ans, ref, spec):
     d = state_scaling(ref.linear)
     controls = [m.input_names[i] for i in m.control_indices]
     if q == "A":
-        ok, line = _compare_scaled(S, R, m.state_names, m.state_names, d, d, rtol, "A", spec.reveal_expected)
+        ok, line = _compare_scaled(S, R, m.state_names, m.state_names, d, d, rtol, "A", spec.reveal_expected,
+                                   _detail(spec))
     elif q == "B":
         c = 1.0 / np.maximum(np.linalg.norm(R / d[:, None], axis=0), 1e-300)
-        ok, line = _compare_scaled(S, R, m.state_names, controls, d, c, rtol, "B", spec.reveal_expected)
+        ok, line = _compare_scaled(S, R, m.state_names, controls, d, c, rtol, "B", spec.reveal_expected,
+                                   _detail(spec))
     else:
         ok, line = _compare_scaled(S, R, m.output_names, m.state_names, np.ones(R.shape[0]), d, rtol, "C",
-                                   spec.reveal_expected)
+                                   spec.reveal_expected, _detail(spec))
     return (task.points if ok else 0.0), [line]
 
 
@@ -221,13 +257,14 @@ def _ranks(task, ans, ref, spec):
             lines.append(f"{what} = {s}: " + (f"expected {r}" if spec.reveal_expected else "not correct")
                          + " (use a numerically sound rank: balance the model first; the Krylov matrix of this "
                          "stiff model is badly scaled)")
-    ok, line = match_modes(modes, ref["unobservable_modes"], rtol=rtol, scale=scale, reveal=spec.reveal_expected)
+    ok, line = match_modes(modes, ref["unobservable_modes"], rtol=rtol, scale=scale, reveal=spec.reveal_expected,
+                           detail=_detail(spec))
     if not ok and len(amb_o) and len(modes) > len(ref["unobservable_modes"]):
         # the certain modes plus some of the ambiguous ones
         for k in range(1, len(amb_o) + 1):
             for combo in _combinations(amb_o, k):
                 ok2, line2 = match_modes(modes, np.concatenate([ref["unobservable_modes"], combo]), rtol=rtol,
-                                         scale=scale, reveal=spec.reveal_expected)
+                                         scale=scale, reveal=spec.reveal_expected, detail=_detail(spec))
                 if ok2:
                     ok, line = True, line2 + " (includes a numerically ambiguous, very weakly observable mode)"
                     break
@@ -257,11 +294,15 @@ def _lqr(task, ans, ref, spec):
         return 0.0, [f"A - B K is not stable{hint}; 0 points"]
     excess = float(np.trace(X) / np.trace(ref["P"]) - 1.0)
     ok_e, line_e = match_modes(np.linalg.eigvals(A - B @ K), ref["cl_poles"], rtol=eig_rtol,
-                               scale=float(np.max(np.abs(np.linalg.eigvals(A)))), reveal=spec.reveal_expected)
+                               scale=float(np.max(np.abs(np.linalg.eigvals(A)))), reveal=spec.reveal_expected,
+                               detail=_detail(spec))
     ok_j = excess <= rtol
+    value = f" = {excess:.2e}" if _detail(spec) else ""
     lines = [f"closed-loop eigenvalues of A - B K: {line_e}",
-             f"excess cost of your K over the optimum: tr X(K) / tr P - 1 = {excess:.2e} "
-             f"({'<=' if ok_j else '>'} {rtol:g})"]
+             f"excess cost of your K over the optimum: tr X(K) / tr P - 1{value} "
+             f"({'<=' if ok_j else '>'} {rtol:g})" + ("" if ok_j or _detail(spec) else
+                                                      "; check Q, R, the sign convention du = -K dx and the "
+                                                      "Riccati equation")]
     ok_p = True
     if "P" in ans:  # optional: the Riccati solution, checked by its residual and its consistency with K
         P = read_matrix(ans, "P", A.shape)
@@ -285,11 +326,14 @@ def _kalman(task, ans, ref, spec):
     S = sla.solve_continuous_lyapunov(Ae, -(G @ W @ G.T + L @ V @ L.T))
     excess = float(np.trace(S) / np.trace(ref["S"]) - 1.0)
     ok_e, line_e = match_modes(np.linalg.eigvals(Ae), ref["est_poles"], rtol=eig_rtol,
-                               scale=float(np.max(np.abs(np.linalg.eigvals(A)))), reveal=spec.reveal_expected)
+                               scale=float(np.max(np.abs(np.linalg.eigvals(A)))), reveal=spec.reveal_expected,
+                               detail=_detail(spec))
     ok_j = excess <= rtol
+    value = f" = {excess:.2e}" if _detail(spec) else ""
     return (task.points if ok_e and ok_j else 0.0), [
         f"observer eigenvalues of A - L C: {line_e}",
-        f"excess error variance of your L: tr S(L) / tr S* - 1 = {excess:.2e} ({'<=' if ok_j else '>'} {rtol:g})"]
+        f"excess error variance of your L: tr S(L) / tr S* - 1{value} ({'<=' if ok_j else '>'} {rtol:g})"
+        + ("" if ok_j or _detail(spec) else "; check W, V (intensities), G and the filter Riccati equation")]
 
 
 def _cost(task, ans, ref, spec):
@@ -297,7 +341,9 @@ def _cost(task, ans, ref, spec):
     J = read_number(ans, "J")
     Jr = ref["J"]
     ok = abs(J - Jr) <= rtol * abs(Jr)
-    exp = f", expected {Jr:.6g}" if spec.reveal_expected else f", relative error {abs(J - Jr) / abs(Jr):.2e}"
+    exp = (f", expected {Jr:.6g}" if spec.reveal_expected else f", relative error {abs(J - Jr) / abs(Jr):.2e}"
+           if _detail(spec) else f", {'within' if ok else 'outside'} the band |J - J_ref| <= rtol |J_ref|"
+           + ("" if ok else "; check J = dx0' P dx0 with the task's x0_offset"))
     return (task.points if ok else 0.0), [f"J = {J:.6g}{exp} (rtol {rtol:g}): {'correct' if ok else 'wrong'}"]
 
 

@@ -233,12 +233,14 @@ def grade_closed_loop(task, ref, spec, submission_controller, *, limits: Sandbox
     # the noise realization depends on the task's seed and the student (not on the secret)
     rng = np.random.default_rng([seed, int.from_bytes(hashlib.sha256(student_id.encode()).digest()[:8], "little")])
     controls = [m.input_names[i] for i in m.control_indices]
-    with ControllerSession(submission_controller, controls=controls, limits=limits) as session:
+    with ControllerSession(submission_controller, controls=controls, limits=limits, student_id=student_id) as session:
         nominal = run_closed_loop(session, ref, spec, task, noisy=False, rng=rng, info=info)
         noisy = run_closed_loop(session, ref, spec, task, noisy=True, rng=rng, info=info) \
             if nominal.failure is None else None
         stderr = session.stderr_tail()
     traces = {"nominal": nominal} | ({"noisy": noisy} if noisy is not None else {})
+    if nominal.failure_kind == "isolation":  # fail closed: the controller was never run
+        return 0.0, [nominal.failure], {}
     lines: list[str] = []
     if nominal.failure:
         lines.append(f"nominal episode stopped: {nominal.failure}")

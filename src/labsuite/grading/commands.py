@@ -105,7 +105,18 @@ def _cmd_grade(args) -> int:
     print(f"total: {r.score:g} / {r.max_score:g}  ({r.execution_time_s:.1f} s)")
     if out:
         print(f"wrote {out / 'results.json'} and {out / 'feedback.html'}")
-    return 0
+    return _isolation_exit(r.meta.get("not_graded"))
+
+
+def _isolation_exit(not_graded) -> int:
+    """Exit status 3 and the instructor's message when code-running tasks could not be graded (fail closed)."""
+    if not not_graded:
+        return 0
+    from labsuite.grading.sandbox import isolation_status
+
+    print(f"labsuite: tasks {', '.join(sorted(set(not_graded)))} were NOT graded: {isolation_status().problem}",
+          file=sys.stderr)
+    return 3
 
 
 def _cmd_grade_all(args) -> int:
@@ -115,22 +126,27 @@ def _cmd_grade_all(args) -> int:
     spec = load_assignment(args.assignment)
     rows = grade_all(args.directory, spec.source, secret=_secret(args, spec), out_dir=args.out, workers=args.workers,
                      scheduler=args.scheduler, limits=_limits(args), progress=None if args.quiet else print_progress)
-    errors = sum(r["status"] != "graded" for r in rows)
+    errors = sum(r["status"] == "grader-error" for r in rows)
     print(f"graded {len(rows)} submissions -> {Path(args.out) / 'class_summary.csv'}"
           + (f" ({errors} grader errors)" if errors else ""), file=sys.stderr)
+    if any(r["status"] == "not-graded" for r in rows):
+        return _isolation_exit([t.id for t in spec.tasks if t.kind == "closed_loop"])
     return 1 if errors else 0
 
 
 def _limits(args):
     from labsuite.grading.sandbox import SandboxLimits
 
-    return SandboxLimits(allow_native_same_uid=args.allow_native_fmu)
+    return SandboxLimits(allow_native_same_uid=args.allow_native_fmu, unsafe_no_isolation=args.unsafe_no_isolation)
 
 
 def _sandbox_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--unsafe-no-isolation", action="store_true",
+                   help="when the OS sandbox (bubblewrap, user namespaces) is unavailable, run student code as a "
+                        "plain process anyway; trusted code only; recorded in the feedback and results.json")
     p.add_argument("--allow-native-fmu", action="store_true",
-                   help="run controller.fmu submissions even when the sandbox cannot drop to an unprivileged uid "
-                        "(native code is not constrained by the Python audit hook)")
+                   help="with --unsafe-no-isolation: run controller.fmu submissions even when the process cannot "
+                        "drop to an unprivileged uid (native code)")
 
 
 def _secret_option(p: argparse.ArgumentParser) -> None:

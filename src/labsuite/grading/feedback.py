@@ -86,8 +86,7 @@ def render_feedback(result, spec, ref) -> str:
 
 
 def write_feedback(result, spec, ref, path: str | Path) -> Path:
-    """Write ``feedback.html``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(render_feedback(result, spec, ref), encoding="utf-8")
-    return path
+    """Write ``feedback.html`` (atomically)."""
+    from labsuite.grading.results import write_atomic
+
+    return write_atomic(path, render_feedback(result, spec, ref))

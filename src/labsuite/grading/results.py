@@ -3,13 +3,41 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
+import os
+import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["TestResult", "GradeResult", "write_results_json", "write_class_csv"]
+__all__ = ["TestResult", "GradeResult", "write_results_json", "write_class_csv", "write_atomic"]
+
+
+def write_atomic(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically: a temporary file in the same folder, then ``os.replace``.
+
+    A reader (Gradescope, the instructor) sees the old file or the complete new one, never a partial file; the
+    grader writes its outputs only after the submission's sandboxes are gone, so no student process can race it.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return path
 
 
 @dataclass(frozen=True)
@@ -90,25 +118,23 @@ class GradeResult:
                 "output": "\n".join(lines), "visibility": "visible", "stdout_visibility": "hidden",
                 "tests": [t.to_gradescope() for t in self.tests],
                 "extra_data": {"student_id": self.student_id, "assignment": self.assignment,
-                               "max_score": self.max_score, "isolation": self.meta.get("isolation", "")}}
+                               "max_score": self.max_score, "isolation": self.meta.get("isolation", ""),
+                               "unsafe_no_isolation": bool(self.meta.get("unsafe_no_isolation", False)),
+                               "not_graded": list(self.meta.get("not_graded", []))}}
 
 
 def write_results_json(result: GradeResult, path: str | Path) -> Path:
-    """Write ``results.json``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result.to_gradescope(), indent=2), encoding="utf-8")
-    return path
+    """Write ``results.json`` (atomically)."""
+    return write_atomic(path, json.dumps(result.to_gradescope(), indent=2))
 
 
 def write_class_csv(rows: Sequence[dict[str, Any]], task_ids: Sequence[str], path: str | Path) -> Path:
-    """Write the class summary: one row per student (id, score, max, per-task scores, status, problems)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write the class summary (atomically): one row per student (id, score, max, per-task scores, status,
+    problems)."""
     columns = ["student_id", "score", "max_score", *task_ids, "status", "problems"]
-    with open(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
-        w.writeheader()
-        for row in rows:
-            w.writerow(row)
-    return path
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore")
+    w.writeheader()
+    for row in rows:
+        w.writerow(row)
+    return write_atomic(path, buf.getvalue())

@@ -46,7 +46,10 @@ MATRIX_QUANTITIES = ("A", "B", "C")
 CLOSED_LOOP_CHECKS = ("stable", "settling_time", "overshoot", "cost", "input_limits")
 
 _TOP_KEYS = ("assignment", "operating_point", "variants", "design", "tasks")
-_ASSIGNMENT_KEYS = ("name", "title", "plant", "variant", "secret_env", "description", "reveal_expected")
+_ASSIGNMENT_KEYS = ("name", "title", "plant", "variant", "secret_env", "description", "reveal_expected", "feedback",
+                    "labsuite_in_sandbox")
+#: Values of ``[assignment] feedback``: pass/fail with the tolerance band, or also the exact relative errors.
+FEEDBACK_LEVELS = ("band", "relative-error")
 _DESIGN_KEYS = ("Q", "R", "W", "V", "x0_offset", "sigma", "h_s", "gamma", "mu_max")
 
 
@@ -107,7 +110,13 @@ class AssignmentSpec:
         Free text.
     reveal_expected : bool
         Whether feedback may show the reference values (off by default: with resubmissions allowed, e.g. on
-        Gradescope, showing them would hand out the answers; the feedback then gives relative errors only).
+        Gradescope, showing them would hand out the answers).
+    feedback : str
+        ``"band"`` (default): per check passed / not passed, the tolerance band and what to check;
+        ``"relative-error"``: also the exact relative error of a wrong entry (which, with resubmissions,
+        converges on the answer in a few tries).
+    labsuite_in_sandbox : bool
+        Whether a controller may ``import labsuite`` (default False: students do the computation themselves).
     """
 
     name: str
@@ -122,6 +131,8 @@ class AssignmentSpec:
     source: str = ""
     description: str = ""
     reveal_expected: bool = False
+    feedback: str = "band"
+    labsuite_in_sandbox: bool = False
 
     @property
     def max_score(self) -> float:
@@ -213,8 +224,12 @@ def parse_assignment(data: Mapping[str, Any], *, source: str = "<dict>") -> Assi
     for key in ("name", "plant"):
         if not isinstance(a.get(key), str) or not a.get(key):
             problems.append(f"{name} [assignment]: '{key}' is required (a non-empty string)")
-    if not isinstance(a.get("reveal_expected", False), bool):
-        problems.append(f"{name} [assignment]: 'reveal_expected' must be true or false")
+    for key in ("reveal_expected", "labsuite_in_sandbox"):
+        if not isinstance(a.get(key, False), bool):
+            problems.append(f"{name} [assignment]: '{key}' must be true or false")
+    if a.get("feedback", "band") not in FEEDBACK_LEVELS:
+        problems.append(f"{name} [assignment]: 'feedback' = {a.get('feedback')!r} must be one of "
+                        f"{', '.join(FEEDBACK_LEVELS)}")
     plant = a.get("plant")
     model = None
     if isinstance(plant, str) and plant:
@@ -274,7 +289,9 @@ def parse_assignment(data: Mapping[str, Any], *, source: str = "<dict>") -> Assi
                           operating_point=op, spread={k: float(v) for k, v in spread.items()}, design=design,
                           tasks=tuple(tasks), secret_env=a.get("secret_env", "LABSUITE_GRADING_SECRET"),
                           source=source, description=a.get("description", ""),
-                          reveal_expected=bool(a.get("reveal_expected", False)))
+                          reveal_expected=bool(a.get("reveal_expected", False)),
+                          feedback=a.get("feedback", "band"),
+                          labsuite_in_sandbox=bool(a.get("labsuite_in_sandbox", False)))
 
 
 def _parse_tasks(problems: list[str], name: str, raw, design, model=None) -> list[TaskSpec]:

@@ -157,8 +157,12 @@ def _collect_dir(path: Path, limits: SubmissionLimits, problems: list[str], note
             problems.append(f"{entry.name}: is not a regular file")
             continue
         cap = limits.max_answers_bytes if entry.name in ANSWER_FILES else limits.max_controller_bytes
-        with open(entry, "rb") as fh:
-            data = _read_capped(fh, cap)
+        try:
+            with open(entry, "rb") as fh:
+                data = _read_capped(fh, cap)
+        except OSError as exc:
+            problems.append(f"{entry.name}: cannot be read ({exc.strerror})")
+            continue
         if data is None:
             problems.append(f"{entry.name}: larger than the limit of {cap} bytes; not graded")
             continue
@@ -186,12 +190,14 @@ def parse_answers(name: str, data: bytes) -> tuple[dict | None, str | None]:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         return None, f"{name}: not UTF-8 text ({exc.reason} at byte {exc.start})"
+    kind = "TOML" if name.endswith(".toml") else "JSON"
     try:
-        answers = tomllib.loads(text) if name.endswith(".toml") else json.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        return None, f"{name}: invalid TOML syntax: {exc}"
-    except (ValueError, RecursionError) as exc:
-        return None, f"{name}: invalid JSON syntax: {exc}"
+        answers = tomllib.loads(text) if kind == "TOML" else json.loads(text)
+    except RecursionError:
+        return None, f"{name}: nested too deeply to be read (answers are tables of numbers, lists and matrices)"
+    except (ValueError, OverflowError) as exc:  # TOMLDecodeError and JSONDecodeError are ValueErrors
+        # Python refuses integers of more than 4300 digits ("Exceeds the limit ..."): a clear line, not a crash
+        return None, f"{name}: invalid {kind}: {str(exc)[:300]}"
     if not isinstance(answers, dict):
         return None, f"{name}: the top level must be a table/object of task answers"
     return answers, None
@@ -214,7 +220,10 @@ def load_submission(path: str | Path, *, limits: SubmissionLimits | None = None)
     if path.is_symlink():
         return Submission(None, problems=(f"{path.name}: the submission is a symbolic link",))
     if path.is_dir():
-        files = _collect_dir(path, limits, problems, notes)
+        try:
+            files = _collect_dir(path, limits, problems, notes)
+        except OSError as exc:
+            return Submission(None, problems=(f"{path.name}: the folder cannot be read ({exc.strerror})",))
     elif path.is_file() and path.suffix.lower() == ".zip":
         files = _collect_zip(path, limits, problems, notes)
     elif path.exists():

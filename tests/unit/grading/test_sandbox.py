@@ -13,6 +13,9 @@ from labsuite.grading.grade import grade_submission
 from labsuite.grading.sandbox import ControllerFailure, ControllerSession, SandboxLimits, network_isolation
 from labsuite.grading.solution import write_reference_submission
 
+pytestmark = pytest.mark.skipif(not __import__("labsuite.grading.sandbox", fromlist=["x"]).isolation_status().available,
+                                reason="the OS sandbox (bubblewrap + user namespaces) is unavailable here")
+
 FAST = SandboxLimits(cpu_s=10, wall_s=20, step_wall_s=1.0, init_wall_s=4.0, memory_bytes=1 << 30)
 
 HEADER = "import os, sys, socket, subprocess\nimport numpy as np\n\n"
@@ -125,7 +128,7 @@ FMU_INFO = {"measured": ["V_f", "V_t", "eta_eps", "eta_phi", "eta_psi"], "contro
 
 
 def test_controller_fmu_runs_in_the_sandbox(plant_fmu_as_controller):
-    limits = SandboxLimits(allow_native_same_uid=True, init_wall_s=8.0)
+    limits = SandboxLimits(init_wall_s=8.0)  # native code runs inside the OS sandbox like any controller
     with ControllerSession(plant_fmu_as_controller, controls=["eps", "psi"], limits=limits) as s:
         s.init(FMU_INFO)
         y = {"V_f": 5.0, "V_t": 5.0, "eta_eps": 0.0, "eta_phi": 0.0, "eta_psi": 0.0}
@@ -140,11 +143,14 @@ def test_controller_fmu_runs_in_the_sandbox(plant_fmu_as_controller):
     np.testing.assert_allclose(outs[2]["eps"], (10 * a + b) * 0.02**2 / 2, rtol=1e-3)
 
 
-def test_controller_fmu_refused_without_unprivileged_uid(plant_fmu_as_controller, monkeypatch):
+def test_controller_fmu_refused_in_unsafe_mode_without_unprivileged_uid(plant_fmu_as_controller, monkeypatch):
+    """Without the OS sandbox (--unsafe-no-isolation), native code runs only under an unprivileged uid."""
     import labsuite.grading.sandbox as sb
 
-    monkeypatch.setattr(sb, "_can_drop_uid", lambda: False)
-    with ControllerSession(plant_fmu_as_controller, controls=["eps", "psi"], limits=FAST) as s:
+    monkeypatch.setattr(sb, "isolation_status", lambda: sb.Isolation(False, "none", "test: no sandbox"))
+    monkeypatch.setattr(sb, "_world_readable_python", lambda: False)
+    limits = SandboxLimits(unsafe_no_isolation=True, init_wall_s=4.0)
+    with ControllerSession(plant_fmu_as_controller, controls=["eps", "psi"], limits=limits) as s:
         with pytest.raises(ControllerFailure, match="native code") as exc:
             s.init(FMU_INFO)
     assert exc.value.kind == "refused"
