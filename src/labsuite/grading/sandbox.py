@@ -447,8 +447,8 @@ class _Launch:
             bw += ["--setenv", k, v]
         bw += ["--chdir", WORKDIR, "--", os.path.realpath(sys.executable), *self.argv]
         if root:
-            bw = ["setpriv", f"--reuid={self.uid}", f"--regid={self.uid}", "--clear-groups", "--no-new-privs",
-                  "--", *bw]
+            bw = ["setpriv", f"--reuid={self.uid}", f"--regid={self.uid}", "--clear-groups", "--inh-caps=-all",
+                  "--bounding-set=-all", "--no-new-privs", "--", *bw]
             self.cmd = ["unshare", "--mount", "--propagation", "private", "--", "/bin/sh", "-c", _STAGE_SH,
                         "labsuite-sandbox", *stage_pairs, "--", *bw]
         else:

@@ -44,13 +44,3 @@ def twin_short(twin_raw):
     raw["tasks"] = [next(t for t in raw["tasks"] if t["id"] == "op"), loop]
     return parse_assignment(raw, source="twin-short.toml")
 
-
-def _sandbox_reason() -> str | None:
-    from labsuite.grading.sandbox import isolation_status
-
-    iso = isolation_status()
-    return None if iso.available else f"the OS sandbox is unavailable here: {iso.problem}"
-
-
-#: Tests that run student code: they need the bubblewrap sandbox (CI installs it; elsewhere they skip).
-needs_sandbox = pytest.mark.skipif(_sandbox_reason() is not None, reason=str(_sandbox_reason()))

@@ -10,11 +10,17 @@ import numpy as np
 import pytest
 
 from labsuite.grading.grade import grade_submission
-from labsuite.grading.sandbox import ControllerFailure, ControllerSession, SandboxLimits, network_isolation
+from labsuite.grading.sandbox import (
+    ControllerFailure,
+    ControllerSession,
+    SandboxLimits,
+    isolation_status,
+    network_isolation,
+)
 from labsuite.grading.solution import write_reference_submission
 
-pytestmark = pytest.mark.skipif(not __import__("labsuite.grading.sandbox", fromlist=["x"]).isolation_status().available,
-                                reason="the OS sandbox (bubblewrap + user namespaces) is unavailable here")
+pytestmark = pytest.mark.skipif(not isolation_status().available,
+                                reason=f"the OS sandbox is unavailable here: {isolation_status().problem}")
 
 FAST = SandboxLimits(cpu_s=10, wall_s=20, step_wall_s=1.0, init_wall_s=4.0, memory_bytes=1 << 30)
 
