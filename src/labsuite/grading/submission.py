@@ -197,7 +197,7 @@ def parse_answers(name: str, data: bytes) -> tuple[dict | None, str | None]:
         return None, f"{name}: nested too deeply to be read (answers are tables of numbers, lists and matrices)"
     except (ValueError, OverflowError) as exc:  # TOMLDecodeError and JSONDecodeError are ValueErrors
         # Python refuses integers of more than 4300 digits ("Exceeds the limit ..."): a clear line, not a crash
-        return None, f"{name}: invalid {kind}: {str(exc)[:300]}"
+        return None, f"{name}: invalid {kind} syntax: {str(exc)[:300]}"
     if not isinstance(answers, dict):
         return None, f"{name}: the top level must be a table/object of task answers"
     return answers, None
