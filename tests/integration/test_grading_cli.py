@@ -272,3 +272,46 @@ def test_gradescope_package_refuses_bad_inputs(tmp_path):
                                  secret_file=short)
     assert len(exc.value.problems) == 2  # both problems at once
     assert "not a readable wheel" in exc.value.problems[0] and "at least 16" in exc.value.problems[1]
+
+
+class _DiesOnUnpickle:
+    """A job argument that kills the grading process that unpickles it (as a crash of that process would)."""
+
+    def __reduce__(self):
+        import os
+
+        return (os._exit, (7,))
+
+
+def test_grade_all_a_dying_grading_process_costs_only_its_grade(tmp_path, env_secret, monkeypatch):
+    import labsuite.grading.grade as grade_mod
+
+    spec_path = _short_spec(tmp_path)
+    spec = load_assignment(spec_path)
+    cls = tmp_path / "class"
+    for sid in ("ann", "eve"):
+        write_reference_submission(spec, sid, env_secret, cls / sid)
+    real = grade_mod._grade_isolated
+
+    def sabotage(ctx, job, timeout_s):
+        if job[3] == "eve":  # eve's grading process dies before it grades anything
+            job = (*job[:2], _DiesOnUnpickle(), *job[3:])
+        return real(ctx, job, timeout_s)
+
+    monkeypatch.setattr(grade_mod, "_grade_isolated", sabotage)
+    out = tmp_path / "out"
+    rows = grade_mod.grade_all(cls, spec_path, secret=env_secret, out_dir=out, workers=2)
+    by_id = {r["student_id"]: r for r in rows}
+    assert by_id["eve"]["status"] == "grader-error" and "exit status 7" in by_id["eve"]["problems"]
+    assert float(by_id["ann"]["score"]) == spec.max_score  # the others are graded as usual
+    with (out / "class_summary.csv").open(newline="") as fh:
+        assert {r["student_id"] for r in csv.DictReader(fh)} == {"ann", "eve"}
+    assert not list(out.glob("**/.*.tmp"))  # atomic writes leave no temporary file behind
+
+
+def test_grade_all_refuses_duplicate_ids(tmp_path, env_secret, capsys):
+    spec_path, _, cls = _class(tmp_path, env_secret)
+    (cls / "ann.zip").write_bytes((cls / "dan.zip").read_bytes())
+    assert main(["grade-all", str(cls), "--assignment", str(spec_path), "--out", str(tmp_path / "out")]) == 2
+    assert "student id 'ann' is given by ann and ann.zip" in capsys.readouterr().err
+    assert not (tmp_path / "out" / "class_summary.csv").exists()

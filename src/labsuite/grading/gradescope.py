@@ -5,9 +5,11 @@ image (as root, Ubuntu, with network) and ``run_autograder`` once per submission
 ``/autograder/submission``, the metadata in ``/autograder/submission_metadata.json``); the score is read from
 ``/autograder/results/results.json``. The package written here holds
 
-* ``setup.sh``: installs Python and a C compiler (for a stale FMU) with apt, creates ``/autograder/venv`` and
-  installs the bundled labsuite wheel into it (its dependencies from PyPI), then checks that the plant FMU
-  is current;
+* ``setup.sh``: installs Python, a C compiler (for a stale FMU) and the student-code sandbox (``bubblewrap``,
+  ``util-linux``, ``mount``) with apt, creates ``/autograder/venv`` and installs the bundled labsuite wheel into
+  it (its dependencies from PyPI), checks that the plant FMU is current and prints whether the sandbox works
+  in this image (it needs user namespaces; where the container forbids them, closed-loop tasks are reported
+  as not graded and the numeric tasks are graded: fail closed);
 * ``run_autograder``: ``labsuite grade /autograder/submission --assignment ... --metadata
   /autograder/submission_metadata.json --out /autograder/results`` (the student id is the first user's ``sid``,
   else ``email``); when the grader writes no ``results.json`` (a misconfiguration: missing secret, broken
@@ -15,7 +17,7 @@ image (as root, Ubuntu, with network) and ``run_autograder`` once per submission
 * ``assignment.toml`` (the spec), ``wheels/labsuite-*.whl`` (built from this checkout with ``pip wheel``, or
   the one given by ``--wheel``), ``fmus/<plant>-fmi2.fmu`` (the plant FMU built here, reused through
   ``LABSUITE_FMU_DIR`` because its model hash matches), and with ``--secret-file`` the instructor secret
-  (``secret``, mode 0600: the sandbox denies student code reads outside its working directory).
+  (``secret``, mode 0600; it does not exist in the student-code sandbox's file system).
 
 ``run_autograder`` honours ``AUTOGRADER_ROOT`` (default ``/autograder``) and ``LABSUITE_PYTHON`` (default
 ``/autograder/venv/bin/python``) so it can be exercised on a fake tree (see the tests).
@@ -42,7 +44,7 @@ set -euo pipefail
 SOURCE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 export DEBIAN_FRONTEND=noninteractive
 apt-get update
-apt-get install -y --no-install-recommends python3 python3-venv python3-pip gcc libc6-dev
+apt-get install -y --no-install-recommends python3 python3-venv python3-pip gcc libc6-dev bubblewrap util-linux mount
 python3 -m venv /autograder/venv
 /autograder/venv/bin/python -m pip install --upgrade pip
 /autograder/venv/bin/python -m pip install "$SOURCE"/wheels/__WHEEL__
@@ -50,6 +52,10 @@ if [ -f "$SOURCE/secret" ]; then chmod 600 "$SOURCE/secret"; fi
 # the plant FMU shipped in fmus/ is reused when its model hash matches; otherwise it is rebuilt here once
 LABSUITE_FMU_DIR="$SOURCE/fmus" /autograder/venv/bin/python -c \
   "from labsuite.fmu import ensure_fmu; print(ensure_fmu(__PLANT__, fmi_version=2, variant=__VARIANT__))"
+# the student-code sandbox (bubblewrap + user namespaces): say now whether this image allows it; without it
+# closed-loop tasks are reported as NOT graded (fail closed), the numeric tasks are still graded
+/autograder/venv/bin/python -c \
+  "from labsuite.grading.sandbox import isolation_status as s; i = s(); print('labsuite sandbox:', i.summary())"
 """
 
 RUN_AUTOGRADER = r"""#!/usr/bin/env bash
