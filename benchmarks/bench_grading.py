@@ -3,8 +3,12 @@
 Grades the reference submission of each shipped assignment once (numeric checks + the full closed-loop
 task with its two episodes in the sandbox), then grades a class of ``--class-size`` reference submissions
 of the guide's assignment with ``grade_all(workers=--workers)`` and extrapolates linearly to 100
-submissions. Targets (issue 8): one submission <= 10 s; 100 submissions on 2 cores <= 10 min. Run:
-``python benchmarks/bench_grading.py [--class-size 6] [--workers 2]``; exits 1 when a target is missed.
+submissions. Targets (issue 8): one submission <= 10 s; 100 submissions on 2 cores <= 10 min. It also
+measures the sandbox's own overhead (issue 13): ``--sessions`` controller sessions of a trivial controller
+(start, ``init``, 100 steps, teardown) in the bubblewrap sandbox and, in the same process, as a plain process
+(the ``--unsafe-no-isolation`` path), and reports the ratio. Run:
+``python benchmarks/bench_grading.py [--class-size 6] [--workers 2] [--sessions 10]``; exits 1 when a target
+is missed.
 """
 
 from __future__ import annotations
@@ -28,11 +32,17 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--class-size", type=int, default=6)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--sessions", type=int, default=10)
     args = ap.parse_args(argv)
     ok = True
-    print(f"sandbox: {isolation_summary()}")
+    print(f"sandbox: {isolation_summary()}  (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
+        sandboxed, plain = _session_overhead(tmp, args.sessions)
+        if sandboxed is not None:
+            print(f"controller session (start + init + 100 steps + teardown), median of {args.sessions}: sandbox "
+                  f"{sandboxed * 1e3:.0f} ms, plain process {plain * 1e3:.0f} ms, ratio {sandboxed / plain:.2f}, "
+                  f"overhead {(sandboxed - plain) * 1e3:.0f} ms per session")
         for name in ("twin-rotor-lqg", "helicopter-delay"):
             spec = load_assignment(name)
             sub = write_reference_submission(spec, "bench01", SECRET, tmp / name / "bench01")
@@ -54,6 +64,32 @@ def main(argv=None) -> int:
         print(f"class of {len(rows)} on {args.workers} workers ({os.cpu_count()} cores): {dt:.1f} s, "
               f"{per:.2f} s per submission -> 100 submissions ~ {t100 / 60:.1f} min (target <= 10 min)")
     return 0 if ok else 1
+
+
+def _session_overhead(tmp: Path, n: int) -> tuple[float | None, float]:
+    """Median wall time of one controller session in the sandbox and as a plain process (same controller)."""
+    import statistics
+    from unittest import mock
+
+    import labsuite.grading.sandbox as sb
+
+    ctrl = tmp / "controller.py"
+    ctrl.write_text("import numpy as np\nclass Controller:\n    def __init__(self, info): pass\n"
+                    "    def step(self, t_s, y): return {'u': float(np.tanh(y['y']))}\n")
+
+    def one(limits) -> float:
+        t0 = time.perf_counter()
+        with sb.ControllerSession(ctrl, controls=["u"], limits=limits) as s:
+            s.init({})
+            for k in range(100):
+                s.step(0.01 * k, {"y": 1.0})
+        return time.perf_counter() - t0
+
+    iso = sb.isolation_status()
+    sandboxed = statistics.median(one(sb.SandboxLimits()) for _ in range(n)) if iso.available else None
+    with mock.patch.object(sb, "isolation_status", lambda: sb.Isolation(False, "none", "benchmark")):
+        plain = statistics.median(one(sb.SandboxLimits(unsafe_no_isolation=True)) for _ in range(n))
+    return sandboxed, plain
 
 
 if __name__ == "__main__":

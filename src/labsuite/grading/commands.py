@@ -114,8 +114,8 @@ def _isolation_exit(not_graded) -> int:
         return 0
     from labsuite.grading.sandbox import isolation_status
 
-    print(f"labsuite: tasks {', '.join(sorted(set(not_graded)))} were NOT graded: {isolation_status().problem}",
-          file=sys.stderr)
+    why = isolation_status().problem or "the sandbox could not be started (the task's feedback line says why)"
+    print(f"labsuite: tasks {', '.join(sorted(set(not_graded)))} were NOT graded: {why}", file=sys.stderr)
     return 3
 
 

@@ -519,7 +519,11 @@ class ControllerSession:
         kind = "fmu" if self.controller_file.suffix == ".fmu" else "py"
         try:
             if iso.available:
-                self._start_sandboxed(iso, kind)
+                try:
+                    self._start_sandboxed(iso, kind)
+                except (OSError, subprocess.SubprocessError) as exc:  # fail closed, with the reason
+                    self.refused = ControllerFailure(f"NOT GRADED: the sandbox could not be started on this machine "
+                                                     f"({exc})", kind="isolation")
             elif not self.limits.unsafe_no_isolation:
                 self.refused = ControllerFailure(f"NOT GRADED: the grader cannot isolate student code on this "
                                                  f"machine ({iso.problem})", kind="isolation")
