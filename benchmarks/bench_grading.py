@@ -33,6 +33,8 @@ def main(argv=None) -> int:
     ap.add_argument("--class-size", type=int, default=6)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--sessions", type=int, default=10)
+    ap.add_argument("--compare-pool", action="store_true",
+                    help="also grade the class with one persistent process pool (the pre-issue-13 scheme)")
     args = ap.parse_args(argv)
     ok = True
     print(f"sandbox: {isolation_summary()}  (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
@@ -63,6 +65,19 @@ def main(argv=None) -> int:
         ok &= t100 <= 600 and all(r["score"] == spec.max_score for r in rows)
         print(f"class of {len(rows)} on {args.workers} workers ({os.cpu_count()} cores): {dt:.1f} s, "
               f"{per:.2f} s per submission -> 100 submissions ~ {t100 / 60:.1f} min (target <= 10 min)")
+        if args.compare_pool:  # the baseline: one persistent worker pool for the whole class (no per-process isolation)
+            from concurrent.futures import ProcessPoolExecutor
+
+            from labsuite.grading.grade import _grade_one
+
+            jobs = [(str(cls / f"s{i:03d}"), str(spec.source), SECRET, f"s{i:03d}", str(tmp / "pool-out"), None)
+                    for i in range(args.class_size)]
+            t0 = time.perf_counter()
+            with ProcessPoolExecutor(max_workers=args.workers) as pool:
+                base = list(pool.map(_grade_one, jobs))
+            dt0 = time.perf_counter() - t0
+            assert all(r["score"] == spec.max_score for r in base)
+            print(f"  baseline, one persistent pool: {dt0:.1f} s; per-submission processes / pool = {dt / dt0:.2f}")
     return 0 if ok else 1
 
 
