@@ -343,16 +343,29 @@ def _reserve_uid(hint: str) -> tuple[int, int]:
                            .digest()[:8], "little") % _UID_SPAN
     for k in range(256):
         uid = UID_BASE + (start + k) % _UID_SPAN
-        fd = os.open(d / f"{uid}.lock", os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
+        path = d / f"{uid}.lock"
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
+            # the holder unlinks the file when it releases the uid: a lock on an unlinked file is no lock
+            if os.fstat(fd).st_ino != os.stat(path, follow_symlinks=False).st_ino:
+                raise BlockingIOError
+        except (BlockingIOError, FileNotFoundError):
             os.close(fd)
             continue
         if not sandbox_processes(uid):
             return uid, fd
-        os.close(fd)
+        _release_uid(uid, fd)
     raise OSError(errno.EAGAIN, "no free sandbox uid")
+
+
+def _release_uid(uid: int, fd: int) -> None:
+    """Give a reserved uid back (unlink its lock file while still holding the lock, then close)."""
+    try:
+        os.unlink(_lock_dir() / f"{uid}.lock")
+    except OSError:
+        pass
+    os.close(fd)
 
 
 def sandbox_processes(uid: int) -> list[int]:
@@ -459,10 +472,20 @@ class _Launch:
             os.close(fd)
         self.fds = []
         if self.stage:
-            shutil.rmtree(self.stage, ignore_errors=True)
+            # rmdir only, never a recursive delete: should a staged bind mount ever be visible here, removing
+            # an empty mount point fails instead of deleting the interpreter's files
+            for entry in os.scandir(self.stage):
+                try:
+                    os.rmdir(entry.path)
+                except OSError:
+                    pass
+            try:
+                os.rmdir(self.stage)
+            except OSError:
+                pass
             self.stage = None
         if self._uid_fd is not None:
-            os.close(self._uid_fd)
+            _release_uid(self.uid, self._uid_fd)
             self._uid_fd = None
 
 
