@@ -164,3 +164,18 @@ def test_feedback_reveals_reference_values_only_when_allowed(twin):
     shown = "\n".join("\n".join(v[1]) for v in _score(dataclasses.replace(spec, reveal_expected=True), ref, a).values())
     for value in (f"{ref['J']:.6g}", f"{ref['x0'][4]:.6g}", "expected 6"):
         assert value in shown
+
+
+def test_feedback_band_by_default_relative_errors_only_when_asked(twin):
+    import dataclasses
+
+    spec, ref, ans = twin
+    a = _wrong(ans, "cost", "J", lambda J: J * 1.01)
+    a = _wrong(a, "op", "x0", lambda x: [v * 1.01 if i == 4 else v for i, v in enumerate(x)])
+    a = _wrong(a, "A", "A", lambda A: [[v * 1.01 for v in row] for row in A])
+    band = "\n".join("\n".join(v[1]) for v in _score(spec, ref, a).values())
+    assert "off by" not in band and "relative error 1" not in band and "outside the band" in band
+    assert "check x0: f(x0, u0) = 0" in band  # what to check instead of how far
+    detail = dataclasses.replace(spec, feedback="relative-error")
+    shown = "\n".join("\n".join(v[1]) for v in _score(detail, ref, a).values())
+    assert "off by 1.00e-02 relative" in shown and "relative error 1.00e-02 > rtol" in shown, shown

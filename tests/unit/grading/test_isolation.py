@@ -133,3 +133,12 @@ def test_assignment_options_validated(twin_raw):
     raw["assignment"] |= {"feedback": "relative-error", "labsuite_in_sandbox": True}
     spec = parse_assignment(raw, source="x.toml")
     assert spec.feedback == "relative-error" and spec.labsuite_in_sandbox
+
+
+def test_cli_flag_is_kebab_case():
+    from labsuite.cli import build_parser
+    from labsuite.grading.commands import _limits
+
+    for cmd in (["grade", "sub"], ["grade-all", "dir", "--out", "o"]):
+        args = build_parser().parse_args([*cmd, "--assignment", "a", "--unsafe-no-isolation"])
+        assert _limits(args).unsafe_no_isolation is True
