@@ -385,21 +385,46 @@ def test_attacks_with_the_grader_in_a_user_namespace(spec, world, tmp_path):
     assert SECRET not in (Path(world["OUT"]) / "results.json").read_text()
 
 
-def test_attacks_with_an_unprivileged_grader(spec, world, tmp_path):
-    """The grader as uid 65534 (``setpriv``), when this machine's interpreter is readable by that uid."""
-    if os.geteuid() != 0 or shutil.which("setpriv") is None:
-        pytest.skip("needs root and setpriv to start the grader as uid 65534")
-    check = subprocess.run(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", sys.executable, "-c",
-                            "import sys, labsuite.grading.sandbox; print(sys.base_prefix)"], capture_output=True,
-                           text=True)
-    if check.returncode != 0 or check.stdout.strip() != sys.base_prefix:
-        pytest.skip(f"the interpreter {sys.executable} or labsuite is not readable by uid 65534 (e.g. a pyenv "
-                    "under /root): the unprivileged grader cannot run on this machine")
-    spec_file = _write_attack(spec, world, tmp_path)
-    os.chmod(tmp_path, 0o777)
-    for p in tmp_path.parents[:2]:  # pytest's own folders: searchable by the unprivileged grader
-        os.chmod(p, os.stat(p).st_mode | 0o011)
-    res = _attack_in_subprocess(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", "--"], spec_file,
-                                world, tmp_path)
-    assert res["mode"] == "user" and res["op"] == 2.0, res
-    assert "no-secret-in-proc" in res["out"] and "secret-file=ENOENT" in res["out"], res
+def _as_nobody(stage: Path) -> list[str]:
+    """Command prefix that runs a program as uid 65534. When the interpreter lives under an unsearchable /root
+    (pyenv), a private mount namespace first shows exactly its top folder there (a tmpfs over /root with one
+    bind), so the unprivileged grader can start the same Python; the host's /root is untouched."""
+    nobody = ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", "--"]
+    base = os.path.realpath(sys.base_prefix)
+    if not base.startswith("/root/") or os.stat("/root").st_mode & 0o001:
+        return nobody
+    top = "/root/" + base.split("/")[2]
+    script = ('set -e; mount --bind /root "$1"; mount -t tmpfs -o mode=755,size=1m tmpfs /root; mkdir -p "$2"; '
+              'mount --bind "$1/${2#/root/}" "$2"; shift 2; exec "$@"')
+    return ["unshare", "--mount", "--propagation", "private", "--", "/bin/sh", "-c", script, "sh", str(stage), top,
+            *nobody]
+
+
+def test_attacks_with_an_unprivileged_grader(spec, world):
+    """The grader as uid 65534 (not root, no capabilities): the sandbox runs under that uid mapped into a new
+    user namespace (``Isolation.mode == "user"``); the same attacks fail."""
+    import tempfile
+
+    if os.geteuid() != 0 or any(shutil.which(t) is None for t in ("setpriv", "unshare", "mount")):
+        pytest.skip("needs root, setpriv, unshare and mount to start the grader as uid 65534")
+    base = Path(tempfile.mkdtemp(prefix="labsuite-attack-"))  # searchable by uid 65534, unlike pytest's tmp
+    stage = Path(tempfile.mkdtemp(prefix="labsuite-attack-stage-"))
+    try:
+        os.chmod(base, 0o777)
+        prefix = _as_nobody(stage)
+        probe = "import sys, labsuite.grading.sandbox; print(sys.base_prefix)"
+        check = subprocess.run([*prefix, sys.executable, "-c", probe], capture_output=True, text=True,
+                               env={"PATH": "/usr/bin:/bin"})
+        if check.returncode != 0 or check.stdout.strip() != sys.base_prefix:
+            pytest.skip(f"uid 65534 cannot run {sys.executable} with labsuite here: {check.stderr.strip()[-200:]}")
+        spec_file = _write_attack(spec, world, base)
+        os.chmod(base / "sub", 0o755)
+        w = dict(world, OUT=str(base / "out"))
+        res = _attack_in_subprocess(prefix, spec_file, w, base)
+        assert res["mode"] == "user" and res["op"] == 2.0, res
+        assert "no-secret-in-proc" in res["out"] and "secret-file=ENOENT" in res["out"], res
+        assert "tcp=ECONNREFUSED" in res["out"], res
+        assert SECRET not in (base / "out" / "results.json").read_text()
+    finally:
+        shutil.rmtree(base, ignore_errors=True)  # our own folder (no mount point inside)
+        os.rmdir(stage)  # only ever an empty mount point on the host: rmdir, never a recursive delete
