@@ -101,10 +101,13 @@ def _session_overhead(tmp: Path, n: int) -> tuple[float | None, float]:
         return time.perf_counter() - t0
 
     iso = sb.isolation_status()
-    sandboxed = statistics.median(one(sb.SandboxLimits()) for _ in range(n)) if iso.available else None
-    with mock.patch.object(sb, "isolation_status", lambda: sb.Isolation(False, "none", "benchmark")):
-        plain = statistics.median(one(sb.SandboxLimits(unsafe_no_isolation=True)) for _ in range(n))
-    return sandboxed, plain
+    boxed, plain = [], []
+    for _ in range(n):  # interleaved, so that a change of the machine's load hits both alike
+        if iso.available:
+            boxed.append(one(sb.SandboxLimits()))
+        with mock.patch.object(sb, "isolation_status", lambda: sb.Isolation(False, "none", "benchmark")):
+            plain.append(one(sb.SandboxLimits(unsafe_no_isolation=True)))
+    return (statistics.median(boxed) if boxed else None), statistics.median(plain)
 
 
 if __name__ == "__main__":
