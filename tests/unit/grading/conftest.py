@@ -43,4 +43,3 @@ def twin_short(twin_raw):
                                   "checks": {"stable": {"points": 0.5, "tol": 0.5}, "input_limits": {"points": 0.5}}}
     raw["tasks"] = [next(t for t in raw["tasks"] if t["id"] == "op"), loop]
     return parse_assignment(raw, source="twin-short.toml")
-
