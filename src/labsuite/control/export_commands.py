@@ -48,8 +48,9 @@ def _cmd_export_controller(args) -> int:
     check_output_file(out, is_ours=is_ours)  # before the design and the build
 
     def write(tmp: Path) -> None:
-        export_controller(plant, fmi_version=args.fmi_version, out_dir=tmp.parent, file_name=tmp.name, kind=args.controller,
-                          measurement_prefix=args.input_prefix, xhat0=xhat0 or None, **weights)
+        export_controller(plant, fmi_version=args.fmi_version, out_dir=tmp.parent, file_name=tmp.name,
+                          kind=args.controller, measurement_prefix=args.input_prefix, xhat0=xhat0 or None,
+                          **weights)
 
     print(write_output_file(out, write, is_ours=is_ours))
     return 0
