@@ -11,6 +11,7 @@ import numpy as np
 
 from labsuite.experiments.results import FigureSpec, Finding, Line, Panel, Table
 from labsuite.experiments.spec import ExperimentSpec
+from labsuite.experiments.verdicts import Verdict, evaluate
 
 __all__ = ["Context", "line", "grid", "panel", "figure", "default_workers"]
 
@@ -40,7 +41,7 @@ class Context:
     rng : numpy.random.Generator
         ``default_rng(spec.seed)``; sweep points get :meth:`point_seeds` instead, so results do not
         depend on the order or parallelism of their execution.
-    numbers, tables, figures, findings, meta
+    numbers, tables, figures, findings, verdicts, meta
         The result being built (a failing experiment keeps what it had already computed).
     """
 
@@ -53,6 +54,7 @@ class Context:
         self.tables: list[Table] = []
         self.figures: list[FigureSpec] = []
         self.findings: list[Finding] = []
+        self.verdicts: list[Verdict] = []
         self.meta: dict[str, Any] = {}
         self._plants: dict[str, Any] = {}
 
@@ -98,6 +100,55 @@ class Context:
         """Record several numbers (``prefix`` prepended to each key)."""
         for k, v in values.items():
             self.number(prefix + k, v)
+
+    def verdict(self, key: str, criterion: str, value: Any) -> bool:
+        """Apply the spec's criterion ``criterion`` to ``value`` and record the outcome.
+
+        Records a :class:`~labsuite.experiments.verdicts.Verdict` in :attr:`verdicts`,
+        ``numbers[key] = passed`` and ``numbers[key + "_value"] = value``.
+
+        Parameters
+        ----------
+        key : str
+            Numbers key of the outcome (``"q1.regulates"``), unique within the experiment.
+        criterion : str
+            Name of a criterion of ``spec.criteria`` (the kind's defaults merged with the spec's ``[criteria]``).
+        value : float
+            The measured value, in the criterion's unit (NaN: not measurable, fails).
+
+        Returns
+        -------
+        bool
+            Whether the criterion holds.
+
+        Raises
+        ------
+        InputError
+            ``criterion`` is not declared for this experiment, or ``key`` was already recorded.
+        """
+        from labsuite.errors import InputError, suggest
+
+        crit = self.spec.criteria.get(criterion)
+        if crit is None:
+            declared = ", ".join(self.spec.criteria) or "(none)"
+            hint = suggest(criterion, self.spec.criteria)
+            raise InputError(f"experiment '{self.spec.name}': criterion '{criterion}'{hint}"
+                             f" is not declared by kind '{self.spec.kind}' nor in the spec's [criteria]; "
+                             f"declared: {declared}")
+        if any(v.key == key for v in self.verdicts):
+            raise InputError(f"experiment '{self.spec.name}': verdict key '{key}' recorded twice")
+        if isinstance(value, np.generic):
+            value = value.item()
+        try:
+            fval = float(value)
+        except (TypeError, ValueError):
+            fval = float("nan")
+        passed = bool(evaluate(crit, fval))
+        self.verdicts.append(Verdict(key=key, criterion=criterion, value=fval, op=crit.op,
+                                     threshold=float(crit.threshold), unit=crit.unit, passed=passed))
+        self.numbers[key] = passed
+        self.numbers[key + "_value"] = fval
+        return passed
 
     def table(self, key: str, caption_key: str, columns: Sequence[str], rows: Iterable[Sequence[Any]], *,
               units: Sequence[str] = (), **caption_params: Any) -> Table:

@@ -51,6 +51,9 @@ class Kind:
         First docstring line.
     cost : float
         Rough relative run time (schedules long experiments first).
+    criteria : mapping
+        Default pass/fail criteria of the kind's verdicts (name -> :class:`~labsuite.experiments.verdicts.Criterion`);
+        a spec's ``[criteria]`` table is merged over them.
     """
 
     name: str
@@ -60,6 +63,7 @@ class Kind:
     uses_fmu: bool = False
     doc: str = ""
     cost: float = 1.0
+    criteria: Mapping[str, Any] = field(default_factory=dict)
 
 
 KINDS: dict[str, Kind] = {}
@@ -67,13 +71,23 @@ _LOADED = False
 
 
 def kind(name: str, *, defaults: Mapping[str, Any] | None = None, plant: str = "", uses_fmu: bool = False,
-         cost: float = 1.0):
-    """Decorator registering an experiment function under ``name``."""
+         cost: float = 1.0, criteria: Mapping[str, Any] | None = None):
+    """Decorator registering an experiment function under ``name``.
+
+    ``criteria`` maps a criterion name to ``{op, threshold, unit, description}`` (see
+    :mod:`labsuite.experiments.verdicts`); an invalid table is a programming error (``ValueError``).
+    """
+    from labsuite.experiments.verdicts import parse_criteria
+
+    problems: list[str] = []
+    parsed = parse_criteria(criteria or {}, where=f"kind '{name}': criteria", problems=problems)
+    if problems:
+        raise ValueError("; ".join(problems))
 
     def wrap(fn):
         doc = (fn.__doc__ or "").strip().splitlines()[0] if fn.__doc__ else ""
         KINDS[name] = Kind(name=name, fn=fn, defaults=dict(defaults or {}), plant=plant, uses_fmu=uses_fmu,
-                           doc=doc, cost=cost)
+                           doc=doc, cost=cost, criteria=parsed)
         return fn
 
     return wrap

@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from labsuite.experiments.verdicts import verdict_to_dict
+
 __all__ = ["Line", "Panel", "FigureSpec", "Table", "Finding", "ExperimentResult", "to_jsonable"]
 
 
@@ -154,6 +156,8 @@ class ExperimentResult:
         Flat ``key -> JSON scalar`` (stable, documented keys; units in the key names).
     tables, figures, findings : sequences
         See :class:`Table`, :class:`FigureSpec`, :class:`Finding`.
+    verdicts : sequence of Verdict
+        Every criterion evaluated (:mod:`labsuite.experiments.verdicts`), in evaluation order.
     meta : mapping
         Seed, spec, hashes, versions, wall time.
     """
@@ -168,6 +172,7 @@ class ExperimentResult:
     figures: tuple[FigureSpec, ...] = ()
     findings: tuple[Finding, ...] = ()
     meta: Mapping[str, Any] = field(default_factory=dict)
+    verdicts: tuple[Any, ...] = ()
 
     def to_json_dict(self) -> dict[str, Any]:
         """JSON-serializable dict (figure data omitted; arrays go to the NPZ file)."""
@@ -179,6 +184,7 @@ class ExperimentResult:
                          "caption_params": to_jsonable(dict(f.caption_params))} for f in self.figures],
             "findings": [{"key": f.key, "params": to_jsonable(dict(f.params))} for f in self.findings],
             "meta": to_jsonable(dict(self.meta)),
+            "verdicts": [verdict_to_dict(v) for v in self.verdicts],
         }
 
     def write_json(self, path: str | Path) -> None:

@@ -130,7 +130,8 @@ def _failed(spec: ExperimentSpec, ctx: Context | None, message: str, meta: dict[
                                 error=message, meta=meta)
     return ExperimentResult(name=spec.name, title_key=spec.title_key, section=spec.section, status="failed",
                             error=message, numbers=dict(ctx.numbers), tables=tuple(ctx.tables),
-                            figures=tuple(ctx.figures), findings=tuple(ctx.findings), meta=meta | ctx.meta)
+                            figures=tuple(ctx.figures), findings=tuple(ctx.findings), meta=meta | ctx.meta,
+                            verdicts=tuple(ctx.verdicts))
 
 
 def execute(spec: ExperimentSpec, *, workers: int = 1) -> ExperimentResult:
@@ -155,7 +156,7 @@ def execute(spec: ExperimentSpec, *, workers: int = 1) -> ExperimentResult:
     meta["wall_time_s"] = time.perf_counter() - t0
     return ExperimentResult(name=spec.name, title_key=spec.title_key, section=spec.section, status="ok",
                             numbers=dict(ctx.numbers), tables=tuple(ctx.tables), figures=tuple(ctx.figures),
-                            findings=tuple(ctx.findings), meta=meta | ctx.meta)
+                            findings=tuple(ctx.findings), meta=meta | ctx.meta, verdicts=tuple(ctx.verdicts))
 
 
 @dataclass(frozen=True)

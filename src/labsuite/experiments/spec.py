@@ -12,6 +12,8 @@ A spec file looks like::
 
     [parameters]                        # plant parameter overrides (SI units)
     [params]                            # the experiment kind's own options (defaults in the registry)
+    [criteria]                          # pass/fail criteria of the verdicts (merged over the kind's)
+    regulates = { op = "<=", threshold = 0.02, unit = "rad", description = "max |e| over the last 20 %" }
 
 Every problem (unknown key with the nearest valid one, wrong type, bad plant) is collected and
 raised once as :class:`labsuite.errors.InputError`.
@@ -36,6 +38,7 @@ __all__ = ["ExperimentSpec", "load_spec", "parse_spec", "TOP_LEVEL_KEYS", "canon
 TOP_LEVEL_KEYS: dict[str, tuple[type, ...]] = {
     "name": (str,), "kind": (str,), "section": (str,), "title_key": (str,), "seed": (int,),
     "plant": (str,), "variant": (str, dict), "parameters": (dict,), "params": (dict,), "description": (str,),
+    "criteria": (dict,),
 }
 REQUIRED_KEYS = ("name", "kind", "section", "title_key", "seed", "plant")
 
@@ -66,6 +69,9 @@ class ExperimentSpec:
         The kind's options, with every default filled in.
     description : str
         Free text.
+    criteria : mapping
+        Criterion name -> :class:`~labsuite.experiments.verdicts.Criterion`: the kind's defaults with the
+        spec's ``[criteria]`` merged over them (part of :meth:`to_dict` and :meth:`digest`).
     source : str
         Where the spec came from (file path or ``"<dict>"``).
     """
@@ -81,6 +87,7 @@ class ExperimentSpec:
     params: Mapping[str, Any] = field(default_factory=dict)
     description: str = ""
     source: str = "<dict>"
+    criteria: Mapping[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """The spec as a plain dict (TOML-able; ``source`` excluded)."""
@@ -91,6 +98,8 @@ class ExperimentSpec:
             out["variant"] = copy.deepcopy(self.variant)
         if self.description:
             out["description"] = self.description
+        if self.criteria:
+            out["criteria"] = {name: c.to_dict() for name, c in self.criteria.items()}
         return out
 
     def digest(self) -> str:
@@ -213,6 +222,7 @@ def parse_spec(data: Mapping[str, Any], *, source: str = "<dict>") -> Experiment
     seed = data.get("seed")
     if isinstance(seed, int) and not isinstance(seed, bool) and seed < 0:
         problems.append(f"{source}: seed = {seed}: expected an integer >= 0")
+    criteria = _parse_criteria(data, kind, source, problems)
     overrides = data.get("parameters", {})
     if isinstance(overrides, dict) and isinstance(plant, str) and plant in PLANTS:
         from labsuite.models.base import validate_parameter_values
@@ -224,7 +234,18 @@ def parse_spec(data: Mapping[str, Any], *, source: str = "<dict>") -> Experiment
     return ExperimentSpec(name=data["name"], kind=kind, section=data["section"], title_key=data["title_key"],
                           seed=int(data["seed"]), plant=plant, variant=data.get("variant"),
                           parameters={k: float(v) for k, v in overrides.items()}, params=params,
-                          description=data.get("description", ""), source=source)
+                          description=data.get("description", ""), source=source, criteria=criteria)
+
+
+def _parse_criteria(data: Mapping[str, Any], kind: Any, source: str, problems: list[str]) -> dict[str, Any]:
+    """The kind's default criteria with the spec's ``[criteria]`` table merged over them."""
+    from labsuite.experiments.registry import KINDS
+    from labsuite.experiments.verdicts import parse_criteria
+
+    defaults = KINDS[kind].criteria if isinstance(kind, str) and kind in KINDS else {}
+    table = data.get("criteria")
+    return parse_criteria(table if isinstance(table, dict) else None, where=f"{source}: [criteria]",
+                          problems=problems, defaults=defaults)
 
 
 def load_spec(path: str | Path) -> ExperimentSpec:

@@ -27,6 +27,7 @@ from labsuite.experiments.results import (
     Table,
     to_jsonable,
 )
+from labsuite.experiments.verdicts import verdict_from_dict
 
 __all__ = ["write_result", "load_result", "RESULT_FILE", "FIGURES_FILE", "DATA_FILE"]
 
@@ -122,4 +123,4 @@ def load_result(directory: str | Path) -> ExperimentResult:
         name=res["name"], title_key=res["title_key"], section=res["section"], status=res["status"],
         error=res["error"], numbers=res["numbers"], tables=tuple(_table(t) for t in res["tables"]),
         figures=figures, findings=tuple(Finding(f["key"], f["params"]) for f in res["findings"]),
-        meta=res["meta"])
+        meta=res["meta"], verdicts=tuple(verdict_from_dict(v) for v in res.get("verdicts", ())))
