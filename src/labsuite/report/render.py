@@ -269,6 +269,18 @@ class Document:
         """Experiments that failed."""
         return [e for e in self.experiments.values() if e.failed]
 
+    @property
+    def cut_short(self) -> list[tuple[ExperimentView, str, float]]:
+        """Simulation runs that stopped before the end of their horizon: ``(experiment, verdict key, fraction
+        of the horizon simulated)`` for every failed verdict of the criterion :data:`COMPLETES_CRITERION`."""
+        out = []
+        for name, ev in self.experiments.items():
+            res = self.results.get(name)
+            for v in getattr(res, "verdicts", ()):
+                if v.criterion == COMPLETES_CRITERION and not v.passed:
+                    out.append((ev, v.key, v.value))
+        return out
+
 
 # -- helpers --------------------------------------------------------------------------------------
 def software_versions() -> dict[str, str]:
@@ -463,6 +475,42 @@ def _table_view(cat: Catalog, t: Table, *, id_: str, number: int) -> TableView:
         rows.append(cells)
     return TableView(id=id_, number=number, key=t.key, caption=_caption(cat, t.caption_key, t.caption_params),
                      header=header, rows=rows, numeric=numeric, caption_key=t.caption_key)
+
+
+#: Criterion name of the verdicts that say whether a simulation ran over its whole horizon; the title page
+#: counts the failed ones as runs cut short (see :attr:`Document.cut_short`).
+COMPLETES_CRITERION = "completes"
+
+_OP_SIGNS = {"<": "<", "<=": "≤", ">": ">", ">=": "≥"}
+
+
+def criteria_rows(cat: Catalog, result: ExperimentResult) -> list[list[Markup]]:
+    """Rows of an experiment's criteria table, one per verdict: key, criterion and what it measures,
+    measured value, requirement (``op threshold unit``) and outcome, all from ``result.verdicts`` and the
+    criteria recorded in the result's spec (``meta["spec"]["criteria"]``)."""
+    described = (result.meta.get("spec") or {}).get("criteria") or {}
+    rows = []
+    for v in result.verdicts:
+        desc = (described.get(v.criterion) or {}).get("description", "")
+        name = Markup("<code>{}</code>").format(v.criterion)
+        if desc:
+            name = Markup("{}: {}").format(name, _phrase(cat, desc))
+        unit = f" {v.unit}" if v.unit and v.unit != "1" else ""
+        value = Markup("{}{}").format(format_number(v.value), unit)
+        need = Markup("{} {}{}").format(_OP_SIGNS.get(v.op, v.op), format_number(v.threshold), unit)
+        outcome = (Markup('<span class="verdict-pass">✓ {}</span>').format(cat.text("criteria.pass")) if v.passed
+                   else Markup('<span class="verdict-fail">✗ {}</span>').format(cat.text("criteria.fail")))
+        rows.append([Markup("<code>{}</code>").format(v.key), name, value, need, outcome])
+    return rows
+
+
+def _criteria_table(cat: Catalog, result: ExperimentResult, *, id_: str, number: int) -> TableView:
+    header = [cat.html(f"criteria.col.{c}") for c in ("verdict", "criterion", "value", "required", "outcome")]
+    rows = criteria_rows(cat, result)
+    n_fail = sum(not v.passed for v in result.verdicts)
+    return TableView(id=id_, number=number, key="criteria",
+                     caption=cat.html("criteria.caption", {"n": len(rows), "n_failed": n_fail}), header=header,
+                     rows=rows, numeric=[False, False, True, True, False], caption_key="criteria.caption")
 
 
 def _model_views(cat: Catalog, models: Sequence[Any]) -> list[dict[str, Any]]:
@@ -754,6 +802,10 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
                 ev.figures.append(fv)
             for t in tab_specs:
                 tv = _table_view(cat, t, id_=f"tab-{_slug(r.name)}-{_slug(t.key)}", number=len(tables) + 1)
+                tables.append(tv)
+                ev.tables.append(tv)
+            if r.verdicts:
+                tv = _criteria_table(cat, r, id_=f"tab-{_slug(r.name)}-criteria", number=len(tables) + 1)
                 tables.append(tv)
                 ev.tables.append(tv)
             ch.experiments.append(ev)
