@@ -13,6 +13,55 @@ from labsuite.experiments.library._common import diag_matrix, twin_op_kwargs
 from labsuite.experiments.library.twin_control import CL_DEFAULTS, KF_DEFAULTS
 from labsuite.experiments.registry import kind
 
+#: Criteria of the structure tests (guide 3.2.5 and 3.1); each rank statement names its test and tolerance.
+STRUCTURE_CRITERIA = {
+    "kalman_rank_full": {"op": "<=", "threshold": 0.0, "unit": "states", "description":
+                         "n - numerical rank of the raw Kalman matrix of the unscaled model (SVD tolerance "
+                         "max(size) eps sigma_max)"},
+    "pbh_full": {"op": "<=", "threshold": 0.0, "unit": "modes", "description":
+                 "modes failing the PBH test sigma_min([A - lambda I, B]) > 1e-9 ||[A, B]|| (resp. [A - lambda I; C]) "
+                 "on the balanced model"},
+    "stabilizable": {"op": "<=", "threshold": 0.0, "unit": "modes", "description":
+                     "uncontrollable PBH modes with Re lambda >= 0"},
+    "detectable": {"op": "<=", "threshold": 0.0, "unit": "modes", "description":
+                   "unobservable PBH modes with Re lambda >= 0"},
+    "mode_stable": {"op": "<", "threshold": 0.0, "unit": "1/s", "description": "real part of the mode's eigenvalue"},
+}
+
+
+def structure_verdicts(ctx: Context, prefix: str, rep, label: str) -> dict[str, bool]:
+    """The rank statements of one linearization as verdicts, one finding per test family that names which test
+    each number comes from and reconciles them (raw Kalman rank with its tolerance against the scaled PBH test).
+    """
+    out: dict[str, bool] = {}
+    for test, raw, scaled, bad, verdict_name in (
+            ("ctrb", rep.kalman_ctrb, rep.scaled_ctrb, rep.uncontrollable_modes, "stabilizable"),
+            ("obsv", rep.kalman_obsv, rep.scaled_obsv, rep.unobservable_modes, "detectable")):
+        k_full = ctx.verdict(f"{prefix}.{test}.kalman_rank_full", "kalman_rank_full", float(raw.n - raw.rank))
+        p_full = ctx.verdict(f"{prefix}.{test}.pbh_full", "pbh_full", float(len(bad)))
+        n_unstable = sum(not m.stable for m in bad)
+        ok = ctx.verdict(f"{prefix}.{verdict_name}", verdict_name, float(n_unstable))
+        out[test] = p_full
+        out[verdict_name] = ok
+        ctx.number(f"{prefix}.{test}.kalman_tol", float(raw.tol))
+        ctx.number(f"{prefix}.{test}.kalman_cond", float(raw.condition) if np.isfinite(raw.condition) else None)
+        ctx.finding("structure.rank_tests", test=test, label=label, n=raw.n, kalman_rank=raw.rank,
+                    kalman_tol=float(raw.tol), kalman_cond=float(raw.condition) if np.isfinite(raw.condition)
+                    else None, scaled_rank=scaled.rank, n_modes=len(rep.modes), n_fail=len(bad),
+                    kalman_rank_full=k_full, pbh_full=p_full, **{verdict_name: ok}, property_ok=ok,
+                    n_unstable=n_unstable,
+                    ill_conditioned=bool(not np.isfinite(raw.condition) or raw.condition > 1.0 / np.finfo(float).eps),
+                    verdicts=[f"{prefix}.{test}.kalman_rank_full", f"{prefix}.{test}.pbh_full",
+                              f"{prefix}.{verdict_name}"])
+        for i, m in enumerate(bad):
+            key = f"{prefix}.{test}.mode{i}.stable"
+            st = ctx.verdict(key, "mode_stable", float(m.eigenvalue.real))
+            structural = m.structural_ctrb if test == "ctrb" else m.structural_obsv
+            ctx.finding(f"structure.un{test}_mode", eigenvalue=[m.eigenvalue.real, m.eigenvalue.imag],
+                        states=list(m.states), pbh=m.pbh_ctrb if test == "ctrb" else m.pbh_obsv, stable=st,
+                        structural=not structural, verdict=key)
+    return out
+
 
 def _structure_numbers(ctx: Context, prefix: str, rep) -> None:
     ctx.number(f"{prefix}.kalman_ctrb_rank", rep.kalman_ctrb.rank)
@@ -80,10 +129,14 @@ def _kalman_decomposition(ctx: Context, prefix: str, lm, rep, model) -> dict[str
              "pbh_ctrb"),
             ("obsv", kd.dims["c_no"] + kd.dims["nc_no"], pbh["c_no"] + pbh["nc_no"], rep.unobservable_modes,
              "pbh_obsv")):
-        if n_st != n_pbh:
+        key = f"{prefix}.{test}.matches_pbh"
+        if not ctx.verdict(key, "decomposition_matches_pbh", float(abs(n_st - n_pbh))):
             idx = [getattr(m, attr) for m in modes]
             ctx.finding("concepts.decomposition_vs_pbh", test=test, label=lm.label, n_staircase=n_st, n_pbh=n_pbh,
-                        max_pbh_index=float(max(idx)) if idx else None, rtol=kd.rtol)
+                        max_pbh_index=float(max(idx)) if idx else None, rtol=kd.rtol,
+                        states=sorted({s for m in modes for s in m.states}),
+                        all_stable=all(m.eigenvalue.real < 0 for m in modes),
+                        decomposition_matches_pbh=False, verdict=key)
     return dict(kd.dims)
 
 
@@ -121,6 +174,9 @@ def _iterate(ctx: Context, model, sw, band: float) -> None:
 
 
 @kind("twin.structure", plant="twin-rotor",
+      criteria=STRUCTURE_CRITERIA | {"unique_best": {"op": ">", "threshold": 0.01, "unit": "1", "description":
+                                                     "relative margin of the best score of the grid over the "
+                                                     "second best"}},
       defaults={"phi0_rad": 0.0, "theta0_rad": 0.0, "dtheta0_rad_s": 0.0,
                 "positions_rad": [-0.4, -0.2, 0.0, 0.2, 0.4], "rates_rad_s": [0.0, 0.5, 1.0],
                 "bandwidth_rad_s": 100.0, "n_iterations": 2, "iterate_bounds_rad": [-0.8, 0.8]})
@@ -135,8 +191,12 @@ def structure(ctx: Context) -> None:
     rep = analyze_structure(lm, input_limits=model.input_limits)
     _structure_numbers(ctx, "op", rep)
     _modes_table(ctx, "modes", rep, lm.label)
+    structure_verdicts(ctx, "op", rep, lm.label)
+    replaced = ("structure.ctrb_disagree", "structure.obsv_disagree", "structure.unctrb_mode",
+                "structure.unobsv_mode", "structure.verdict")
     for note in rep.notes:
-        ctx.finding(note.key, **dict(note.params))
+        if note.key not in replaced:
+            ctx.finding(note.key, **dict(note.params))
     band = float(P["bandwidth_rad_s"])
     sw = sweep_structure(model, positions=P["positions_rad"], rates=P["rates_rad_s"], bandwidth_rad_s=band)
     ind = sw.indicators
@@ -170,13 +230,36 @@ def structure(ctx: Context) -> None:
         ctx.number("best.score", best["score"])
         here = [r for r in sw.ranking if abs(r[sw.position_name] - lm.x0[0]) < 1e-12
                 and abs(r[sw.rate_name] - float(P["dtheta0_rad_s"])) < 1e-12]
-        ctx.finding("structure.best_point", phi0_rad=best[sw.position_name], dtheta0_rad_s=best[sw.rate_name],
-                    score=best["score"], score_here=here[0]["score"] if here else None)
+        second = sw.ranking[1]["score"] if len(sw.ranking) > 1 else 0.0
+        margin = (best["score"] - second) / best["score"] if best["score"] else float("nan")
+        ctx.number("best.second_score", second)
+        unique = ctx.verdict("best.unique", "unique_best", margin)
+        on_edge = bool(best[sw.position_name] in (float(np.min(sw.positions)), float(np.max(sw.positions)))
+                       or best[sw.rate_name] in (float(np.min(sw.rates)), float(np.max(sw.rates))))
+        ctx.number("best.on_grid_edge", on_edge)
+        ctx.finding("structure.best_point" if unique else "structure.no_unique_best",
+                    phi0_rad=best[sw.position_name], dtheta0_rad_s=best[sw.rate_name], score=best["score"],
+                    score_second=second, margin=margin, score_here=here[0]["score"] if here else None,
+                    unique_best=unique, on_edge=on_edge, verdict="best.unique")
         _iterate(ctx, model, sw, band)
     ctx.meta["op_label"] = lm.label
 
 
 @kind("twin.concepts", plant="twin-rotor",
+      criteria=STRUCTURE_CRITERIA | {
+          "decomposition_matches_pbh": {"op": "<=", "threshold": 0.0, "unit": "states", "description":
+                                        "|staircase count - PBH count| of the uncontrollable (unobservable) states"},
+          "separation": {"op": "<=", "threshold": 1e-8, "unit": "1", "description":
+                         "max relative difference between eig of the LQG loop and eig(A - BK) with eig(A - LC)"},
+          "return_difference": {"op": ">=", "threshold": 0.999999, "unit": "1", "description":
+                                "min over omega of sigma_min(I + L(j omega)) of the actual LQR at the plant input"},
+          "phase_margin": {"op": ">=", "threshold": 60.0, "unit": "deg", "description":
+                           "smallest single-loop phase margin of the actual LQR over the inputs"},
+          "ltr_recovers": {"op": "<", "threshold": 0.5, "unit": "1", "description":
+                           "max relative loop error ||L_LQG - L_LQR|| / ||L_LQR|| up to ltr_band_rad_s at the "
+                           "largest q"},
+          "ltr_monotone": {"op": "<=", "threshold": 1.000001, "unit": "1", "description":
+                           "largest ratio of the loop errors of successive q (<= 1: decreasing)"}},
       defaults=CL_DEFAULTS | KF_DEFAULTS | {"ltr_q": [0.0, 1e1, 1e2, 1e3, 1e4], "ltr_band_rad_s": 10.0,
                                             "n_omega": 400})
 def concepts(ctx: Context) -> None:
@@ -195,11 +278,13 @@ def concepts(ctx: Context) -> None:
     _modes_table(ctx, "modes", rep, lm.label)
     # Kalman decomposition (orthogonal staircases on the scaled model), cross-checked by PBH mode counts.
     dims = _kalman_decomposition(ctx, "kalman_decomposition", lm, rep, model)
-    ctx.finding("concepts.stabilizable" if rep.stabilizable else "concepts.not_stabilizable",
-                n_uncontrollable=len(rep.uncontrollable_modes))
-    ctx.finding("concepts.detectable" if rep.detectable else "concepts.not_detectable",
-                n_unobservable=len(rep.unobservable_modes))
-    ctx.finding("concepts.kalman_decomposition", **dims)
+    v = structure_verdicts(ctx, "design_op", rep, lm.label)
+    ctx.finding("concepts.stabilizable" if v["stabilizable"] else "concepts.not_stabilizable",
+                n_uncontrollable=len(rep.uncontrollable_modes), stabilizable=v["stabilizable"],
+                verdict="design_op.stabilizable")
+    ctx.finding("concepts.detectable" if v["detectable"] else "concepts.not_detectable",
+                n_unobservable=len(rep.unobservable_modes), detectable=v["detectable"], verdict="design_op.detectable")
+    ctx.finding("concepts.kalman_decomposition", **dims, rtol=ctx.numbers["kalman_decomposition.rtol"])
     # The guide's own point phi0 = 0 for comparison.
     lm0 = linearize(model, twin_op_kwargs(P) | {"phi0_rad": 0.0})
     rep0 = analyze_structure(lm0, input_limits=model.input_limits)
@@ -218,7 +303,9 @@ def concepts(ctx: Context) -> None:
     eig_sep = np.sort_complex(np.concatenate([d.poles, kf.poles]))
     sep_err = float(np.max(np.abs(eig_cl - eig_sep)) / max(1.0, float(np.max(np.abs(eig_sep)))))
     ctx.number("separation.max_rel_eig_diff", sep_err)
-    ctx.finding("concepts.separation", max_rel_diff=sep_err, n=2 * n)
+    sep = ctx.verdict("separation.holds", "separation", sep_err)
+    ctx.finding("concepts.separation" if sep else "concepts.separation_fails", max_rel_diff=sep_err, n=2 * n,
+                separation=sep, verdict="separation.holds")
     # LQR margins of the actual design.
     mg = lqr_margins(lm.A, lm.B, d.K, input_names=lm.control_names)
     rows = []
@@ -235,8 +322,12 @@ def concepts(ctx: Context) -> None:
     ctx.number("margins.disk_gain_low", mg.disk_gain_margin[0])
     ctx.number("margins.disk_gain_up", mg.disk_gain_margin[1])
     pm = min(c.phase_margin_deg for c in mg.channels)
+    ctx.number("margins.min_phase_deg", pm)
+    rd = ctx.verdict("margins.return_difference", "return_difference", mg.min_return_difference)
+    pmv = ctx.verdict("margins.phase_margin", "phase_margin", pm)
     ctx.finding("concepts.lqr_margins", min_phase_deg=pm, min_return_difference=mg.min_return_difference,
-                r_is_scalar=bool(np.allclose(R, R[0, 0] * np.eye(R.shape[0]))))
+                r_is_scalar=bool(np.allclose(R, R[0, 0] * np.eye(R.shape[0]))), return_difference=rd,
+                phase_margin=pmv, verdicts=["margins.return_difference", "margins.phase_margin"])
     ctx.figure("return_difference", "fig.concepts.return_difference", [
         panel([line(mg.omega_rad_s, mg.sigma_min, "σ_min(I + L(jω))")], "ω [rad/s]", "σ_min [1]",
               kind="loglog", hlines=((1.0, "1"),))])
@@ -278,7 +369,14 @@ def concepts(ctx: Context) -> None:
               units=("", "1", "1/s"))
     ctx.figure("ltr", "fig.concepts.ltr", [panel(lines, "ω [rad/s]", "σ_max(L(jω)) [1]", kind="loglog")])
     errs = [r[1] for r in rows]
+    ratios = [b / a for a, b in zip(errs, errs[1:], strict=False) if a > 0]
+    worst = max(ratios) if ratios else float("nan")
+    ctx.number("ltr.max_error_ratio", worst)
+    rec = ctx.verdict("ltr.recovers", "ltr_recovers", errs[-1])
+    mono = ctx.verdict("ltr.monotone", "ltr_monotone", worst)
+    i_up = int(np.argmax(ratios)) if ratios else 0
     ctx.finding("concepts.ltr", q_first=rows[0][0], err_first=errs[0], q_last=rows[-1][0], err_last=errs[-1],
-                band_rad_s=float(P["ltr_band_rad_s"]),
-                monotone=bool(all(b <= a * (1 + 1e-6) for a, b in zip(errs, errs[1:], strict=False))))
+                band_rad_s=float(P["ltr_band_rad_s"]), monotone=mono, ltr_recovers=rec, ltr_monotone=mono,
+                worst_ratio=worst, q_up_from=rows[i_up][0], q_up_to=rows[i_up + 1][0] if ratios else rows[0][0],
+                verdicts=["ltr.recovers", "ltr.monotone"])
     ctx.meta["op_label"] = lm.label

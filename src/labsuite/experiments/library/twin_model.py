@@ -26,7 +26,10 @@ def _named_rhs(model):
     return f, X, U, P
 
 
-@kind("twin.state_space", plant="twin-rotor", defaults={"n_check_points": 200, "max_expr_chars": 160})
+@kind("twin.state_space", plant="twin-rotor", defaults={"n_check_points": 200, "max_expr_chars": 160},
+      criteria={"derivations_agree": {"op": "<=", "threshold": 1e-9, "unit": "rad/s^2", "description":
+                                      "max |matrix form (45) - Lagrange (47)-(53)| of the angular accelerations "
+                                      "over the random states"}})
 def state_space(ctx: Context) -> None:
     """Guide §3.2 item 1: dx/dt = f(x, u) with the 8 states, shown, and checked against Lagrange."""
     from labsuite.models.twin_rotor import lagrange_function
@@ -65,14 +68,20 @@ def state_space(ctx: Context) -> None:
         scale = max(scale, float(np.max(np.abs(a))))
     ctx.number("lagrange_vs_matrix_max_abs_diff_rad_s2", worst)
     ctx.number("angular_accel_max_abs_rad_s2", scale)
-    ctx.finding("model.two_derivations_agree", max_diff=worst, n_points=n)
+    agree = ctx.verdict("derivations_agree", "derivations_agree", worst)
+    ctx.finding("model.two_derivations_agree" if agree else "model.two_derivations_disagree", max_diff=worst,
+                n_points=n, derivations_agree=agree, verdict="derivations_agree")
     op = model.default_operating_point()
     ctx.number("default_op_residual", op.residual)
     ctx.meta["variant"] = dict(model.variant)
 
 
 @kind("twin.operating_point", plant="twin-rotor",
-      defaults=_OP | {"phi0_sweep_rad": [-0.6, 0.6], "n_sweep": 61})
+      defaults=_OP | {"phi0_sweep_rad": [-0.6, 0.6], "n_sweep": 61},
+      criteria={"equilibrium": {"op": "<=", "threshold": 1e-9, "unit": "1", "description":
+                                "residual ||f(x0, u0)||_inf of the operating point (SI units)"},
+                "tail_idle": {"op": "<=", "threshold": 1e-9, "unit": "rad/s", "description":
+                              "|omega_theta0|, the tail-rotor speed at the operating point"}})
 def operating_point(ctx: Context) -> None:
     """Guide §3.2 item 3: the operating point x0, u0 for phi0, theta0 (f(x0, u0) = 0), and its trend in phi0."""
     model = ctx.plant()
@@ -82,6 +91,8 @@ def operating_point(ctx: Context) -> None:
     for name, v, val in zip(model.input_names, model.inputs, op.u0, strict=True):
         ctx.number(f"u0.{name}_{_unit_tag(v.unit)}", float(val))
     ctx.number("residual_inf", op.residual)
+    if not ctx.verdict("equilibrium", "equilibrium", op.residual):
+        ctx.finding("op.not_equilibrium", residual=op.residual, label=op.label, verdict="equilibrium")
     ctx.meta["op_label"] = op.label
     ctx.table("op", "tab.twin.operating_point", ("variable", "value", "unit"),
               [(n, float(f"{x:.6g}"), v.unit) for n, v, x in zip(model.state_names, model.states, op.x0,
@@ -108,8 +119,8 @@ def operating_point(ctx: Context) -> None:
     i0 = int(np.argmin(np.abs(phis)))
     ctx.finding("op.hover_voltages", phi0_rad=float(phis[i0]), v_phi0_V=float(vphi[i0]),
                 v_theta0_V=float(vth[i0]))
-    if abs(op.x0[5]) < 1e-9:
-        ctx.finding("op.tail_rotor_idle", phi0_rad=float(op.x0[0]))
+    if ctx.verdict("tail_idle", "tail_idle", abs(float(op.x0[model.state_names.index("w_theta")]))):
+        ctx.finding("op.tail_rotor_idle", phi0_rad=float(op.x0[0]), tail_idle=True, verdict="tail_idle")
 
 
 def _structured(ctx: Context, model, op_kw, limit: int) -> None:
@@ -136,15 +147,25 @@ def _structured(ctx: Context, model, op_kw, limit: int) -> None:
     ctx.number("structured.max_intermediate_chars", max(len(q.expr) for q in sl.intermediates))
     ctx.number("structured.n_intermediates", len(sl.intermediates))
     ctx.number("structured.n_entries_over_limit", sum(len(e) > limit for d in sl.entries.values() for e in d.values()))
-    ctx.finding("lin.structured_matches_numeric", max_rel_error=sl.max_rel_error,
-                n_intermediates=len(sl.intermediates), max_entry_chars=sl.max_entry_chars)
+    ok = ctx.verdict("structured_matches", "structured_matches", sl.max_rel_error)
+    ctx.finding("lin.structured_matches_numeric" if ok else "lin.structured_mismatch", max_rel_error=sl.max_rel_error,
+                n_intermediates=len(sl.intermediates), max_entry_chars=sl.max_entry_chars, structured_matches=ok,
+                verdict="structured_matches")
 
 
 def _unit_tag(unit: str) -> str:
     return {"rad": "rad", "rad/s": "rad_s", "A": "A", "V": "V", "N.m": "N_m"}.get(unit, unit.replace("/", "_"))
 
 
-@kind("twin.linearization", plant="twin-rotor", defaults=_OP | {"max_expr_chars": 400})
+@kind("twin.linearization", plant="twin-rotor", defaults=_OP | {"max_expr_chars": 400},
+      criteria={"symbolic_matches": {"op": "<=", "threshold": 1e-9, "unit": "1", "description":
+                                     "max |symbolic Jacobian - numerical Jacobian| over the entries of A and B"},
+                "structured_matches": {"op": "<=", "threshold": 1e-9, "unit": "1", "description":
+                                       "max relative error of the structured form against the numerical Jacobian"},
+                "lightly_damped": {"op": "<=", "threshold": 0.05, "unit": "1", "description":
+                                   "damping ratio of the complex open-loop mode (the elevation pendulum)"},
+                "tail_zero_gain": {"op": "<=", "threshold": 1e-12, "unit": "1/s^2", "description":
+                                   "|A[dtheta, w_theta]|, the linear effect of the tail-rotor speed on the yaw"}})
 def linearization(ctx: Context) -> None:
     """Guide §3.2 item 4: symbolic linearization A, B (entries as expressions of the parameters)."""
     from labsuite.control.design import linearize, symbolic_linearization
@@ -189,11 +210,20 @@ def linearization(ctx: Context) -> None:
     pend = [z for z in eig if abs(z.imag) > 1e-6]
     if pend:
         ctx.number("pendulum_wn_rad_s", float(abs(pend[0])))
-        ctx.finding("lin.pendulum_mode", wn_rad_s=float(abs(pend[0])), zeta=float(-pend[0].real / abs(pend[0])))
+        zeta = float(-pend[0].real / abs(pend[0]))
+        ctx.number("pendulum_zeta", zeta)
+        light = ctx.verdict("pendulum.lightly_damped", "lightly_damped", zeta)
+        ctx.finding("lin.pendulum_mode", wn_rad_s=float(abs(pend[0])), zeta=zeta, lightly_damped=light,
+                    verdict="pendulum.lightly_damped")
     _structured(ctx, model, kw, limit)
     ctx.number("n_nonzero_A", len(sym_op.entries["A"]))
     ctx.number("n_nonzero_B", len(sym_op.entries["B"]))
-    ctx.finding("lin.symbolic_matches_numeric", max_diff=max_diff)
-    if "w_theta" not in {c for (r, c) in sym_op.entries["A"] if r == "dtheta"}:
-        ctx.finding("lin.tail_thrust_zero_gain", phi0_rad=kw["phi0_rad"])
+    ok = ctx.verdict("symbolic_matches", "symbolic_matches", max_diff)
+    ctx.finding("lin.symbolic_matches_numeric" if ok else "lin.symbolic_mismatch", max_diff=max_diff,
+                symbolic_matches=ok, verdict="symbolic_matches")
+    gain = abs(float(lm.A[lm.state_index("dtheta"), lm.state_index("w_theta")]))
+    ctx.number("A_dtheta_w_theta_abs", gain)
+    if ctx.verdict("tail_zero_gain", "tail_zero_gain", gain):
+        ctx.finding("lin.tail_thrust_zero_gain", phi0_rad=kw["phi0_rad"], tail_zero_gain=True,
+                    verdict="tail_zero_gain")
     ctx.meta["op_label"] = lm.label
