@@ -16,11 +16,11 @@ ROOT = Path(__file__).resolve().parents[2]
 
 #: Reduced configurations (short runs, small sweeps); every other parameter is the shipped one.
 SMOKE = {
-    "guide-3.2.2-open-loop": {"t_final_s": 3.0},
+    "guide-3.2.2-open-loop": {"t_final_s": 8.0},
     "guide-3.2.6-linear-vs-nonlinear": {"t_final_s": 3.0},
-    "guide-3.2.7-lqr-sweep": {"t_final_s": 10.0},
-    "guide-3.2.8-kalman": {"t_final_s": 8.0, "transient_s": 4.0},
-    "guide-3.2.9-lqg": {"t_final_s": 8.0},
+    "guide-3.2.7-lqr-sweep": {"t_final_s": 10.0, "J_horizon_s": 8.0},
+    "guide-3.2.8-kalman": {"t_final_s": 8.0, "transient_s": 4.0, "J_horizon_s": 8.0},
+    "guide-3.2.9-lqg": {"t_final_s": 8.0, "J_horizon_s": 8.0},
     "guide-3.1-concepts": {"n_omega": 120},
     "guide-3.3.1-rig-step": {"v_levels_V": [4.6, 5.1], "level_s": 12.0},
     "guide-3.3.2-rig-kalman": {"t_final_s": 5.0},
@@ -70,8 +70,10 @@ def test_every_number_key_is_documented(results):
     missing = []
     for name, res in results.items():
         allowed = pats.get(name, []) + (rig if "rig" in name else [])
+        # verdict outcomes and values (`key`, `key_value`) are documented by the criteria section
+        verdict_keys = {v.key for v in res.verdicts} | {v.key + "_value" for v in res.verdicts}
         for key in res.numbers:
-            if not any(p.match(key) for p in allowed):
+            if key not in verdict_keys and not any(p.match(key) for p in allowed):
                 missing.append(f"{name}: {key}")
     assert not missing
 
@@ -212,3 +214,178 @@ def test_noise_convention_is_recorded_and_matters(results):
     # W as a PSD: 10x stronger noise clearly raises the rate-estimation error (it barely moved, +7 %, when
     # W was drawn as a per-sample variance); 2x is far below the ~sqrt(10) of a noise-dominated error
     assert k["est_noise10.rms_err_dphi"] > 2.0 * k["est_noise1.rms_err_dphi"]
+
+
+# -- computed verdicts (issue 11): every claim follows from a stated criterion on a shown number ------------------
+#: Qualitative words that only a verdict may put into a finding (contract: docs/experiments.md, "Criteria of the
+#: verdicts"), per language, as regular expressions on the rendered sentence.
+QUALITATIVE = {
+    "en": (r"\bstable\b", r"\bfast(est)?\b", r"\bregulat(es|ing)\b", r"\btracks\b", r"\bbiased\b",
+           r"\bacceptable\b", r"\bbetter\b", r"\bworse\b", r"\bfull rank\b", r"\bbest\b", r"\blightly damped\b",
+           r"\balmost undamped\b"),
+    "es": (r"\bestables?\b", r"\br[áa]pid[oa]s?\b", r"\bregula\b", r"\bsigue la referencia\b", r"\bsesgad[oa]\b",
+           r"\baceptables?\b", r"\bmejor(es)?\b", r"\bpeor(es)?\b", r"\brango completo\b", r"\bpoco amortiguad[oa]\b",
+           r"\bcasi no se amortigua\b"),
+}
+#: A qualitative word preceded by one of these (within the same clause) is used negatively.
+NEGATION = {"en": re.compile(r"\b(NOT|not|no|never|nor)\b[^.;:,]{0,40}$"),
+            "es": re.compile(r"\b(NO|no|nunca|ni)\b[^.;:,]{0,40}$")}
+
+
+def _criteria_of(res):
+    from labsuite.experiments.verdicts import parse_criteria
+
+    problems: list[str] = []
+    crit = parse_criteria((res.meta.get("spec") or {}).get("criteria") or {}, where=res.name, problems=problems)
+    assert not problems, problems
+    return crit
+
+
+def _named_verdicts(res, f) -> list:
+    keys = []
+    if isinstance(f.params.get("verdict"), str):
+        keys.append(f.params["verdict"])
+    keys += [k for k in f.params.get("verdicts") or () if isinstance(k, str)]
+    by_key = {v.key: v for v in res.verdicts}
+    missing = [k for k in keys if k not in by_key]
+    assert not missing, f"{res.name}: finding {f.key} names unknown verdicts {missing}"
+    return [by_key[k] for k in keys]
+
+
+def test_verdicts_follow_from_the_numbers_by_the_specs_criteria(results):
+    import math
+
+    from labsuite.experiments.verdicts import evaluate
+
+    n = 0
+    for name, res in results.items():
+        crit = _criteria_of(res)
+        keys = [v.key for v in res.verdicts]
+        assert len(keys) == len(set(keys)), f"{name}: duplicated verdict keys"
+        for v in res.verdicts:
+            c = crit[v.criterion]
+            assert (v.op, v.threshold, v.unit) == (c.op, c.threshold, c.unit), f"{name}: {v.key}"
+            assert evaluate(c, v.value) is v.passed, f"{name}: {v.key} = {v.value} {v.op} {v.threshold}"
+            assert res.numbers[v.key] is v.passed, f"{name}: numbers[{v.key}]"
+            shown = res.numbers[v.key + "_value"]
+            assert (shown is None and math.isnan(v.value)) or shown == v.value or (
+                math.isnan(v.value) and shown != shown), f"{name}: {v.key}_value"
+            n += 1
+    assert n > 100
+    # every experiment outside the rig chapter (branch i11a converts that one) records verdicts
+    assert not [name for name, res in results.items() if not res.verdicts and "rig" not in name]
+
+
+def test_findings_agree_with_the_verdicts_they_name(results):
+    bad = []
+    for name, res in results.items():
+        unique = {}
+        for v in res.verdicts:
+            unique.setdefault(v.criterion, []).append(v)
+        for f in res.findings:
+            named = _named_verdicts(res, f)
+            for p, val in f.params.items():
+                if not isinstance(val, bool):
+                    continue
+                pool = [v for v in named if v.criterion == p] or (unique.get(p, []) if not named else [])
+                if len(pool) == 1 and pool[0].passed is not val:
+                    bad.append(f"{name}: {f.key}.{p} = {val} but verdict {pool[0].key} passed = {pool[0].passed}")
+    assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("lang", ["es", "en"])
+def test_qualitative_words_only_with_a_verdict_that_backs_them(results, lang):
+    from labsuite.report.catalog import load_catalog
+
+    cat = load_catalog(lang)
+    bad = []
+    for name, res in results.items():
+        for f in res.findings:
+            text = cat.text(f.key, f.params)
+            named = _named_verdicts(res, f)
+            for rx in QUALITATIVE[lang]:
+                for m in re.finditer(rx, text):
+                    negative = NEGATION[lang].search(text[:m.start()]) is not None
+                    if not named:
+                        bad.append(f"{name}: {f.key} says '{m.group(0)}' without naming a verdict: {text}")
+                    elif not any(v.passed is not negative for v in named):
+                        bad.append(f"{name}: {f.key} says '{'not ' if negative else ''}{m.group(0)}' but its "
+                                   f"verdicts {[(v.key, v.passed) for v in named]} do not back it: {text}")
+    assert not bad, "\n".join(bad)
+
+
+def _shown_values(res) -> list[float]:
+    vals = []
+
+    def walk(x):
+        if isinstance(x, bool) or x is None:
+            return
+        if isinstance(x, int | float):
+            vals.append(float(x))
+        elif isinstance(x, dict):
+            for v in x.values():
+                walk(v)
+        elif isinstance(x, list | tuple):
+            for v in x:
+                walk(v)
+
+    walk(dict(res.numbers))
+    walk([[v.value, v.threshold] for v in res.verdicts])
+    walk([list(t.rows) for t in res.tables])
+    walk((res.meta.get("spec") or {}).get("params"))
+    walk((res.meta.get("spec") or {}).get("criteria"))
+    return vals
+
+
+def test_numbers_quoted_in_findings_are_shown_numbers(results):
+    # a number a finding quotes is one of the experiment's numbers, verdict values, table cells or spec values
+    # (a percentage may be the shown fraction x 100), so the sentence cannot drift from what is shown
+    import math
+
+    bad = []
+    for name, res in results.items():
+        if not res.verdicts:
+            continue  # an experiment not yet converted to verdicts (see the next assertion)
+        shown = np.array(_shown_values(res))
+        for f in res.findings:
+            for p, val in f.params.items():
+                if isinstance(val, bool) or not isinstance(val, int | float) or not math.isfinite(val):
+                    continue
+                if p in ("n", "n_points", "n_designs") or val in (0, 1):
+                    continue
+                ok = np.any(np.isclose(shown, val, rtol=1e-9, atol=1e-12)) or np.any(
+                    np.isclose(100.0 * shown, val, rtol=1e-9, atol=1e-12))
+                if not ok:
+                    bad.append(f"{name}: {f.key}.{p} = {val!r} is not among the shown numbers")
+    assert not bad, "\n".join(bad)
+
+
+def test_one_design_has_one_J_across_sections(results):
+    # the base design (Q x 1, R x 1) evaluated in 3.2.7 (no noise), 3.2.8 and 3.2.9 (noise of noise_seed) over
+    # the same J horizon from the same offset: the same run, so the same J to round-off (fixed-step simulation,
+    # the noise drawn in the same order); where the conditions differ (noise or not) the tables state them
+    a = results["guide-3.2.7-lqr-sweep"].numbers
+    b = results["guide-3.2.8-kalman"].numbers
+    c = results["guide-3.2.9-lqg"].numbers
+    for r in (a, b, c):
+        assert r["J_conditions.J_horizon_s"] == 8.0 and r["J_conditions.phi_init_offset_rad"] == 0.2
+    assert b["J_conditions.noise_seed"] == c["J_conditions.noise_seed"]
+    np.testing.assert_allclose(b["lqg_nominal.J"], c["lqg_nominal.J"], rtol=1e-12)
+    np.testing.assert_allclose(a["q1_r1.J_ref"], c["lqr_noiseless.J"], rtol=1e-12)
+    assert c["lqr.J"] != c["lqr_noiseless.J"]  # the noise is a stated condition, not a hidden one
+
+
+def test_open_loop_swing_centre_and_cut_short_runs(results):
+    o = results["guide-3.2.2-open-loop"]
+    n = o.numbers
+    # the centre is the time average over full periods, not the last sample
+    assert n["zero.v_phi.swing_n_periods"] >= 1  # 8 s in the smoke run: at least one full period of ~2.7 s
+    t0, t1 = n["zero.v_phi.swing_window_start_s"], n["zero.v_phi.swing_window_end_s"]
+    assert n["zero.v_phi.swing_n_periods"] >= 1 and t1 > t0
+    assert n["zero.v_phi.phi_min_rad"] < n["zero.v_phi.swing_centre_rad"] < n["zero.v_phi.phi_max_rad"]
+    for f in o.findings:
+        if f.key == "openloop.cut_short":
+            key = f"{f.params['ic']}.{f.params['rotor']}"
+            assert n[f"{key}.completes"] is False and n[f"{key}.stop_value"] > n[f"{key}.stop_bound"]
+    short = [v.key for v in o.verdicts if v.criterion == "completes" and not v.passed]
+    assert len(short) == sum(f.key == "openloop.cut_short" for f in o.findings)

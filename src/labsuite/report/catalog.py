@@ -108,9 +108,11 @@ def _as_complex(value: Any) -> complex | None:
 def format_fields(text: str) -> set[str]:
     """Names of the replacement fields of a format string (``"{pct:.1f} of {n}"`` -> ``{"pct", "n"}``)."""
     names = set()
-    for _, name, _, _ in string.Formatter().parse(text):
+    for _, name, spec, _ in string.Formatter().parse(text):
         if name:
             names.add(name.split(".")[0].split("[")[0])
+        if spec and "{" in spec:
+            names |= format_fields(spec)  # fields nested in a choice text ({flag:?... {x:.3g} ...|...})
     return names
 
 

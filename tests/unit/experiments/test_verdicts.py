@@ -82,3 +82,14 @@ def test_context_verdict_records_numbers_and_rejects_undeclared(tmp_path):
     back = load_result(write_result(res, tmp_path / "r"))
     assert back.verdicts[0] == ctx.verdicts[0]
     assert math.isnan(back.verdicts[1].value) and back.verdicts[1].passed is False
+
+
+def test_docs_list_every_criterion_of_every_shipped_spec():
+    # docs/experiments.md's criteria section is generated from the specs; regenerate it with
+    # `python -m labsuite.experiments.verdicts --write docs/experiments.md` after changing a criterion
+    from pathlib import Path
+
+    from labsuite.experiments.verdicts import update_doc
+
+    doc = Path(__file__).resolve().parents[3] / "docs" / "experiments.md"
+    assert update_doc(str(doc), write=False), "docs/experiments.md criteria section is stale"

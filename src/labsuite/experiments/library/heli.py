@@ -237,6 +237,7 @@ def lmi(ctx: Context) -> None:
     ctx.finding("lmi.feasible" if feas else "lmi.infeasible", sigma=sigma, h_s=h, gamma=gamma,
                 lmi_max_eig=dmu.certificate.lmi_max_eig, feasible=feas,
                 verdicts=["min_mu.feasible", "feasibility.feasible"])
+    ctx.number("gamma_applied_over_G", g_applied / g_paper)
     ctx.finding("lmi.gamma_choice", gamma=gamma, gamma_applied=g_applied, gamma_paper=g_paper,
                 ratio=g_applied / g_paper, G=float(P["G"]), applied=P["gamma_source"] == "applied")
     mu_pg = dmu.stability.mu_bound(g_paper)

@@ -44,6 +44,7 @@ def structure_verdicts(ctx: Context, prefix: str, rep, label: str) -> dict[str, 
         out[test] = p_full
         out[verdict_name] = ok
         ctx.number(f"{prefix}.{test}.kalman_tol", float(raw.tol))
+        ctx.number(f"{prefix}.n_modes", len(rep.modes))
         ctx.number(f"{prefix}.{test}.kalman_cond", float(raw.condition) if np.isfinite(raw.condition) else None)
         ctx.finding("structure.rank_tests", test=test, label=label, n=raw.n, kalman_rank=raw.rank,
                     kalman_tol=float(raw.tol), kalman_cond=float(raw.condition) if np.isfinite(raw.condition)
@@ -132,11 +133,13 @@ def _kalman_decomposition(ctx: Context, prefix: str, lm, rep, model) -> dict[str
         key = f"{prefix}.{test}.matches_pbh"
         if not ctx.verdict(key, "decomposition_matches_pbh", float(abs(n_st - n_pbh))):
             idx = [getattr(m, attr) for m in modes]
+            stable_keys = [f"{prefix}.{test}.mode{i}.stable" for i in range(len(modes))]
+            stable = [ctx.verdict(k, "mode_stable", float(m.eigenvalue.real))
+                      for k, m in zip(stable_keys, modes, strict=True)]
             ctx.finding("concepts.decomposition_vs_pbh", test=test, label=lm.label, n_staircase=n_st, n_pbh=n_pbh,
                         max_pbh_index=float(max(idx)) if idx else None, rtol=kd.rtol,
-                        states=sorted({s for m in modes for s in m.states}),
-                        all_stable=all(m.eigenvalue.real < 0 for m in modes),
-                        decomposition_matches_pbh=False, verdict=key)
+                        states=sorted({s for m in modes for s in m.states}), all_stable=all(stable),
+                        decomposition_matches_pbh=False, verdicts=[key, *stable_keys])
     return dict(kd.dims)
 
 
