@@ -490,11 +490,13 @@ def criteria_rows(cat: Catalog, result: ExperimentResult) -> list[list[Markup]]:
     criteria recorded in the result's spec (``meta["spec"]["criteria"]``)."""
     described = (result.meta.get("spec") or {}).get("criteria") or {}
     rows = []
+    seen: set[str] = set()
     for v in result.verdicts:
         desc = (described.get(v.criterion) or {}).get("description", "")
         name = Markup("<code>{}</code>").format(v.criterion)
-        if desc:
+        if desc and v.criterion not in seen:  # the description once per criterion (the table stays compact)
             name = Markup("{}: {}").format(name, _phrase(cat, desc))
+        seen.add(v.criterion)
         unit = f" {v.unit}" if v.unit and v.unit != "1" else ""
         value = Markup("{}{}").format(format_number(v.value), unit)
         need = Markup("{} {}{}").format(_OP_SIGNS.get(v.op, v.op), format_number(v.threshold), unit)

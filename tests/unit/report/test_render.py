@@ -268,3 +268,37 @@ def test_figure_labels_are_localized(results):
     assert out.panels[0].ylabel == es.messages["text.angle [rad]"]  # the fixture's "angle [rad]"
     assert out.panels[0].xlabel == "t [s]"  # no entry: unchanged
     assert localize_figure(load_catalog("en"), spec) == spec
+
+
+@pytest.mark.parametrize("lang", ["en", "es"])
+def test_criteria_table_and_cut_short_runs_from_the_verdicts(results, catalog_with_test_keys, lang):
+    from dataclasses import replace
+
+    from labsuite.experiments.verdicts import Verdict
+
+    crit = {"completes": {"op": ">=", "threshold": 0.999, "unit": "1",
+                          "description": "fraction of the planned horizon simulated before any divergence bound "
+                                         "stopped the run"},
+            "regulates": {"op": "<=", "threshold": 0.01, "unit": "rad", "description": "max |e| (test)"}}
+    verdicts = (Verdict("a.completes", "completes", 0.25, ">=", 0.999, "1", False),
+                Verdict("b.completes", "completes", 1.0, ">=", 0.999, "1", True),
+                Verdict("a.regulates", "regulates", 0.004, "<=", 0.01, "rad", True))
+    res = dict(results)
+    res["lqr-sweep"] = replace(res["lqr-sweep"], verdicts=verdicts,
+                               meta=dict(res["lqr-sweep"].meta) | {"spec": {"criteria": crit}})
+    cat = catalog_with_test_keys(lang)
+    doc = build_document(res, lang=lang, catalog=cat, generated_utc="x")
+    ev = doc.experiments["lqr-sweep"]
+    tab = next(t for t in ev.tables if t.caption_key == "criteria.caption")
+    assert tab is ev.tables[-1] and len(tab.rows) == 3 and tab in doc.tables  # numbered with the others
+    cells = [[str(c) for c in r] for r in tab.rows]
+    assert "a.completes" in cells[0][0] and "0.25" in cells[0][2] and "≥ 0.999" in cells[0][3]
+    assert cat.text("criteria.fail") in cells[0][4] and cat.text("criteria.pass") in cells[1][4]
+    assert "4 ×10" not in cells[2][2] and "0.004 rad" in cells[2][2] and "≤ 0.01 rad" in cells[2][3]
+    # the description is given once per criterion (translated through text.<description> in Spanish)
+    desc = cat.messages.get("text." + crit["completes"]["description"], crit["completes"]["description"])
+    assert desc in cells[0][1] and desc not in cells[1][1]
+    assert [(e.name, k) for e, k, _ in doc.cut_short] == [("lqr-sweep", "a.completes")]
+    html_text = render_html(doc)
+    assert cat.text("report.cut_short_count", {"n": 1}) in html_text
+    assert 'href="#exp-lqr-sweep"' in html_text and "a.completes" in html_text
