@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from labsuite.experiments.context import Context, grid, line, panel
+from labsuite.experiments.context import Context, line, panel
 from labsuite.experiments.library._common import matrix_rows
 from labsuite.experiments.registry import kind
 
@@ -267,8 +267,10 @@ def lmi(ctx: Context) -> None:
     ctx.number("map.n_points", int(mp.feasible.size))
     ctx.number("map.elapsed_s", mp.elapsed_s)
     ctx.figure("map", "fig.heli.lmi_map", [
-        panel([grid(np.log10(mp.hs_s), mp.sigmas)], "log10(h / 1 s) [1]", "σ [1/s]", kind="heatmap",
-              z=np.where(mp.feasible, mp.mu, np.nan), title="μ (blank: infeasible)"),
+        # categorical axes: the grid values are not evenly spaced (a value axis would overlap the cells)
+        panel([], "h [s]", "σ [1/s]", kind="heatmap", z=np.where(mp.feasible, mp.mu, np.nan),
+              categories=(*[f"{v:g}" for v in mp.hs_s], *[f"{v:g}" for v in mp.sigmas]),
+              title="μ (blank: infeasible)"),
     ], sigmas=list(map(float, mp.sigmas)), hs_s=list(map(float, mp.hs_s)))
     ctx.table("map", "tab.heli.lmi_map", ("σ \\ h", *[f"{v:g}" for v in mp.hs_s]),
               [(float(s), *[(round(float(v), 4) if f else "infeasible") for v, f in zip(mp.mu[i], mp.feasible[i],

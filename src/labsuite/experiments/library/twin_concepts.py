@@ -48,7 +48,8 @@ def structure_verdicts(ctx: Context, prefix: str, rep, label: str) -> dict[str, 
         ctx.number(f"{prefix}.{test}.kalman_cond", float(raw.condition) if np.isfinite(raw.condition) else None)
         ctx.finding("structure.rank_tests", test=test, label=label, n=raw.n, kalman_rank=raw.rank,
                     kalman_tol=float(raw.tol), kalman_cond=float(raw.condition) if np.isfinite(raw.condition)
-                    else None, scaled_rank=scaled.rank, n_modes=len(rep.modes), n_fail=len(bad),
+                    else None, cond_infinite=not np.isfinite(raw.condition), scaled_rank=scaled.rank,
+                    n_modes=len(rep.modes), n_fail=len(bad),
                     kalman_rank_full=k_full, pbh_full=p_full, **{verdict_name: ok}, property_ok=ok,
                     n_unstable=n_unstable,
                     ill_conditioned=bool(not np.isfinite(raw.condition) or raw.condition > 1.0 / np.finfo(float).eps),

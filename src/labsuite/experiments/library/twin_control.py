@@ -470,7 +470,9 @@ def lqg(ctx: Context) -> None:
               "θ [rad]"),
         panel([line(a.t_s, a.control("v_phi"), "v_φ LQR"), line(b.t_s, b.control("v_phi"), "v_φ LQG", "--")],
               "t [s]", "v_φ [V]"),
-        panel([line(np.arange(len(rows)), [r[4] for r in rows], "J")], "ΔV, ΔW [%]", "J", kind="bar",
-              categories=tuple(r[0] for r in rows)),
     ], ncols=2)
+    short = ["LQR₀", "LQR", "LQG", *[f"{w}{p:+g}" for p in P["vw_changes_pct"] for w in ("V", "W")]]
+    ctx.figure("J_bars", "fig.lqg.J_bars", [
+        panel([line(np.arange(len(rows)), [r[4] for r in rows], "J")], "ΔV, ΔW [%]", "J", kind="bar",
+              categories=tuple(short))], **_cond_params(cond))
     ctx.meta["op_label"] = lm.label
