@@ -26,6 +26,8 @@ STRUCTURE_CRITERIA = {
     "detectable": {"op": "<=", "threshold": 0.0, "unit": "modes", "description":
                    "unobservable PBH modes with Re lambda >= 0"},
     "mode_stable": {"op": "<", "threshold": 0.0, "unit": "1/s", "description": "real part of the mode's eigenvalue"},
+    "input_effective": {"op": ">=", "threshold": 1e-6, "unit": "1", "description":
+                        "largest Hankel singular value of the input's channel relative to the strongest input"},
 }
 
 
@@ -197,7 +199,13 @@ def structure(ctx: Context) -> None:
     _modes_table(ctx, "modes", rep, lm.label)
     structure_verdicts(ctx, "op", rep, lm.label)
     replaced = ("structure.ctrb_disagree", "structure.obsv_disagree", "structure.unctrb_mode",
-                "structure.unobsv_mode", "structure.verdict")
+                "structure.unobsv_mode", "structure.verdict", "structure.input_ineffective")
+    for nm, eff in rep.input_effect.items():
+        key = f"op.input_effect.{nm}"
+        if not ctx.verdict(key, "input_effective", float(eff)):
+            idle = nm == "v_theta" and abs(float(lm.x0[lm.state_index("w_theta")])) <= 1e-9
+            ctx.finding("structure.input_ineffective", input=nm, relative_hankel=float(eff), input_effective=False,
+                        tail_idle=idle, verdict=key)
     for note in rep.notes:
         if note.key not in replaced:
             ctx.finding(note.key, **dict(note.params))
