@@ -302,6 +302,8 @@ def test_qualitative_words_only_with_a_verdict_that_backs_them(results, lang):
     for name, res in results.items():
         for f in res.findings:
             text = cat.text(f.key, f.params)
+            if re.search(r"[{}]|\bnan\b|\bNone\b|\binf\b", text) or f.key in cat.missing:
+                bad.append(f"{name}: {f.key} does not render cleanly in {lang}: {text}")
             named = _named_verdicts(res, f)
             for rx in QUALITATIVE[lang]:
                 for m in re.finditer(rx, text):
