@@ -316,6 +316,15 @@ def test_qualitative_words_only_with_a_verdict_that_backs_them(results, lang):
     assert not bad, "\n".join(bad)
 
 
+def test_every_failed_verdict_is_discussed(results):
+    # a criterion that fails is named by a finding of its experiment, which gives the diagnosis and next step
+    bad = []
+    for name, res in results.items():
+        named = {v.key for f in res.findings for v in _named_verdicts(res, f)}
+        bad += [f"{name}: {v.key}" for v in res.verdicts if not v.passed and v.key not in named]
+    assert not bad, "failed verdicts no finding discusses:\n" + "\n".join(bad)
+
+
 def _shown_values(res) -> list[float]:
     vals = []
 

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from labsuite.experiments.verdicts import verdict_to_dict
+from labsuite.experiments.verdicts import Verdict, verdict_to_dict
 
 __all__ = ["Line", "Panel", "FigureSpec", "Table", "Finding", "ExperimentResult", "to_jsonable"]
 
@@ -172,7 +172,7 @@ class ExperimentResult:
     figures: tuple[FigureSpec, ...] = ()
     findings: tuple[Finding, ...] = ()
     meta: Mapping[str, Any] = field(default_factory=dict)
-    verdicts: tuple[Any, ...] = ()
+    verdicts: tuple[Verdict, ...] = ()
 
     def to_json_dict(self) -> dict[str, Any]:
         """JSON-serializable dict (figure data omitted; arrays go to the NPZ file)."""

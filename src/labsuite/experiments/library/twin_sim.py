@@ -110,7 +110,8 @@ def open_loop(ctx: Context) -> None:
             ctx.finding("openloop.cut_short", ic=ic, rotor=rotor, v_V=float(P[rotor + "_step_V"]),
                         t_end_s=float(tr.t_s[-1]), t_final_s=t_final, signal=why["signal"], value=why["value"],
                         unit=why["unit"], bound=why["bound"], phi_max_rad=float(np.max(phi)),
-                        phi_min_rad=float(np.min(phi)), over_top=bool(np.max(np.abs(phi)) > np.pi / 2))
+                        phi_min_rad=float(np.min(phi)), over_top=bool(np.max(np.abs(phi)) > np.pi / 2),
+                        completes=False, verdict=f"{key}.completes")
         panels.append(panel([line(tr.t_s, phi, "φ"), line(tr.t_s, theta, "θ", "--")], "t [s]", "angle [rad]",
                             title=f"{rotor} = {P[rotor + '_step_V']:g} V, φ(0) = {tr.x[0, 0]:g} rad"))
     ctx.figure("angles", "fig.twin.open_loop_angles", panels, ncols=2)
