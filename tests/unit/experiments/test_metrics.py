@@ -54,3 +54,30 @@ def test_steps_to_array_and_helpers():
     np.testing.assert_array_equal(u[:, 0], [1, 1, 1, 1, 0, 0])
     np.testing.assert_allclose(trapezoid(np.ones(3), np.array([0.0, 1.0, 3.0])), 3.0, rtol=1e-15)
     np.testing.assert_allclose(rms(np.array([3.0, -3.0])), 3.0, rtol=1e-15)
+
+
+def test_oscillation_centre_period_and_damping_of_a_known_signal():
+    from labsuite.experiments.library._metrics import oscillation
+
+    # y = c + A exp(-zeta wn t) cos(wd t): centre c, period 2 pi / wd, log decrement 2 pi zeta / sqrt(1 - zeta^2)
+    zeta, wn, c = 0.02, 2.0, 0.15
+    wd = wn * np.sqrt(1 - zeta ** 2)
+    t = np.arange(0, 40001) * 1e-3  # t = k dt from an integer step count
+    y = c + 1.2 * np.exp(-zeta * wn * t) * np.cos(wd * t)
+    osc = oscillation(t, y, t_from_s=1.0)
+    assert osc["n_periods"] == 3
+    # peaks on a 1 ms grid: the period to the grid step, zeta to ~1 % (the sampled peaks sit up to 0.5 ms off)
+    np.testing.assert_allclose(osc["period_s"], 2 * np.pi / wd, atol=1e-3)
+    np.testing.assert_allclose(osc["zeta"], zeta, rtol=1e-2)
+    # the time average over 3 decaying periods is within a few % of the amplitude from c, the last sample is not
+    assert abs(osc["centre"] - c) < 0.05 * 1.2 * np.exp(-zeta * wn * osc["window_start_s"])
+    assert osc["window_start_s"] < osc["window_end_s"] <= t[-1]
+
+
+def test_oscillation_without_two_peaks_is_nan():
+    from labsuite.experiments.library._metrics import oscillation, tail_max_abs
+
+    t = np.linspace(0, 1, 101)
+    osc = oscillation(t, t ** 2)
+    assert osc["n_periods"] == 0 and np.isnan(osc["centre"]) and np.isnan(osc["zeta"])
+    assert tail_max_abs(t, -t) == 1.0 and tail_max_abs(t[:0], t[:0]) != tail_max_abs(t[:0], t[:0])  # NaN
