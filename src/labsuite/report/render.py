@@ -484,25 +484,59 @@ COMPLETES_CRITERION = "completes"
 _OP_SIGNS = {"<": "<", "<=": "≤", ">": ">", ">=": "≥"}
 
 
+#: Passing verdicts of one criterion (same requirement) are shown as one row when there are at least this many.
+CRITERIA_GROUP_MIN = 4
+
+
 def criteria_rows(cat: Catalog, result: ExperimentResult) -> list[list[Markup]]:
-    """Rows of an experiment's criteria table, one per verdict: key, criterion and what it measures,
+    """Rows of an experiment's criteria table, grouped by criterion: key, criterion and what it measures,
     measured value, requirement (``op threshold unit``) and outcome, all from ``result.verdicts`` and the
-    criteria recorded in the result's spec (``meta["spec"]["criteria"]``)."""
+    criteria recorded in the result's spec (``meta["spec"]["criteria"]``). Every failed verdict has its own
+    row; :data:`CRITERIA_GROUP_MIN` or more passing verdicts of one criterion share a row (their count, first
+    and last key, and the range of their values)."""
     described = (result.meta.get("spec") or {}).get("criteria") or {}
-    rows = []
-    seen: set[str] = set()
+    by_criterion: dict[str, list[Any]] = {}
     for v in result.verdicts:
-        desc = (described.get(v.criterion) or {}).get("description", "")
-        name = Markup("<code>{}</code>").format(v.criterion)
-        if desc and v.criterion not in seen:  # the description once per criterion (the table stays compact)
-            name = Markup("{}: {}").format(name, _phrase(cat, desc))
-        seen.add(v.criterion)
-        unit = f" {v.unit}" if v.unit and v.unit != "1" else ""
-        value = Markup("{}{}").format(format_number(v.value), unit)
-        need = Markup("{} {}{}").format(_OP_SIGNS.get(v.op, v.op), format_number(v.threshold), unit)
-        outcome = (Markup('<span class="verdict-pass">✓ {}</span>').format(cat.text("criteria.pass")) if v.passed
-                   else Markup('<span class="verdict-fail">✗ {}</span>').format(cat.text("criteria.fail")))
-        rows.append([Markup("<code>{}</code>").format(v.key), name, value, need, outcome])
+        by_criterion.setdefault(v.criterion, []).append(v)
+
+    def outcome(ok: bool, n: int = 1) -> Markup:
+        word = cat.text("criteria.pass") if ok else cat.text("criteria.fail")
+        count = f" ({n})" if n > 1 else ""
+        return (Markup('<span class="verdict-pass">✓ {}{}</span>').format(word, count) if ok
+                else Markup('<span class="verdict-fail">✗ {}</span>').format(word))
+
+    rows = []
+    for crit, vs in by_criterion.items():
+        desc = (described.get(crit) or {}).get("description", "")
+        first_name = Markup("<code>{}</code>").format(crit)
+        if desc:  # the description once per criterion (the table stays compact)
+            first_name = Markup("{}: {}").format(first_name, _phrase(cat, desc))
+        passing = [v for v in vs if v.passed]
+        same = len({(v.op, v.threshold, v.unit) for v in passing}) == 1
+        group = passing if len(passing) >= CRITERIA_GROUP_MIN and same else []
+        items: list[Any] = []
+        for v in vs:
+            if v in group:
+                if v is group[0]:
+                    items.append(group)
+            else:
+                items.append(v)
+        for i, item in enumerate(items):
+            name = first_name if i == 0 else Markup("<code>{}</code>").format(crit)
+            v = item[0] if isinstance(item, list) else item
+            unit = f" {v.unit}" if v.unit and v.unit != "1" else ""
+            need = Markup("{} {}{}").format(_OP_SIGNS.get(v.op, v.op), format_number(v.threshold), unit)
+            if isinstance(item, list):
+                vals = [g.value for g in item if g.value == g.value]
+                lo, hi = (min(vals), max(vals)) if vals else (float("nan"), float("nan"))
+                value = (Markup("{}{}").format(format_number(lo), unit) if lo == hi else
+                         Markup("{} … {}{}").format(format_number(lo), format_number(hi), unit))
+                key = Markup('<span class="verdict-group">{}</span>').format(
+                    cat.html("criteria.group", {"n": len(item), "first": item[0].key, "last": item[-1].key}))
+                rows.append([key, name, value, need, outcome(True, len(item))])
+            else:
+                value = Markup("{}{}").format(format_number(v.value), unit)
+                rows.append([Markup("<code>{}</code>").format(v.key), name, value, need, outcome(v.passed)])
     return rows
 
 
@@ -511,8 +545,9 @@ def _criteria_table(cat: Catalog, result: ExperimentResult, *, id_: str, number:
     rows = criteria_rows(cat, result)
     n_fail = sum(not v.passed for v in result.verdicts)
     return TableView(id=id_, number=number, key="criteria",
-                     caption=cat.html("criteria.caption", {"n": len(rows), "n_failed": n_fail}), header=header,
-                     rows=rows, numeric=[False, False, True, True, False], caption_key="criteria.caption")
+                     caption=cat.html("criteria.caption", {"n": len(result.verdicts), "n_failed": n_fail}),
+                     header=header,
+                     rows=rows, numeric=[False, False, False, True, False], caption_key="criteria.caption")
 
 
 def _model_views(cat: Catalog, models: Sequence[Any]) -> list[dict[str, Any]]:

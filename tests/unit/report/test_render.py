@@ -302,3 +302,20 @@ def test_criteria_table_and_cut_short_runs_from_the_verdicts(results, catalog_wi
     html_text = render_html(doc)
     assert cat.text("report.cut_short_count", {"n": 1}) in html_text
     assert 'href="#exp-lqr-sweep"' in html_text and "a.completes" in html_text
+
+
+def test_criteria_rows_group_passing_verdicts_and_keep_failures(catalog_with_test_keys):
+    from labsuite.experiments.results import ExperimentResult
+    from labsuite.experiments.verdicts import Verdict
+    from labsuite.report.render import CRITERIA_GROUP_MIN, criteria_rows
+
+    n = CRITERIA_GROUP_MIN + 1
+    vs = tuple(Verdict(f"d{i}.regulates", "regulates", 0.001 * (i + 1), "<=", 0.01, "rad", True) for i in range(n))
+    vs += (Verdict("bad.regulates", "regulates", 0.5, "<=", 0.01, "rad", False),)
+    res = ExperimentResult(name="x", title_key="t", section="guide 3.2 item 7", verdicts=vs,
+                           meta={"spec": {"criteria": {"regulates": {"description": "max |e| (test)"}}}})
+    rows = [[str(c) for c in r] for r in criteria_rows(catalog_with_test_keys("en"), res)]
+    assert len(rows) == 2  # the passing ones in one row, the failure on its own
+    assert f"{n} verdicts: d0.regulates … d{n - 1}.regulates" in rows[0][0] and "0.001 … 0.005 rad" in rows[0][2]
+    assert f"({n})" in rows[0][4] and "bad.regulates" in rows[1][0] and "not met" in rows[1][4]
+    assert "max |e| (test)" in rows[0][1] and "max |e|" not in rows[1][1]
