@@ -149,6 +149,19 @@ def test_paper_numbers(results):
     np.testing.assert_allclose(m["min_mu.mu_paper_gamma"], PAPER_RESULTS["mu"], rtol=0.02)
     assert m["min_mu.feasible"] and m["feasibility.feasible"] and m["paper_gains.lmi_certified"]
     assert m["paper_gains.spectral_abscissa_1_s"] < 0
+    # one gamma in the chapter: mu and T of the chapter come from gamma_used (= the applied sup ||eta_hat||)
+    assert m["gamma_used"] == m["gamma_applied"] == m["gamma_bound"]
+    np.testing.assert_allclose(m["mu"], m["min_mu.mu"], rtol=1e-12)
+    np.testing.assert_allclose(m["T_s"], m["min_mu.T_s"], rtol=1e-12)
+    # K1 = 0 is a property of LMI (14) (symmetric in Y1): the solver returns Y1 = 0 for both designs, and mu
+    # then does not depend on h (the smoke map has 2 x 2 points), so no best h is named
+    assert m["min_mu.Y1_max_abs"] < 1e-9 and m["feasibility.Y1_max_abs"] < 1e-9
+    assert m["map.mu_independent_of_h"] and not m["map.unique_best"]
+    assert "map.best_h_s" not in m
+    lmi_keys = {f.key for f in results["paper-4.2-lmi"].findings}
+    assert "lmi.map_no_unique_best" in lmi_keys and "lmi.map_best" not in lmi_keys
+    # T of (17) with ||phi||_h: above c1 (so T > 0), and what the paper's 31.11 s would need is reported
+    assert m["phi_norm"] > m["min_mu.c1"] and m["T_s"] > 0 and 0 < m["T_paper.mu_margin_needed"] < m["mu_margin"]
     s = results["paper-4.3-simulation"].numbers
     for g in ("designed", "paper"):
         for c in ("nominal", "sweep"):
