@@ -413,3 +413,22 @@ def test_open_loop_swing_centre_and_cut_short_runs(results):
             assert n[f"{key}.completes"] is False and n[f"{key}.stop_value"] > n[f"{key}.stop_bound"]
     short = [v.key for v in o.verdicts if v.criterion == "completes" and not v.passed]
     assert len(short) == sum(f.key == "openloop.cut_short" for f in o.findings)
+
+
+def test_rank_statements_name_their_test_and_agree_with_the_numbers(results):
+    # guide 3.2.5 and 3.1: each rank statement says which test it comes from; the raw Kalman rank (with its
+    # SVD tolerance) and the scaled PBH count are both shown and the verdicts stabilizable/detectable follow PBH
+    for name, prefix in (("guide-3.2.5-structure", "op"), ("guide-3.1-concepts", "design_op")):
+        res = results[name]
+        n = res.numbers
+        tests = {f.params["test"]: f.params for f in res.findings if f.key == "structure.rank_tests"}
+        assert set(tests) == {"ctrb", "obsv"}
+        for test, word in (("ctrb", "uncontrollable"), ("obsv", "unobservable")):
+            p = tests[test]
+            assert p["kalman_rank"] == n[f"{prefix}.kalman_{test}_rank"]
+            assert p["kalman_tol"] == n[f"{prefix}.{test}.kalman_tol"]
+            assert p["n_fail"] == n[f"{prefix}.n_{word}_modes"]
+            assert p["pbh_full"] is n[f"{prefix}.{test}.pbh_full"] is (p["n_fail"] == 0)
+            assert p["kalman_rank_full"] is n[f"{prefix}.{test}.kalman_rank_full"]
+        assert n[f"{prefix}.stabilizable"] and n[f"{prefix}.stabilizable_value"] == 0
+        assert n[f"{prefix}.detectable"] and n[f"{prefix}.detectable_value"] == 0
