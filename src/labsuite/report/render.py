@@ -274,6 +274,18 @@ class Document:
         """Experiments that failed."""
         return [e for e in self.experiments.values() if e.failed]
 
+    @property
+    def cut_short(self) -> list[tuple[ExperimentView, str, float]]:
+        """Simulation runs that stopped before the end of their horizon: ``(experiment, verdict key, fraction
+        of the horizon simulated)`` for every failed verdict of the criterion :data:`COMPLETES_CRITERION`."""
+        out = []
+        for name, ev in self.experiments.items():
+            res = self.results.get(name)
+            for v in getattr(res, "verdicts", ()):
+                if v.criterion == COMPLETES_CRITERION and not v.passed:
+                    out.append((ev, v.key, v.value))
+        return out
+
 
 # -- helpers --------------------------------------------------------------------------------------
 def software_versions() -> dict[str, str]:
@@ -468,6 +480,79 @@ def _table_view(cat: Catalog, t: Table, *, id_: str, number: int) -> TableView:
         rows.append(cells)
     return TableView(id=id_, number=number, key=t.key, caption=_caption(cat, t.caption_key, t.caption_params),
                      header=header, rows=rows, numeric=numeric, caption_key=t.caption_key)
+
+
+#: Criterion name of the verdicts that say whether a simulation ran over its whole horizon; the title page
+#: counts the failed ones as runs cut short (see :attr:`Document.cut_short`).
+COMPLETES_CRITERION = "completes"
+
+_OP_SIGNS = {"<": "<", "<=": "≤", ">": ">", ">=": "≥"}
+
+
+#: Passing verdicts of one criterion (same requirement) are shown as one row when there are at least this many.
+CRITERIA_GROUP_MIN = 4
+
+
+def criteria_rows(cat: Catalog, result: ExperimentResult) -> list[list[Markup]]:
+    """Rows of an experiment's criteria table, grouped by criterion: key, criterion and what it measures,
+    measured value, requirement (``op threshold unit``) and outcome, all from ``result.verdicts`` and the
+    criteria recorded in the result's spec (``meta["spec"]["criteria"]``). Every failed verdict has its own
+    row; :data:`CRITERIA_GROUP_MIN` or more passing verdicts of one criterion share a row (their count, first
+    and last key, and the range of their values)."""
+    described = (result.meta.get("spec") or {}).get("criteria") or {}
+    by_criterion: dict[str, list[Any]] = {}
+    for v in result.verdicts:
+        by_criterion.setdefault(v.criterion, []).append(v)
+
+    def outcome(ok: bool, n: int = 1) -> Markup:
+        word = cat.text("criteria.pass") if ok else cat.text("criteria.fail")
+        count = f" ({n})" if n > 1 else ""
+        return (Markup('<span class="verdict-pass">✓ {}{}</span>').format(word, count) if ok
+                else Markup('<span class="verdict-fail">✗ {}</span>').format(word))
+
+    rows = []
+    for crit, vs in by_criterion.items():
+        desc = (described.get(crit) or {}).get("description", "")
+        first_name = Markup("<code>{}</code>").format(crit)
+        if desc:  # the description once per criterion (the table stays compact)
+            first_name = Markup("{}: {}").format(first_name, _phrase(cat, desc))
+        passing = [v for v in vs if v.passed]
+        same = len({(v.op, v.threshold, v.unit) for v in passing}) == 1
+        group = passing if len(passing) >= CRITERIA_GROUP_MIN and same else []
+        items: list[Any] = []
+        for v in vs:
+            if v in group:
+                if v is group[0]:
+                    items.append(group)
+            else:
+                items.append(v)
+        for i, item in enumerate(items):
+            name = first_name if i == 0 else Markup("<code>{}</code>").format(crit)
+            v = item[0] if isinstance(item, list) else item
+            unit = f" {v.unit}" if v.unit and v.unit != "1" else ""
+            need = Markup("{} {}{}").format(_OP_SIGNS.get(v.op, v.op), format_number(v.threshold), unit)
+            if isinstance(item, list):
+                vals = [g.value for g in item if g.value == g.value]
+                lo, hi = (min(vals), max(vals)) if vals else (float("nan"), float("nan"))
+                value = (Markup("{}{}").format(format_number(lo), unit) if lo == hi else
+                         Markup("{} … {}{}").format(format_number(lo), format_number(hi), unit))
+                key = Markup('<span class="verdict-group">{}</span>').format(
+                    cat.html("criteria.group", {"n": len(item), "first": item[0].key, "last": item[-1].key}))
+                rows.append([key, name, value, need, outcome(True, len(item))])
+            else:
+                value = Markup("{}{}").format(format_number(v.value), unit)
+                rows.append([Markup("<code>{}</code>").format(v.key), name, value, need, outcome(v.passed)])
+    return rows
+
+
+def _criteria_table(cat: Catalog, result: ExperimentResult, *, id_: str, number: int) -> TableView:
+    header = [cat.html(f"criteria.col.{c}") for c in ("verdict", "criterion", "value", "required", "outcome")]
+    rows = criteria_rows(cat, result)
+    n_fail = sum(not v.passed for v in result.verdicts)
+    return TableView(id=id_, number=number, key="criteria",
+                     caption=cat.html("criteria.caption", {"n": len(result.verdicts), "n_failed": n_fail}),
+                     header=header,
+                     rows=rows, numeric=[False, False, False, True, False], caption_key="criteria.caption")
 
 
 def _model_views(cat: Catalog, models: Sequence[Any]) -> list[dict[str, Any]]:
@@ -760,6 +845,10 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
                 ev.figures.append(fv)
             for t in tab_specs:
                 tv = _table_view(cat, t, id_=f"tab-{_slug(r.name)}-{_slug(t.key)}", number=len(tables) + 1)
+                tables.append(tv)
+                ev.tables.append(tv)
+            if r.verdicts:
+                tv = _criteria_table(cat, r, id_=f"tab-{_slug(r.name)}-criteria", number=len(tables) + 1)
                 tables.append(tv)
                 ev.tables.append(tv)
             ch.experiments.append(ev)
