@@ -12,7 +12,9 @@ One experiment kind, ``twin.delay_pi`` (spec ``twin-delay-pi``):
 4. the comparison with the guide's LQG on the same runs: J (guide eq. 20), peak deviation, settling time and
    disturbance rejection, each with a verdict from a stated relative threshold.
 
-Every verdict's threshold is a spec parameter.
+Every qualitative judgment is a computed verdict (:mod:`labsuite.experiments.verdicts`) on a criterion of
+:data:`CRITERIA` (overridable in the spec's ``[criteria]`` table); a failed verdict gets a finding with the
+diagnosis and the next step.
 """
 
 from __future__ import annotations
@@ -34,8 +36,7 @@ DEFAULTS: dict[str, Any] = {
     # design
     "sigma": 0.2, "h_s": 0.01, "phi0_rad": 0.2,
     "map_sigmas": [0.05, 0.1, 0.2, 0.3, 0.5, 0.8], "map_hs_s": [0.005, 0.01, 0.05, 0.1, 0.2, 0.5],
-    "sigma_rule_mu_factor": 2.0, "map_flat_rel": 0.01,
-    "prop1_budget_s": 1.0, "map_budget_s": 30.0,
+    "sigma_rule_mu_factor": 2.0,
     # disturbance (the paper's sweep, on both torque inputs, N.m)
     "G_N_m": 0.003, "T_rec_s": 500.0, "omega_min_rad_s": 0.3, "omega_max_rad_s": 12.0, "q1": 4.0, "q2": 0.0187,
     "sweep_T_rec_s": 150.0, "intervals_s": [[40.0, 80.0], [100.0, 1e9]],
@@ -43,9 +44,43 @@ DEFAULTS: dict[str, Any] = {
     "t_final_s": 150.0, "dt_s": 0.002, "ctrl_dt_s": 0.002, "phi_init_offset_rad": 0.1,
     "Q_diag": [200.0, 1.0, 100.0, 1.0, 0.0, 0.0], "R_diag": [1.0, 1.0],
     "V_diag": [8.6e-4, 3.0e-4], "W_diag": [1.3e-6, 1.7e-6],
-    "settle_band_rad": 0.01, "compare_rel": 0.05, "norm_floor": 1e-8,
+    "settle_band_rad": 0.01, "norm_floor": 1e-8,
     # reduction
-    "step_dv_V": 0.5, "step_t_final_s": 10.0, "reduction_atol_rad": 1e-3, "separation_max": 0.01,
+    "step_dv_V": 0.5, "step_t_final_s": 10.0,
+}
+
+#: The kind's pass/fail criteria (the thresholds that were parameters before the verdict framework, same values).
+CRITERIA: dict[str, dict[str, Any]] = {
+    "completes": {"op": ">=", "threshold": 0.999, "unit": "1", "description":
+                  "fraction of the planned horizon simulated (a run that diverges or fails stops early)"},
+    "map_time": {"op": "<=", "threshold": 30.0, "unit": "s", "description":
+                 "wall time of the (sigma, h) map of mu-minimizing LMI solves (the issue's budget)"},
+    "prop1_time": {"op": "<=", "threshold": 1.0, "unit": "s", "description":
+                   "wall time of the mu-minimizing Proposition 1 on the reduced Twin Rotor (the issue's budget)"},
+    "mu_flat_over_h": {"op": "<=", "threshold": 0.01, "unit": "1", "description":
+                       "largest relative spread (max - min) / min of the map's mu over h at a fixed sigma"},
+    "sigma_follows_rule": {"op": "<", "threshold": 1e-12, "unit": "1/s", "description":
+                           "|sigma of the spec - sigma of the rule| (largest map sigma with mu <= sigma_rule_mu_factor "
+                           "x the column's smallest)"},
+    "certificate": {"op": "<", "threshold": 0.0, "unit": "1", "description":
+                    "max(largest eigenvalue of the LMI (14) re-assembled from Q0, Q1, Y0, Y1; minus the smallest "
+                    "eigenvalue of Q0, Q1)"},
+    "K1_zero": {"op": "<=", "threshold": 1e-6, "unit": "1", "description":
+                "max |K1| / max(1, max |K0|) of the mu-minimizing design"},
+    "delay_stable": {"op": "<", "threshold": 0.0, "unit": "1/s", "description":
+                     "rightmost root of the loop with the whole law on measurements delayed by h (u = K0 z(t - h))"},
+    "delay_decays": {"op": "<=", "threshold": 0.0, "unit": "1/s", "description":
+                     "rightmost root of that loop + sigma (<= 0: the design's decay rate sigma is kept)"},
+    "reduction_agrees": {"op": "<=", "threshold": 1e-3, "unit": "rad", "description":
+                         "max |phi| and |theta| difference between the full and the reduced FMU over the same run"},
+    "separated": {"op": "<=", "threshold": 0.01, "unit": "1", "description":
+                  "largest closed-loop pole magnitude (LQR on the reduced model, delay-free delayed PI) over R_a/L_a"},
+    "bound_holds": {"op": "<=", "threshold": 1.0, "unit": "1", "description":
+                    "max over the run of ||z(t)|| / bound (18), where either exceeds norm_floor"},
+    "ultimate_bound": {"op": "<=", "threshold": 1.01, "unit": "1", "description":
+                       "max ||z(t)|| for t >= T over the certified mu, under the sweep"},
+    "better": {"op": ">", "threshold": 0.05, "unit": "1", "description":
+               "relative advantage (other - this) / max(|this|, |other|) of one controller on a metric (lower wins)"},
 }
 
 
@@ -109,17 +144,24 @@ def _col(run: Mapping[str, Any], name: str) -> np.ndarray:
     return run["x"][:, list(run["states"]).index(name)]
 
 
-def _better(pi: float, lqg: float, rel: float) -> str:
-    """``"pi"``/``"lqg"`` when one is lower by more than ``rel`` of the larger, else ``"comparable"``."""
-    if not (np.isfinite(pi) and np.isfinite(lqg)):
+def _advantage(this: float, other: float) -> float:
+    """How much lower ``this`` is than ``other``, relative to the larger magnitude: ``(other - this) /
+    max(|this|, |other|)`` (0 when both are 0, NaN when either is not finite); the ``better`` criterion's value."""
+    if not (np.isfinite(this) and np.isfinite(other)):
+        return float("nan")
+    scale = max(abs(this), abs(other))
+    return 0.0 if scale == 0 else float((other - this) / scale)
+
+
+def _better(pi_better: bool, lqg_better: bool, finite: bool) -> str:
+    """The comparison's label from the two ``better`` verdicts: ``"pi"``, ``"lqg"``, ``"comparable"`` (neither
+    passed) or ``"undetermined"`` (a value is not finite)."""
+    if not finite:
         return "undetermined"
-    scale = max(abs(pi), abs(lqg))
-    if scale == 0 or abs(pi - lqg) <= rel * scale:
-        return "comparable"
-    return "pi" if pi < lqg else "lqg"
+    return "pi" if pi_better else "lqg" if lqg_better else "comparable"
 
 
-@kind("twin.delay_pi", plant="twin-rotor", uses_fmu=True, cost=6.0, defaults=DEFAULTS)
+@kind("twin.delay_pi", plant="twin-rotor", uses_fmu=True, cost=6.0, defaults=DEFAULTS, criteria=CRITERIA)
 def delay_pi(ctx: Context) -> None:
     """The paper's delayed PI law and LMI (Theorem 1 / Proposition 1) on the Twin Rotor, through its reduced
     (quasi-static-current) model; verified on the full nonlinear FMU and compared with the guide's LQG."""
@@ -144,6 +186,7 @@ def delay_pi(ctx: Context) -> None:
     ef = np.linalg.eigvals(lm_f.A)
     electrical = float(np.max(np.abs(ef)))  # the two poles -R_a/L_a
     ctx.number("reduction.electrical_pole_rad_s", -electrical)
+    ctx.number("reduction.electrical_rad_s", electrical)  # R_a/L_a, the magnitude the findings quote
     ctx.number("reduction.slowest_pole_rad_s_full", float(np.min(np.abs(ef))))
 
     # ---- 2. design: map, choice, gains, certificate -------------------------------------------------
@@ -159,8 +202,14 @@ def delay_pi(ctx: Context) -> None:
     ctx.number("map.n_feasible", int(np.sum(mp.feasible)))
     ctx.number("map.n_points", int(mp.feasible.size))
     ctx.number("map.elapsed_s", mp.elapsed_s)
-    ctx.finding("twin_delay.map_time", elapsed_s=mp.elapsed_s, budget_s=float(P["map_budget_s"]),
-                within=bool(mp.elapsed_s <= float(P["map_budget_s"])), n=int(mp.feasible.size))
+    crit = ctx.spec.criteria
+    within = ctx.verdict("map.within_budget", "map_time", mp.elapsed_s)
+    ctx.finding("twin_delay.map_time", elapsed_s=mp.elapsed_s, budget_s=crit["map_time"].threshold,
+                within=within, n=int(mp.feasible.size), verdict="map.within_budget")
+    if not within:
+        ctx.finding("twin_delay.map_time_over", elapsed_s=mp.elapsed_s, budget_s=crit["map_time"].threshold,
+                    n=int(mp.feasible.size), per_solve_s=ctx.number("map.per_solve_s", mp.elapsed_s / mp.feasible.size),
+                    within=False, verdict="map.within_budget")
     mu_map = np.where(mp.feasible, mp.mu, np.nan)
     ctx.figure("map", "fig.twin_delay.map", [
         panel([grid(np.log10(mp.hs_s), mp.sigmas)], "log10(h / 1 s) [1]", "σ [1/s]", kind="heatmap",
@@ -176,10 +225,13 @@ def delay_pi(ctx: Context) -> None:
         h_spread = max(spread)
         ctx.number("map.mu_rel_spread_over_h", h_spread)
         ib = np.unravel_index(np.nanargmin(mu_map), mu_map.shape)
-        ctx.finding("twin_delay.map", n_feasible=int(np.sum(mp.feasible)), n=int(mp.feasible.size),
-                    sigma_best=float(mp.sigmas[ib[0]]), h_best=float(mp.hs_s[ib[1]]), mu_best=float(mu_map[ib]),
-                    spread=h_spread, flat=bool(h_spread <= float(P["map_flat_rel"])),
-                    flat_rel=float(P["map_flat_rel"]))
+        ctx.number("map.mu_best", float(mu_map[ib]))
+        ctx.number("map.sigma_best", float(mp.sigmas[ib[0]]))
+        flat = ctx.verdict("map.mu_flat_over_h", "mu_flat_over_h", h_spread)
+        ctx.finding("twin_delay.map" if flat else "twin_delay.map_h_matters", n_feasible=int(np.sum(mp.feasible)),
+                    n=int(mp.feasible.size), sigma_best=float(mp.sigmas[ib[0]]), h_best=float(mp.hs_s[ib[1]]),
+                    mu_best=float(mu_map[ib]), spread=h_spread, mu_flat_over_h=flat,
+                    flat_rel=crit["mu_flat_over_h"].threshold, verdict="map.mu_flat_over_h")
         # the rule for sigma: the largest map sigma whose mu (at the spec's h column, or the nearest) is within
         # sigma_rule_mu_factor of the smallest mu of that column
         j = int(np.argmin(np.abs(mp.hs_s - h)))
@@ -187,10 +239,13 @@ def delay_pi(ctx: Context) -> None:
         ok = np.isfinite(col) & (col <= float(P["sigma_rule_mu_factor"]) * np.nanmin(col))
         sigma_rule = float(np.max(mp.sigmas[ok]))
         ctx.number("sigma_rule", sigma_rule)
-        ctx.finding("twin_delay.sigma_choice", sigma=sigma, sigma_rule=sigma_rule,
-                    factor=float(P["sigma_rule_mu_factor"]), mu_min=float(np.nanmin(col)),
-                    sigma_min_mu=float(mp.sigmas[int(np.nanargmin(col))]),
-                    follows=bool(abs(sigma_rule - sigma) < 1e-12))
+        ctx.number("sigma_rule_mu_min", float(np.nanmin(col)))
+        ctx.number("sigma_rule_sigma_min_mu", float(mp.sigmas[int(np.nanargmin(col))]))
+        follows = ctx.verdict("sigma_choice.follows_rule", "sigma_follows_rule", abs(sigma_rule - sigma))
+        ctx.finding("twin_delay.sigma_choice" if follows else "twin_delay.sigma_off_rule", sigma=sigma,
+                    sigma_rule=sigma_rule, factor=float(P["sigma_rule_mu_factor"]), mu_min=float(np.nanmin(col)),
+                    sigma_min_mu=float(mp.sigmas[int(np.nanargmin(col))]), sigma_follows_rule=follows,
+                    verdict="sigma_choice.follows_rule")
     try:
         design_twin_delayed_pi(phi0_rad=0.0, sigma=sigma, h_s=h, variant=full.variant,
                                parameters=dict(full.parameter_values))
@@ -208,8 +263,9 @@ def delay_pi(ctx: Context) -> None:
                                   parameters=dict(full.parameter_values))
     d = des.design
     ctx.number("design.prop1_time_s", prop1_s)
-    ctx.finding("twin_delay.design_time", elapsed_s=prop1_s, budget_s=float(P["prop1_budget_s"]),
-                within=bool(prop1_s <= float(P["prop1_budget_s"])))
+    within = ctx.verdict("design.within_budget", "prop1_time", prop1_s)
+    ctx.finding("twin_delay.design_time" if within else "twin_delay.design_time_over", elapsed_s=prop1_s,
+                budget_s=crit["prop1_time"].threshold, within=within, verdict="design.within_budget")
     zn = des.z_names
     phi_norm = float(P["phi_init_offset_rad"])  # z(0) = [phi offset, 0, ...]: the constant initial function
     rows = []
@@ -227,8 +283,10 @@ def delay_pi(ctx: Context) -> None:
                      ("solver_status", dd.certificate.status), ("K0_max_abs", float(np.max(np.abs(dd.K0)))),
                      ("K1_max_abs", float(np.max(np.abs(dd.K1)))), ("delay_free_abscissa_1_s", abscissa)):
             ctx.number(f"{label}.{k}", v)
-        ctx.finding("twin_delay.certificate", design=label, lmi_max_eig=lmax, q_min_eig=qmin,
-                    verified=bool(lmax < 0 and qmin > 0))
+        verified = ctx.verdict(f"{label}.certificate_verified", "certificate", max(lmax, -qmin))
+        ctx.finding("twin_delay.certificate" if verified else "twin_delay.certificate_fails", design=label,
+                    lmi_max_eig=lmax, q_min_eig=qmin, certificate=verified, verdict=f"{label}.certificate_verified",
+                    status=str(dd.certificate.status), cert_tol=crit["certificate"].threshold)
         ctx.table(f"K0_{label}", "tab.twin_delay.K0", ("", *zn),
                   [(c, *[float(f"{v:.4g}") for v in dd.K0[i]]) for i, c in enumerate(lm_r.control_names)],
                   design=label)
@@ -246,8 +304,10 @@ def delay_pi(ctx: Context) -> None:
     ctx.number("h_s", h)
     ctx.number("mu", mu)
     ctx.number("T_s", T_s)
+    k1_rel = float(np.max(np.abs(d.K1)) / max(1.0, float(np.max(np.abs(d.K0)))))
+    k1_zero = ctx.verdict("design.K1_zero", "K1_zero", k1_rel)
     ctx.finding("twin_delay.design", sigma=sigma, h_s=h, kappa=d.kappa, mu=mu, T_s=T_s, gamma=gamma,
-                k1_zero=bool(np.max(np.abs(d.K1)) <= 1e-6 * max(1.0, float(np.max(np.abs(d.K0))))))
+                K1_zero=k1_zero, k1_rel=k1_rel, k1_tol=crit["K1_zero"].threshold, verdict="design.K1_zero")
 
     # the delay margin of the design: the whole law on measurements delayed by h (u = K0 z(t - h)); the
     # LMI never needs K1 (symmetric under Y1 -> -Y1, and its top-left block needs Ahat + Bhat K0 + sigma I
@@ -255,17 +315,31 @@ def delay_pi(ctx: Context) -> None:
     from labsuite.control.design.delay_lmi import delay_spectrum
 
     hs = [float(v) for v in P["map_hs_s"]]
-    absc = []
+    keep, stable, dm_keys, failed = [], [], [], []
     for j, hh in enumerate(hs):
         sp = delay_spectrum(d.Ahat, d.Bhat @ (d.K0 + d.K1), hh)
-        absc.append(sp.abscissa)
         ctx.number(f"delay_margin.{j}.h_s", hh)
         ctx.number(f"delay_margin.{j}.abscissa_1_s", sp.abscissa)
-    keep = [hh for hh, a in zip(hs, absc, strict=True) if a <= -sigma]
-    stable = [hh for hh, a in zip(hs, absc, strict=True) if a < 0]
-    ctx.finding("twin_delay.delay_margin", sigma=sigma, h_decay_s=max(keep) if keep else 0.0,
-                h_stable_s=max(stable) if stable else 0.0, h_max_s=max(hs), all_decay=len(keep) == len(hs),
-                all_stable=len(stable) == len(hs))
+        st = ctx.verdict(f"delay_margin.{j}.stable", "delay_stable", sp.abscissa)
+        dc = ctx.verdict(f"delay_margin.{j}.decays", "delay_decays", sp.abscissa + sigma)
+        dm_keys += [f"delay_margin.{j}.stable", f"delay_margin.{j}.decays"]
+        if st:
+            stable.append(hh)
+        if dc:
+            keep.append(hh)
+        if not dc:
+            failed.append((j, hh, float(sp.abscissa), st))
+    ctx.number("delay_margin.n_failed", len(failed))
+    if stable:  # the stability claim only where a verdict backs it
+        ctx.finding("twin_delay.delay_margin", sigma=sigma, h_decay_s=max(keep) if keep else min(hs),
+                    h_stable_s=max(stable), h_max_s=max(hs), any_decay=bool(keep), all_decay=len(keep) == len(hs),
+                    all_stable=len(stable) == len(hs), verdicts=dm_keys)
+    if failed:  # diagnosis and next step: the first map delay that loses the decay rate (or stability)
+        j, hh, a, st = failed[0]
+        ctx.finding("twin_delay.delay_margin_exceeded", h_s=hh, abscissa_1_s=a, sigma=sigma, delay_stable=st,
+                    decay_value=ctx.numbers[f"delay_margin.{j}.decays_value"], decay_tol=crit["delay_decays"].threshold,
+                    stable_tol=crit["delay_stable"].threshold, n_failed=len(failed), n=len(hs), h_design_s=h,
+                    verdicts=[f"delay_margin.{jj}.{c}" for jj, *_ in failed for c in ("stable", "decays")])
 
     # ---- 3./4. runs on the FMUs ------------------------------------------------------------------
     Q6 = np.diag(np.asarray(P["Q_diag"], float))
@@ -310,11 +384,16 @@ def delay_pi(ctx: Context) -> None:
     items = [(v, c, kw, float(P["step_t_final_s"]) if c == "open-step" else float(P["t_final_s"]), seed)
              for v, c, kw in cases.values()]
     runs = dict(zip(cases, ctx.map(_run, items), strict=True))
-    for k, r in runs.items():
-        ctx.number(f"run.{k}.ok", r["status"] == "ok")
+    done = {}
+    for (k, r), (*_, t_plan, _) in zip(runs.items(), items, strict=True):
+        t_end = ctx.number(f"run.{k}.t_end_s", float(r["t_s"][-1]) if len(r["t_s"]) else 0.0)
+        done[k] = ctx.verdict(f"run.{k}.completes", "completes", t_end / t_plan)
+        if not done[k]:
+            ctx.finding("twin_delay.run_cut_short", run=k, t_end_s=t_end, t_final_s=t_plan, status=str(r["status"]),
+                        completes=False, verdict=f"run.{k}.completes")
 
     # reduction error: open-loop steps and closed-loop LQG (nominal), full FMU against reduced FMU
-    tol = float(P["reduction_atol_rad"])
+    tol = crit["reduction_agrees"].threshold
     errs = {}
     for tag in ("step.{}.v_phi", "step.{}.v_theta", "lqg.{}.nominal", "pi.{}.nominal"):
         a, b = runs[tag.format("full")], runs[tag.format("reduced")]
@@ -326,11 +405,15 @@ def delay_pi(ctx: Context) -> None:
         ctx.number(f"reduction.{key}.max_angle_err_rad", e)
         ctx.number(f"reduction.{key}.angle_range_rad", moved)
     ol = max(errs["step.v_phi"], errs["step.v_theta"])
-    ctx.finding("twin_delay.reduction_open_loop", max_err_rad=ol, tol_rad=tol, held=bool(ol <= tol),
+    agree = {case: ctx.verdict(f"reduction.{case}.agrees", "reduction_agrees", e)
+             for case, e in (("open_loop", ol), ("closed_loop", errs["lqg.nominal"]), ("pi", errs["pi.nominal"]))}
+    ctx.finding("twin_delay.reduction_open_loop", max_err_rad=ol, tol_rad=tol, held=agree["open_loop"],
+                reduction_agrees=agree["open_loop"], verdict="reduction.open_loop.agrees",
                 dv_V=float(P["step_dv_V"]), t_s=float(P["step_t_final_s"]))
     ctx.finding("twin_delay.reduction_closed_loop", max_err_rad=errs["lqg.nominal"], tol_rad=tol,
-                held=bool(errs["lqg.nominal"] <= tol))
-    # validity: the fastest closed-loop pole (LQG on the reduced model, delayed PI) far below R_a/L_a
+                held=agree["closed_loop"], reduction_agrees=agree["closed_loop"],
+                verdict="reduction.closed_loop.agrees")
+    # validity: the largest closed-loop pole magnitude (LQR on the reduced model, delayed PI) far below R_a/L_a
     from labsuite.control.design import lqr
 
     Kl = lqr(lm_r.A, lm_r.B, Q6, R).K
@@ -339,8 +422,17 @@ def delay_pi(ctx: Context) -> None:
     ratio = fastest / electrical
     ctx.number("reduction.fastest_closed_loop_rad_s", fastest)
     ctx.number("reduction.separation_ratio", ratio)
+    valid = ctx.verdict("reduction.separated", "separated", ratio)
     ctx.finding("twin_delay.separation", fastest_rad_s=fastest, electrical_rad_s=electrical, ratio=ratio,
-                max_ratio=float(P["separation_max"]), valid=bool(ratio <= float(P["separation_max"])))
+                max_ratio=crit["separated"].threshold, valid=valid, separated=valid, verdict="reduction.separated")
+    if not valid:
+        ctx.finding("twin_delay.separation_fails", fastest_rad_s=fastest, electrical_rad_s=electrical, ratio=ratio,
+                    max_ratio=crit["separated"].threshold, separated=False, verdict="reduction.separated")
+    for case, ok in agree.items():
+        if not ok:
+            e = ctx.numbers[f"reduction.{case}.agrees_value"]
+            ctx.finding("twin_delay.reduction_fails", case=case, max_err_rad=e, tol_rad=tol, ratio=ratio,
+                        reduction_agrees=False, verdict=f"reduction.{case}.agrees")
 
     # bound (18) on the full nonlinear FMU (and on the reduced one), under the sweep and without
     x0r = lm_r.x0
@@ -353,18 +445,32 @@ def delay_pi(ctx: Context) -> None:
             bound = d.stability.bound(r["t_s"], g, phi_norm)
             judged = np.maximum(znorm, bound) > float(P["norm_floor"])
             ratio_b = float(np.max(znorm[judged] / bound[judged])) if np.any(judged) else float("nan")
-            held = bool(r["status"] == "ok" and ratio_b <= 1.0)
             k = f"bound.{label}.{tag}"
+            run_key = f"pi.{label}.{tag}"
             ctx.number(f"{k}.max_ratio", ratio_b)
-            ctx.number(f"{k}.held", held)
+            # judged on the whole horizon only: a run cut short has its own finding (twin_delay.run_cut_short)
+            held = ctx.verdict(f"{k}.held", "bound_holds", ratio_b if done[run_key] else float("nan"))
             ctx.number(f"{k}.z_norm_max", float(np.max(znorm)))
             ctx.number(f"{k}.z_norm_final", float(znorm[-1]))
+            mu_g = d.stability.mu_bound(g)
+            ctx.number(f"{k}.mu", mu_g)
             after = r["t_s"] >= T_s
-            ult = bool(np.any(after) and np.max(znorm[after]) <= 1.01 * d.stability.mu_bound(g)) if g > 0 else None
-            ctx.number(f"{k}.ultimate_held", ult)
+            ult = ult_ratio = None
+            if g > 0 and np.any(after):
+                ult_ratio = float(np.max(znorm[after]) / mu_g)
+                ult = ctx.verdict(f"{k}.ultimate_held", "ultimate_bound", ult_ratio)
+            keys = [f"{k}.held"] + ([f"{k}.ultimate_held"] if ult is not None else [])
             if label == "full":
                 ctx.finding("twin_delay.bound", plant=label, disturbance=tag == "sweep", held=held, max_ratio=ratio_b,
-                            mu=d.stability.mu_bound(g), z_max=float(np.max(znorm)))
+                            mu=mu_g, z_max=float(np.max(znorm)), bound_holds=held, ultimate=ult,
+                            ultimate_bound=ult, ult_ratio=ult_ratio, T_s=T_s, verdicts=keys)
+            if not held:
+                ctx.finding("twin_delay.bound_fails", plant=label, disturbance=tag == "sweep", max_ratio=ratio_b,
+                            completes=done[run_key], bound_holds=False, tol=crit["bound_holds"].threshold,
+                            verdicts=[f"{k}.held", f"run.{run_key}.completes"])
+            if ult is False:
+                ctx.finding("twin_delay.ultimate_fails", plant=label, ult_ratio=ult_ratio, mu=mu_g, T_s=T_s,
+                            ultimate_bound=False, verdict=f"{k}.ultimate_held")
                 ctx.figure(f"pi_{tag}", "fig.twin_delay.pi", [
                     panel([line(r["t_s"], _col(r, "phi"), "φ"), line(r["t_s"], _col(r, "theta"), "θ", "--")],
                           "t [s]", "angle [rad]"),
@@ -380,7 +486,7 @@ def delay_pi(ctx: Context) -> None:
     u0 = np.array([lm_f.u0[list(lm_f.input_names).index(c)] for c in ("v_theta", "v_phi")])
     Qf = Q_for(full)
     iv = np.asarray(P["intervals_s"], float)
-    rel = float(P["compare_rel"])
+    rel = crit["better"].threshold
     table = []
     sgn = float(np.sign(float(P["phi_init_offset_rad"])) or 1.0)
     for metric in ("J", "overshoot_phi_rad", "peak_theta_rad", "peak_u_V", "settling_s", "reject_rms_rad",
@@ -407,10 +513,14 @@ def delay_pi(ctx: Context) -> None:
                 v = rms(dev) if metric == "reject_rms_rad" else float(np.max(np.abs(dev)))
             vals[ctrl] = float(v)
             ctx.number(f"compare.{ctrl}.{metric}", float(v))
-        verdict = _better(vals["pi"], vals["lqg"], rel)
+        pi_b = ctx.verdict(f"compare.{metric}.pi_better", "better", _advantage(vals["pi"], vals["lqg"]))
+        lqg_b = ctx.verdict(f"compare.{metric}.lqg_better", "better", _advantage(vals["lqg"], vals["pi"]))
+        verdict = _better(pi_b, lqg_b, bool(np.isfinite(vals["pi"]) and np.isfinite(vals["lqg"])))
         ctx.number(f"compare.{metric}.better", verdict)
-        ctx.finding("twin_delay.compare", metric=metric, pi=vals["pi"], lqg=vals["lqg"], lqr=vals["lqr"],
-                    better=verdict, rel=rel)
+        adv = ctx.numbers[f"compare.{metric}.{'lqg' if verdict == 'lqg' else 'pi'}_better_value"]
+        ctx.finding(f"twin_delay.compare_{verdict}", metric=metric, pi=vals["pi"], lqg=vals["lqg"], lqr=vals["lqr"],
+                    better=verdict, rel=rel, advantage=abs(adv) if np.isfinite(adv) else None,
+                    verdicts=[f"compare.{metric}.pi_better", f"compare.{metric}.lqg_better"])
         table.append((METRIC_LABELS[metric], vals["pi"], vals["lqg"], BETTER_LABELS[verdict], vals["lqr"]))
     ctx.table("compare", "tab.twin_delay.compare", ("metric", "delayed PI", "LQG", "better", "LQR (true states)"),
               table, units=("", "", "", "", ""), rel=rel)
@@ -418,8 +528,10 @@ def delay_pi(ctx: Context) -> None:
     J_d, J_s = (cost_J(r["t_s"], r["x"], r["u"], x0f, u0, Qf, R) for r in (rd, rs))
     ctx.number("delayed_measurement.J", J_d)
     ctx.number("delayed_measurement.J_pct", 100.0 * (J_d - J_s) / J_s if J_s else float("nan"))
-    ctx.finding("twin_delay.delayed_measurement", h_s=h, ok=rd["status"] == "ok", J=J_d, J_undelayed=J_s,
-                pct=100.0 * (J_d - J_s) / J_s if J_s else float("nan"))
+    ctx.number("delayed_measurement.J_undelayed", J_s)
+    ctx.finding("twin_delay.delayed_measurement", h_s=h, completes=done["pi_delayed.full.sweep"], J=J_d,
+                J_undelayed=J_s, pct=100.0 * (J_d - J_s) / J_s if J_s else float("nan"),
+                verdict="run.pi_delayed.full.sweep.completes")
     nom_pi, nom_lqg = runs["pi.full.nominal"], runs["lqg.full.nominal"]
     ctx.figure("compare", "fig.twin_delay.compare", [
         panel([line(nom_pi["t_s"], _col(nom_pi, "phi"), "φ delayed PI"),
@@ -434,8 +546,10 @@ def delay_pi(ctx: Context) -> None:
     rr = runs["pi.reduced.nominal"]
     J_red = cost_J(rr["t_s"], rr["x"], rr["u"], lm_r.x0, u0, Q6, R)
     ctx.number("reduction.pi.J_reduced", J_red)
+    ctx.number("reduction.pi.J_pct", 100.0 * (J_full - J_red) / J_red if J_red else float("nan"))
     ctx.finding("twin_delay.reduction_cost", J_full=J_full, J_reduced=J_red,
                 pct=100.0 * (J_full - J_red) / J_red if J_red else float("nan"),
-                err_rad=errs["pi.nominal"], tol_rad=tol, held=bool(errs["pi.nominal"] <= tol))
+                err_rad=errs["pi.nominal"], tol_rad=tol, held=agree["pi"], reduction_agrees=agree["pi"],
+                verdict="reduction.pi.agrees")
     ctx.meta["solver"] = d.certificate.solver
     ctx.meta["reduced_variant"] = red_variant
