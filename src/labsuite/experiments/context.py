@@ -40,12 +40,15 @@ class Context:
     rng : numpy.random.Generator
         ``default_rng(spec.seed)``; sweep points get :meth:`point_seeds` instead, so results do not
         depend on the order or parallelism of their execution.
+    upstream : mapping, optional
+        Values of the earlier results listed in ``spec.uses`` (see :meth:`upstream`).
     numbers, tables, figures, findings, meta
         The result being built (a failing experiment keeps what it had already computed).
     """
 
-    def __init__(self, spec: ExperimentSpec, *, workers: int = 1):
+    def __init__(self, spec: ExperimentSpec, *, workers: int = 1, upstream: Mapping[str, Any] | None = None):
         self.spec = spec
+        self._upstream = dict(upstream or {})
         self.params: Mapping[str, Any] = spec.params
         self.rng = np.random.default_rng(spec.seed)
         self.workers = max(1, int(workers))
@@ -68,6 +71,28 @@ class Context:
         if key not in self._plants:
             self._plants[key] = get_plant(self.spec.plant, variant=var, parameters=pars or None)
         return self._plants[key]
+
+    # -- results of earlier experiments (spec.uses) ---------------------------------------------
+    def upstream(self, ref: str) -> Any:
+        """The value of an earlier experiment's number listed in ``spec.uses`` (``"<experiment>:<key>"``).
+
+        Raises
+        ------
+        InputError
+            ``ref`` is not in ``spec.uses``, or the runner did not provide it.
+        """
+        from labsuite.errors import InputError
+
+        if ref not in self.spec.uses:
+            raise InputError(f"experiment '{self.spec.name}' reads '{ref}', which its spec does not list in `uses`")
+        if ref not in self._upstream:
+            raise InputError(f"experiment '{self.spec.name}': the value of '{ref}' was not provided (run it through "
+                             "labsuite.experiments.run_experiment / run_many, which run the upstream experiment)")
+        return self._upstream[ref]
+
+    def uses(self, ref: str) -> bool:
+        """Whether ``ref`` is listed in ``spec.uses``."""
+        return ref in self.spec.uses
 
     # -- randomness and parallelism -----------------------------------------------------------
     def point_seeds(self, n: int, *, stream: int = 0) -> list[int]:

@@ -5,7 +5,9 @@ The cache key of an experiment is the SHA-256 of
 * the validated spec (every default filled in),
 * the plant model (its :meth:`PlantModel.summary`: parameters, variant, decisions),
 * the plant FMU file(s), for kinds that simulate the FMU (``Kind.uses_fmu``),
-* the code version: ``labsuite.__version__`` plus a hash of every ``.py`` file of the package.
+* the code version: ``labsuite.__version__`` plus a hash of every ``.py`` file of the package,
+* the values of the earlier results the spec ``uses`` (``"<experiment>:<number key>"``): the upstream
+  experiment runs (or is loaded from the cache) first, so a changed upstream result re-runs this one.
 
 Results live in ``CACHE_DIR/<name>-<key[:16]>/`` (see :mod:`labsuite.experiments.store`); a failed
 experiment is never cached (it runs again next time) but is written to the output directory with
@@ -26,14 +28,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from labsuite.errors import InputError, LabsuiteError
+from labsuite.errors import InputError, LabsuiteError, suggest
 from labsuite.experiments.context import Context, default_workers
 from labsuite.experiments.results import ExperimentResult
 from labsuite.experiments.spec import ExperimentSpec, canonical_json
 from labsuite.experiments.store import RESULT_FILE, load_result, write_result
 
-__all__ = ["run_experiment", "run_many", "cache_key", "code_version", "default_cache_dir", "RunReport",
-           "CACHE_ENV"]
+__all__ = ["run_experiment", "run_many", "resolve_upstream", "cache_key", "code_version", "default_cache_dir",
+           "RunReport", "CACHE_ENV"]
 
 #: Environment variable overriding the default cache directory.
 CACHE_ENV = "LABSUITE_CACHE_DIR"
@@ -106,8 +108,55 @@ def fmu_fingerprints(spec: ExperimentSpec) -> dict[str, str]:
     return out
 
 
-def cache_key(spec: ExperimentSpec) -> tuple[str, dict[str, Any]]:
-    """The cache key of ``spec`` and the ingredients it hashes (stored in the result's meta)."""
+def resolve_upstream(spec: ExperimentSpec, *, cache_dir: str | Path | None = None, use_cache: bool = True,
+                     known: dict[str, ExperimentResult] | None = None) -> dict[str, Any]:
+    """The values of the earlier results ``spec.uses`` lists (``{"<experiment>:<key>": value}``).
+
+    An upstream experiment is taken from ``known`` (results of the same batch) or run through the cache
+    (the shipped spec of that name).
+
+    Raises
+    ------
+    InputError
+        Unknown upstream experiment, failed upstream run or missing number (every problem listed).
+    """
+    from labsuite.experiments.registry import get_spec
+
+    results: dict[str, ExperimentResult] = {}
+    problems: list[str] = []
+    for name in spec.upstream_names():
+        if known and name in known:
+            results[name] = known[name]
+            continue
+        try:
+            up = get_spec(name)
+        except InputError as exc:
+            problems.append(f"experiment '{spec.name}' uses '{name}': {exc}")
+            continue
+        results[name] = run_experiment(up, cache_dir=cache_dir, use_cache=use_cache, workers=1).result
+    out: dict[str, Any] = {}
+    for ref in spec.uses:
+        name, key = ref.split(":", 1)
+        res = results.get(name)
+        if res is None:
+            continue
+        if res.status != "ok":
+            problems.append(f"experiment '{spec.name}' uses '{ref}', but '{name}' failed: {res.error}")
+        elif key not in res.numbers:
+            problems.append(f"experiment '{spec.name}' uses '{ref}', but '{name}' has no number '{key}'"
+                            f"{suggest(key, list(res.numbers))}")
+        else:
+            out[ref] = res.numbers[key]
+    if problems:
+        raise InputError(problems)
+    return out
+
+
+def cache_key(spec: ExperimentSpec, *, upstream: dict[str, Any] | None = None) -> tuple[str, dict[str, Any]]:
+    """The cache key of ``spec`` and the ingredients it hashes (stored in the result's meta).
+
+    ``upstream``: the values of ``spec.uses`` (:func:`resolve_upstream`), hashed with the rest.
+    """
     from labsuite.experiments.registry import KINDS, load_kinds
     from labsuite.models.registry import get_plant
 
@@ -120,6 +169,8 @@ def cache_key(spec: ExperimentSpec) -> tuple[str, dict[str, Any]]:
     }
     if KINDS[spec.kind].uses_fmu:
         ingredients["fmu_sha256"] = fmu_fingerprints(spec)
+    if spec.uses:
+        ingredients["uses"] = dict(upstream or {})
     key = hashlib.sha256(canonical_json(ingredients).encode()).hexdigest()
     return key, ingredients
 
@@ -133,8 +184,11 @@ def _failed(spec: ExperimentSpec, ctx: Context | None, message: str, meta: dict[
                             figures=tuple(ctx.figures), findings=tuple(ctx.findings), meta=meta | ctx.meta)
 
 
-def execute(spec: ExperimentSpec, *, workers: int = 1) -> ExperimentResult:
-    """Run ``spec`` (no cache); a raised exception becomes a ``"failed"`` result with the error."""
+def execute(spec: ExperimentSpec, *, workers: int = 1, upstream: dict[str, Any] | None = None) -> ExperimentResult:
+    """Run ``spec`` (no cache); a raised exception becomes a ``"failed"`` result with the error.
+
+    ``upstream``: the values of ``spec.uses`` (resolved here through the cache when not given).
+    """
     from labsuite.experiments.registry import KINDS, load_kinds
 
     load_kinds()
@@ -143,7 +197,11 @@ def execute(spec: ExperimentSpec, *, workers: int = 1) -> ExperimentResult:
     t0 = time.perf_counter()
     ctx = None
     try:
-        ctx = Context(spec, workers=workers)
+        if spec.uses and upstream is None:
+            upstream = resolve_upstream(spec)
+        if spec.uses:
+            meta["uses"] = dict(upstream)
+        ctx = Context(spec, workers=workers, upstream=upstream)
         KINDS[spec.kind].fn(ctx)
     except Exception as exc:  # noqa: BLE001 - a failing experiment is a result, not a crash
         meta["wall_time_s"] = time.perf_counter() - t0
@@ -181,7 +239,8 @@ class RunReport:
 
 
 def run_experiment(spec: ExperimentSpec, *, cache_dir: str | Path | None = None, out_dir: str | Path | None = None,
-                   use_cache: bool = True, workers: int | None = None) -> RunReport:
+                   use_cache: bool = True, workers: int | None = None,
+                   upstream: dict[str, Any] | None = None) -> RunReport:
     """Run one experiment through the cache.
 
     Parameters
@@ -196,6 +255,8 @@ def run_experiment(spec: ExperimentSpec, *, cache_dir: str | Path | None = None,
         Read the cache (a fresh successful result is always written to it).
     workers : int, optional
         Processes for the experiment's sweep points (default: the local cores).
+    upstream : mapping, optional
+        Values of ``spec.uses`` (default: resolved through the cache, :func:`resolve_upstream`).
 
     Returns
     -------
@@ -205,7 +266,12 @@ def run_experiment(spec: ExperimentSpec, *, cache_dir: str | Path | None = None,
     cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     workers = default_workers() if workers is None else workers
     try:
-        key, ingredients = cache_key(spec)
+        if spec.uses and upstream is None:
+            upstream = resolve_upstream(spec, cache_dir=cache_dir, use_cache=use_cache)
+        key, ingredients = cache_key(spec, upstream=upstream)
+    except InputError as exc:
+        result = _failed(spec, None, f"uses: {exc}", {"seed": spec.seed})
+        return _finish(result, False, t0, out_dir)
     except Exception as exc:  # noqa: BLE001
         result = _failed(spec, None, f"cache key: {type(exc).__name__}: {exc}", {"seed": spec.seed})
         return _finish(result, False, t0, out_dir)
@@ -217,7 +283,7 @@ def run_experiment(spec: ExperimentSpec, *, cache_dir: str | Path | None = None,
                 return _finish(result, True, t0, out_dir, source=entry)
         except Exception:  # noqa: BLE001 - a corrupt entry is recomputed
             shutil.rmtree(entry, ignore_errors=True)
-    result = execute(spec, workers=workers)
+    result = execute(spec, workers=workers, upstream=upstream)
     result = _with_meta(result, {"cache_key": key, "cache_ingredients": ingredients})
     if result.status == "ok":
         write_result(result, entry)
@@ -244,9 +310,10 @@ def _finish(result: ExperimentResult, cached: bool, t0: float, out_dir, *, sourc
 
 
 def _run_one_in_worker(args) -> RunReport:
-    spec, cache_dir, out_dir, use_cache, workers = args
+    spec, cache_dir, out_dir, use_cache, workers, upstream = (*args, None)[:6]
     try:
-        return run_experiment(spec, cache_dir=cache_dir, out_dir=out_dir, use_cache=use_cache, workers=workers)
+        return run_experiment(spec, cache_dir=cache_dir, out_dir=out_dir, use_cache=use_cache, workers=workers,
+                              upstream=upstream)
     except Exception as exc:  # noqa: BLE001 - never lose the other experiments
         res = _failed(spec, None, f"{type(exc).__name__}: {exc}", {"seed": spec.seed})
         return RunReport(result=res, cached=False, wall_time_s=0.0)
@@ -258,7 +325,9 @@ def run_many(specs: Sequence[ExperimentSpec], *, cache_dir: str | Path | None = 
     """Run several independent experiments in parallel on the local cores.
 
     Each experiment runs in its own process (its sweep points then run serially), so a crash or a
-    failure of one never affects the others. Results are returned in the order of ``specs``.
+    failure of one never affects the others. An experiment whose spec ``uses`` the results of another one
+    of the batch starts when that one has finished (and gets its values); a failed upstream experiment
+    fails its users with the reason. Results are returned in the order of ``specs``.
 
     Parameters
     ----------
@@ -287,30 +356,113 @@ def run_many(specs: Sequence[ExperimentSpec], *, cache_dir: str | Path | None = 
     code_version()
     reports: dict[str, RunReport] = {}
     total = len(specs)
+    by_name = {s.name: s for s in specs}
+    deps = {s.name: [u for u in s.upstream_names() if u in by_name] for s in specs}
+    cyclic = _cycles(deps)
+
+    def prepare(spec: ExperimentSpec):
+        """Upstream values of ``spec`` from this batch's results, or a failed report."""
+        if spec.name in cyclic:
+            msg = f"uses: the experiments {', '.join(sorted(cyclic))} use each other's results (a cycle)"
+            return None, RunReport(result=_failed(spec, None, msg, {"seed": spec.seed}), cached=False,
+                                   wall_time_s=0.0)
+        if not spec.uses:
+            return None, None
+        try:
+            known = {n: reports[n].result for n in deps[spec.name]}
+            return resolve_upstream(spec, cache_dir=cache_dir, use_cache=use_cache, known=known), None
+        except InputError as exc:
+            return None, RunReport(result=_failed(spec, None, f"uses: {exc}", {"seed": spec.seed}), cached=False,
+                                   wall_time_s=0.0)
+
+    def done(spec: ExperimentSpec, rep: RunReport) -> None:
+        reports[spec.name] = rep
+        if out_dir is not None and rep.directory is None and rep.result.status != "ok" and rep.wall_time_s == 0.0:
+            write_result(rep.result, Path(out_dir) / spec.name)
+        if progress:
+            progress(len(reports), total, rep)
+
+    # Longest remaining chain first (the kinds' declared costs plus those of the experiments waiting for this
+    # one's results) keeps both cores busy until the end.
+    prio = _chain_costs(specs, deps)
+    waiting = sorted((s for s in specs), key=lambda s: -prio[s.name])
     if workers == 1 or total <= 1:
-        for spec in specs:
-            rep = _run_one_in_worker((spec, cache_dir, out_dir, use_cache, workers))
-            reports[spec.name] = rep
-            if progress:
-                progress(len(reports), total, rep)
+        while waiting:
+            spec = next((s for s in waiting if all(d in reports for d in deps[s.name])), waiting[0])
+            waiting.remove(spec)
+            upstream, failed = prepare(spec)
+            done(spec, failed or _run_one_in_worker((spec, cache_dir, out_dir, use_cache, workers, upstream)))
         return [reports[n] for n in names]
-    # Longest first (by the kinds' declared cost) keeps both cores busy until the end.
-    order = sorted(specs, key=lambda s: -_cost_hint(s))
-    with cf.ProcessPoolExecutor(max_workers=min(workers, total)) as pool:
-        futures = {pool.submit(_run_one_in_worker, (s, cache_dir, out_dir, use_cache, 1)): s for s in order}
-        for fut in cf.as_completed(futures):
-            spec = futures[fut]
-            try:
-                rep = fut.result()
-            except Exception as exc:  # noqa: BLE001 - worker died
-                rep = RunReport(result=_failed(spec, None, f"worker crashed: {type(exc).__name__}: {exc}",
-                                               {"seed": spec.seed}), cached=False, wall_time_s=0.0)
-                if out_dir is not None:
-                    write_result(rep.result, Path(out_dir) / spec.name)
-            reports[spec.name] = rep
-            if progress:
-                progress(len(reports), total, rep)
+    n_workers = min(workers, total)
+    with cf.ProcessPoolExecutor(max_workers=n_workers) as pool:
+        futures: dict[Any, ExperimentSpec] = {}
+        while waiting or futures:
+            ready = [s for s in waiting if all(d in reports for d in deps[s.name]) or s.name in cyclic]
+            for spec in ready:
+                if len(futures) >= n_workers:
+                    break
+                waiting.remove(spec)
+                upstream, failed = prepare(spec)
+                if failed is not None:
+                    done(spec, failed)
+                    continue
+                futures[pool.submit(_run_one_in_worker, (spec, cache_dir, out_dir, use_cache, 1, upstream))] = spec
+            if not futures:
+                continue
+            fin, _ = cf.wait(futures, return_when=cf.FIRST_COMPLETED)
+            for fut in fin:
+                spec = futures.pop(fut)
+                try:
+                    rep = fut.result()
+                except Exception as exc:  # noqa: BLE001 - worker died
+                    rep = RunReport(result=_failed(spec, None, f"worker crashed: {type(exc).__name__}: {exc}",
+                                                   {"seed": spec.seed}), cached=False, wall_time_s=0.0)
+                done(spec, rep)
     return [reports[n] for n in names]
+
+
+def _cycles(deps: dict[str, list[str]]) -> set[str]:
+    """Experiments on a cycle of ``uses`` (or waiting for one)."""
+    state: dict[str, int] = {}
+    bad: set[str] = set()
+
+    def visit(n: str, path: list[str]) -> bool:
+        if state.get(n) == 1:
+            bad.update(path[path.index(n):])
+            return True
+        if state.get(n) == 2:
+            return n in bad
+        state[n] = 1
+        hit = False
+        for d in deps.get(n, []):
+            hit = visit(d, path + [d]) or hit
+        state[n] = 2
+        if hit:
+            bad.add(n)
+        return hit
+
+    for n in deps:
+        visit(n, [n])
+    return bad
+
+
+def _chain_costs(specs: Sequence[ExperimentSpec], deps: dict[str, list[str]]) -> dict[str, float]:
+    """Cost of each experiment plus the longest chain of experiments that wait for its results."""
+    users: dict[str, list[str]] = {s.name: [] for s in specs}
+    for n, ds in deps.items():
+        for d in ds:
+            users[d].append(n)
+    cost = {s.name: _cost_hint(s) for s in specs}
+    memo: dict[str, float] = {}
+
+    def chain(n: str, seen: frozenset) -> float:
+        if n in memo:
+            return memo[n]
+        rest = [chain(u, seen | {n}) for u in users[n] if u not in seen]
+        memo[n] = cost[n] + (max(rest) if rest else 0.0)
+        return memo[n]
+
+    return {s.name: chain(s.name, frozenset()) for s in specs}
 
 
 def _cost_hint(spec: ExperimentSpec) -> float:

@@ -36,6 +36,7 @@ __all__ = ["ExperimentSpec", "load_spec", "parse_spec", "TOP_LEVEL_KEYS", "canon
 TOP_LEVEL_KEYS: dict[str, tuple[type, ...]] = {
     "name": (str,), "kind": (str,), "section": (str,), "title_key": (str,), "seed": (int,),
     "plant": (str,), "variant": (str, dict), "parameters": (dict,), "params": (dict,), "description": (str,),
+    "uses": (list,),
 }
 REQUIRED_KEYS = ("name", "kind", "section", "title_key", "seed", "plant")
 
@@ -66,6 +67,11 @@ class ExperimentSpec:
         The kind's options, with every default filled in.
     description : str
         Free text.
+    uses : tuple of str
+        Results of earlier experiments this one reads, ``"<experiment>:<number key>"`` (e.g.
+        ``"guide-3.3.3-rig-observers:chosen.vw_ratio_factor"``): the runner runs (or loads) the upstream
+        experiment first, hands the values to the context (:meth:`Context.upstream`) and puts them in the
+        cache key, so a changed upstream result re-runs this experiment.
     source : str
         Where the spec came from (file path or ``"<dict>"``).
     """
@@ -81,6 +87,7 @@ class ExperimentSpec:
     params: Mapping[str, Any] = field(default_factory=dict)
     description: str = ""
     source: str = "<dict>"
+    uses: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """The spec as a plain dict (TOML-able; ``source`` excluded)."""
@@ -91,7 +98,13 @@ class ExperimentSpec:
             out["variant"] = copy.deepcopy(self.variant)
         if self.description:
             out["description"] = self.description
+        if self.uses:
+            out["uses"] = list(self.uses)
         return out
+
+    def upstream_names(self) -> tuple[str, ...]:
+        """Names of the experiments listed in :attr:`uses` (each once, in order)."""
+        return tuple(dict.fromkeys(u.split(":", 1)[0] for u in self.uses))
 
     def digest(self) -> str:
         """SHA-256 of the canonical JSON of :meth:`to_dict`."""
@@ -219,12 +232,21 @@ def parse_spec(data: Mapping[str, Any], *, source: str = "<dict>") -> Experiment
 
         problems += validate_parameter_values(PLANTS[plant].PARAMETERS, overrides, require_all=False,
                                               origin=f"{source}: [parameters]")
+    uses = data.get("uses", [])
+    if isinstance(uses, list):
+        for u in uses:
+            if not (isinstance(u, str) and u.count(":") == 1 and all(u.split(":"))):
+                problems.append(f"{source}: uses entry {u!r}: expected '<experiment name>:<number key>', e.g. "
+                                "'guide-3.3.3-rig-observers:chosen.vw_ratio_factor'")
+            elif u.split(":")[0] == data.get("name"):
+                problems.append(f"{source}: uses entry {u!r}: an experiment cannot use its own result")
     if problems:
         raise InputError(problems)
     return ExperimentSpec(name=data["name"], kind=kind, section=data["section"], title_key=data["title_key"],
                           seed=int(data["seed"]), plant=plant, variant=data.get("variant"),
                           parameters={k: float(v) for k, v in overrides.items()}, params=params,
-                          description=data.get("description", ""), source=source)
+                          description=data.get("description", ""), source=source,
+                          uses=tuple(uses) if isinstance(uses, list) else ())
 
 
 def load_spec(path: str | Path) -> ExperimentSpec:

@@ -136,10 +136,31 @@ def run_twin_cosim(model, run: TwinRun) -> Traj:
     else:
         limits = model.input_limits if run.saturate else None
         refs = tuple(sorted({k for _, vals in run.ref_steps for k in vals}))
-        lqr = StateFeedback(np.asarray(run.K, float), state_names=states, state_units=sunits,
-                            control_names=controls, control_units=cunits, x0=np.asarray(run.x_op, float),
-                            u0=np.asarray(run.u_op, float), name="lqr", sample_time_s=run.ctrl_dt_s,
-                            limits=limits, reference_states=refs)
+        extra = tuple(run.observer.get("extra_states", ())) if run.observer is not None else ()
+        if run.Ki is not None:
+            from labsuite.control.blocks.integral import IntegralStateFeedback
+
+            if refs:
+                refs = tuple(outs)
+            lqr = IntegralStateFeedback(np.asarray(run.K, float), np.asarray(run.Ki, float), state_names=states,
+                                        state_units=sunits, output_names=outs, output_units=ounits,
+                                        control_names=controls, control_units=cunits,
+                                        x0=np.asarray(run.x_op, float), u0=np.asarray(run.u_op, float),
+                                        sample_time_s=run.ctrl_dt_s, limits=limits, aw_time_s=run.aw_time_s,
+                                        references=bool(refs), name="lqr")
+            wires += [f"{y_src[o]} -> lqr.y_{o}" for o in outs]
+        elif extra and run.controller == "lqg":
+            K_ext = np.hstack([np.asarray(run.K, float), np.asarray(run.observer["K_extra"], float)])
+            lqr = StateFeedback(K_ext, state_names=(*states, *extra),
+                                state_units=(*sunits, *run.observer["extra_units"]), control_names=controls,
+                                control_units=cunits, x0=np.r_[np.asarray(run.x_op, float), np.zeros(len(extra))],
+                                u0=np.asarray(run.u_op, float), name="lqr", sample_time_s=run.ctrl_dt_s,
+                                limits=limits, reference_states=refs)
+        else:
+            lqr = StateFeedback(np.asarray(run.K, float), state_names=states, state_units=sunits,
+                                control_names=controls, control_units=cunits, x0=np.asarray(run.x_op, float),
+                                u0=np.asarray(run.u_op, float), name="lqr", sample_time_s=run.ctrl_dt_s,
+                                limits=limits, reference_states=refs)
         blocks.append(lqr)
         u_src = {c: f"lqr.{c}" for c in controls}
         if refs:
@@ -155,10 +176,13 @@ def run_twin_cosim(model, run: TwinRun) -> Traj:
         ob = run.observer
         x_op = np.asarray(run.x_op, float)
         y0 = model.eval_h(x_op, _u_all(model, run.u_op))
-        kf = KalmanFilter(ob["A"], ob["B"], ob["C"], ob["D"], x0=x_op, u0=np.asarray(run.u_op, float), y0=y0,
-                          state_names=states, state_units=sunits, control_names=controls, control_units=cunits,
-                          output_names=outs, output_units=ounits, sample_time_s=run.ctrl_dt_s, L=ob["L"],
-                          xhat0=np.asarray(run.xhat_init if run.xhat_init is not None else x_op, float),
+        extra = tuple(ob.get("extra_states", ()))
+        xh0 = np.asarray(run.xhat_init if run.xhat_init is not None else x_op, float)
+        kf = KalmanFilter(ob["A"], ob["B"], ob["C"], ob["D"], x0=np.r_[x_op, np.zeros(len(extra))],
+                          u0=np.asarray(run.u_op, float), y0=y0, state_names=(*states, *extra),
+                          state_units=(*sunits, *ob.get("extra_units", ())), control_names=controls,
+                          control_units=cunits, output_names=outs, output_units=ounits,
+                          sample_time_s=run.ctrl_dt_s, L=ob["L"], xhat0=np.r_[xh0, np.zeros(len(extra))],
                           mode="continuous", name="kalman")
         blocks.append(kf)
         wires += [f"{u_src[c]} -> kalman.u_{c}" for c in controls]
@@ -171,6 +195,8 @@ def run_twin_cosim(model, run: TwinRun) -> Traj:
 
             raise InputError("TwinRun: controller 'lqg' needs an observer")
         wires += [f"kalman.{s}_hat -> lqr.{s}" for s in states]
+        if run.observer.get("extra_states") and run.Ki is None:
+            wires += [f"kalman.{s}_hat -> lqr.{s}" for s in run.observer["extra_states"]]
     wires += [f"{u_src[c]} -> plant.{c}" for c in controls]
     bounds = {"plant.phi": 3.0, "plant.dphi": 100.0, "plant.dtheta": 100.0}
     res = _simulate(blocks, wires, dt_s=run.dt_s, t_final_s=run.t_final_s, seed=run.seed, bounds=bounds)
@@ -178,10 +204,15 @@ def run_twin_cosim(model, run: TwinRun) -> Traj:
     u = np.column_stack([res[u_src[c]] for c in controls])
     y = np.column_stack([res[y_src[o]] for o in outs])
     xhat = np.column_stack([res[f"kalman.{s}_hat"] for s in states]) if run.observer is not None else None
+    extra_sig = {}
+    if run.observer is not None:
+        extra_sig |= {f"{s}_hat": np.asarray(res[f"kalman.{s}_hat"]) for s in run.observer.get("extra_states", ())}
+    if run.Ki is not None and run.controller != "open":
+        extra_sig |= {f"int_{o}": np.asarray(res[f"lqr.int_{o}"]) for o in outs}
     meta = {"fmu_sha256": plant.sha256, "fmu": plant.path.name, "dt_s": run.dt_s, "status": res.status,
-            "message": res.message, "seed": run.seed}
+            "message": res.message, "seed": run.seed, "engine": res.metadata.get("engine")}
     return Traj(t_s=np.asarray(res.time_s), x=x, u=u, y=y, xhat=xhat, state_names=states,
-                control_names=tuple(controls), output_names=outs, status=res.status, meta=meta)
+                control_names=tuple(controls), output_names=outs, status=res.status, meta=meta, extra=extra_sig)
 
 
 def _u_all(model, u_controls) -> np.ndarray:

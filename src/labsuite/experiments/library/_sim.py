@@ -123,6 +123,16 @@ class TwinRun:
         FMU parameter start values (the true plant: parameter mismatch).
     seed : int
         Seed of the run's noise generators.
+    Ki : array or None
+        Integral gain on the measured outputs (``labsuite.control.design.lqi``): the controller is then
+        ``IntegralStateFeedback`` (``u = u0 - K (x - x_ref) - Ki int (y - r) dt``, anti-windup); with
+        ``ref_steps`` every output gets a reference.
+    aw_time_s : float or None
+        Anti-windup tracking time constant of the integral controller (None: off).
+
+    An ``observer`` may also carry ``"extra_states"`` (names of augmented estimator states, e.g. the
+    input-disturbance estimates of ``kalman_disturbance``), ``"extra_units"`` and ``"K_extra"`` (the
+    controller's gain on them, ``u = u0 - K dxhat - K_extra dhat``).
     """
 
     t_final_s: float
@@ -144,6 +154,8 @@ class TwinRun:
     variant: Mapping[str, str] | None = None
     parameters: Mapping[str, float] = field(default_factory=dict)
     seed: int = 0
+    Ki: Any = None
+    aw_time_s: float | None = 1.0
 
 
 @dataclass(frozen=True)
