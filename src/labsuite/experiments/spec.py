@@ -12,6 +12,8 @@ A spec file looks like::
 
     [parameters]                        # plant parameter overrides (SI units)
     [params]                            # the experiment kind's own options (defaults in the registry)
+    [criteria]                          # pass/fail criteria of the verdicts (merged over the kind's)
+    regulates = { op = "<=", threshold = 0.02, unit = "rad", description = "max |e| over the last 20 %" }
 
 Every problem (unknown key with the nearest valid one, wrong type, bad plant) is collected and
 raised once as :class:`labsuite.errors.InputError`.
@@ -37,6 +39,7 @@ TOP_LEVEL_KEYS: dict[str, tuple[type, ...]] = {
     "name": (str,), "kind": (str,), "section": (str,), "title_key": (str,), "seed": (int,),
     "plant": (str,), "variant": (str, dict), "parameters": (dict,), "params": (dict,), "description": (str,),
     "uses": (list,),
+    "criteria": (dict,),
 }
 REQUIRED_KEYS = ("name", "kind", "section", "title_key", "seed", "plant")
 
@@ -72,6 +75,9 @@ class ExperimentSpec:
         ``"guide-3.3.3-rig-observers:chosen.vw_ratio_factor"``): the runner runs (or loads) the upstream
         experiment first, hands the values to the context (:meth:`Context.upstream`) and puts them in the
         cache key, so a changed upstream result re-runs this experiment.
+    criteria : mapping
+        Criterion name -> :class:`~labsuite.experiments.verdicts.Criterion`: the kind's defaults with the
+        spec's ``[criteria]`` merged over them (part of :meth:`to_dict` and :meth:`digest`).
     source : str
         Where the spec came from (file path or ``"<dict>"``).
     """
@@ -88,6 +94,7 @@ class ExperimentSpec:
     description: str = ""
     source: str = "<dict>"
     uses: tuple[str, ...] = ()
+    criteria: Mapping[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """The spec as a plain dict (TOML-able; ``source`` excluded)."""
@@ -100,6 +107,8 @@ class ExperimentSpec:
             out["description"] = self.description
         if self.uses:
             out["uses"] = list(self.uses)
+        if self.criteria:
+            out["criteria"] = {name: c.to_dict() for name, c in self.criteria.items()}
         return out
 
     def upstream_names(self) -> tuple[str, ...]:
@@ -226,6 +235,7 @@ def parse_spec(data: Mapping[str, Any], *, source: str = "<dict>") -> Experiment
     seed = data.get("seed")
     if isinstance(seed, int) and not isinstance(seed, bool) and seed < 0:
         problems.append(f"{source}: seed = {seed}: expected an integer >= 0")
+    criteria = _parse_criteria(data, kind, source, problems)
     overrides = data.get("parameters", {})
     if isinstance(overrides, dict) and isinstance(plant, str) and plant in PLANTS:
         from labsuite.models.base import validate_parameter_values
@@ -245,8 +255,19 @@ def parse_spec(data: Mapping[str, Any], *, source: str = "<dict>") -> Experiment
     return ExperimentSpec(name=data["name"], kind=kind, section=data["section"], title_key=data["title_key"],
                           seed=int(data["seed"]), plant=plant, variant=data.get("variant"),
                           parameters={k: float(v) for k, v in overrides.items()}, params=params,
-                          description=data.get("description", ""), source=source,
+                          description=data.get("description", ""), source=source, criteria=criteria,
                           uses=tuple(uses) if isinstance(uses, list) else ())
+
+
+def _parse_criteria(data: Mapping[str, Any], kind: Any, source: str, problems: list[str]) -> dict[str, Any]:
+    """The kind's default criteria with the spec's ``[criteria]`` table merged over them."""
+    from labsuite.experiments.registry import KINDS
+    from labsuite.experiments.verdicts import parse_criteria
+
+    defaults = KINDS[kind].criteria if isinstance(kind, str) and kind in KINDS else {}
+    table = data.get("criteria")
+    return parse_criteria(table if isinstance(table, dict) else None, where=f"{source}: [criteria]",
+                          problems=problems, defaults=defaults)
 
 
 def load_spec(path: str | Path) -> ExperimentSpec:
