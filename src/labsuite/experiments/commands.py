@@ -130,8 +130,28 @@ def _copy_spec(name: str, to: str | None) -> int:
     return 0
 
 
+def _cmd_rig_log(args) -> int:
+    """Write example rig logs made with the virtual rig (never overwrites a file)."""
+    from pathlib import Path
+
+    from labsuite.experiments.library.twin_rig import make_example_logs
+
+    out = Path(args.out)
+    existing = [str(out / n) for n in ("rig_steps.csv", "rig_lqg.csv") if (out / n).exists()]
+    if existing:
+        raise InputError(f"rig-log: {', '.join(existing)} exist already (choose another --out or delete them)")
+    if not args.t_final > 0:
+        raise InputError(f"rig-log: --t-final = {args.t_final}: expected a duration > 0 s")
+    paths = make_example_logs(out, t_final_s=args.t_final, level_s=args.level)
+    for kind, path in paths.items():
+        print(f"wrote {path} ({kind}; VIRTUAL rig)")
+    print("use them as measured data: `labsuite experiments --copy guide-3.3.4-rig-lqg`, set "
+          f"params.csv_path = \"{paths['lqg']}\" (3.3.1: {paths['steps']}), then `labsuite run --spec FILE`")
+    return 0
+
+
 def register(sub) -> None:
-    """Register ``experiments`` and ``run``."""
+    """Register ``experiments``, ``run`` and ``rig-log``."""
     p = sub.add_parser("experiments", help="list the experiments (guide 3.1-3.3, paper 4)")
     p.add_argument("--kinds", action="store_true", help="list the experiment kinds and their params instead")
     p.add_argument("--json", action="store_true", help="machine-readable output")
@@ -150,3 +170,10 @@ def register(sub) -> None:
     p.add_argument("--jobs", "-j", type=int, default=None, metavar="N", help="processes (default: local cores)")
     p.add_argument("--json", action="store_true", help="print the result(s) as JSON")
     p.set_defaults(func=_cmd_run)
+    p = sub.add_parser("rig-log", help="write example Twin Rotor logs (CSV, documented header) made with the "
+                                       "virtual rig, the format measured logs of guide 3.3 use")
+    p.add_argument("--out", default="rig-logs", metavar="DIR", help="directory to write (default rig-logs)")
+    p.add_argument("--t-final", type=float, default=53.0, metavar="S",
+                   help="duration of the closed-loop log in s (default 53: the reference steps of 3.3.6)")
+    p.add_argument("--level", type=float, default=15.0, metavar="S", help="duration of each step test in s")
+    p.set_defaults(func=_cmd_rig_log)

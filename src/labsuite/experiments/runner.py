@@ -6,6 +6,7 @@ The cache key of an experiment is the SHA-256 of
 * the plant model (its :meth:`PlantModel.summary`: parameters, variant, decisions),
 * the plant FMU file(s), for kinds that simulate the FMU (``Kind.uses_fmu``),
 * the code version: ``labsuite.__version__`` plus a hash of every ``.py`` file of the package,
+* the content (SHA-256) of the data files named by ``*_path`` params (measured logs),
 * the values of the earlier results the spec ``uses`` (``"<experiment>:<number key>"``): the upstream
   experiment runs (or is loaded from the cache) first, so a changed upstream result re-runs this one.
 
@@ -171,6 +172,10 @@ def cache_key(spec: ExperimentSpec, *, upstream: dict[str, Any] | None = None) -
         ingredients["fmu_sha256"] = fmu_fingerprints(spec)
     if spec.uses:
         ingredients["uses"] = dict(upstream or {})
+    data_files = {k: _file_sha256(Path(v)) for k, v in spec.params.items()
+                  if k.endswith("_path") and isinstance(v, str) and v and Path(v).is_file()}
+    if data_files:  # measured data (e.g. a rig log): a changed file re-runs the experiment
+        ingredients["data_files_sha256"] = data_files
     key = hashlib.sha256(canonical_json(ingredients).encode()).hexdigest()
     return key, ingredients
 

@@ -43,12 +43,15 @@ def test_rig_kalman_kind_on_a_measured_log(logged):
     res = execute(get_spec("guide-3.3.2-rig-kalman").with_params(csv_path=str(path), transient_s=1.0))
     assert res.status == "ok", res.error
     assert res.numbers["rig.virtual"] is False
-    k = tr.t_s >= tr.t_s[0] + 1.0
-    expect = float(np.sqrt(np.mean((tr.y[k, 0] - tr.est("phi")[k]) ** 2)))
+    k = tr.t_s >= tr.t_s[-1] - 0.2 * (tr.t_s[-1] - tr.t_s[0]) - 1e-12  # the last 20 % (ss_window_fraction)
+    inn = tr.y[k, 0] - tr.est("phi")[k]
     # the innovation a real user measures equals the one of the online filter (same data): rtol 1e-9
-    np.testing.assert_allclose(res.numbers["measured.innov_rms_phi_rad"], expect, rtol=1e-9)
-    assert [f.key for f in res.findings] == ["rig.kalman_on_measured"]
-    assert "rig.est_rms_phi_rad" not in res.numbers  # no truth on measured data
+    np.testing.assert_allclose(res.numbers["measured.innov_rms_phi_rad"], np.sqrt(np.mean(inn ** 2)), rtol=1e-9)
+    np.testing.assert_allclose(res.numbers["measured.innov_mean_phi_rad"], np.mean(inn), rtol=1e-9)
+    keys = [f.key for f in res.findings]
+    assert keys[0] == "rig.kalman_on_measured" and "rig.kalman_bias" in keys and "rig.kalman_bias_fix" in keys
+    assert "rig.virtual_label" not in keys
+    assert not any(k.startswith("measured.est_rms") for k in res.numbers)  # no truth on measured data
 
 
 def test_log_csv_errors(tmp_path):

@@ -4,8 +4,8 @@
 ``u = sat(v)``, ``v = u0 - Kx (x - x_ref) - Ki z``, ``z = int (y - r) dt``, with ``x`` the true or estimated
 state (an LQG with integrators when it comes from a Kalman filter), ``y`` the *measured* outputs and
 ``r`` their reference (``x_ref`` equals ``x0`` except at the referenced outputs' states, which take
-``r``). The integral advances exactly for ``y`` held over the sample, after the output is computed (no
-direct feedthrough of ``y``): ``z += Ts (y - r)``.
+``x0 + b (r - y0)``, ``b`` the set-point weight). The integral advances exactly for ``y`` held over the
+sample, after the output is computed (no direct feedthrough of ``y``): ``z += Ts (y - r)``.
 
 Anti-windup by back-calculation: when the actuator saturates, ``z += Ts Kaw (v - u)`` with
 ``Kaw = Ki^+ / T_t`` pulls the integrators back so that the unsaturated command ``v`` approaches the
@@ -56,6 +56,11 @@ class IntegralStateFeedback(Block):
         Anti-windup tracking time constant ``T_t`` in s (default ``1.0``); ``None``: no anti-windup.
     references : bool
         Add the ``ref_<output>`` inputs.
+    ref_weight : float
+        Set-point weight ``b`` of the proportional path, ``x_ref = x0 + b (r - y0)`` at the outputs' states
+        (1: the full reference, as :class:`~labsuite.control.blocks.StateFeedback`; 0: the reference enters
+        through the integrators only, a step then does not kick the actuators into saturation). The
+        integrators always use ``y - r``, so the steady state is ``y = r`` for any ``b``.
     name : str
         Block name.
     """
@@ -64,7 +69,7 @@ class IntegralStateFeedback(Block):
                  output_names: Sequence[str], output_units: Sequence[str], control_names: Sequence[str],
                  control_units: Sequence[str], x0, u0, y0=None, sample_time_s: float,
                  limits: Mapping[str, tuple[float, float]] | None = None, aw_time_s: float | None = 1.0,
-                 references: bool = False, name: str = "lqi"):
+                 references: bool = False, ref_weight: float = 1.0, name: str = "lqi"):
         problems: list[str] = []
         n, p, m = len(state_names), len(output_names), len(control_names)
         if len(state_units) != n or len(output_units) != p or len(control_units) != m:
@@ -84,6 +89,9 @@ class IntegralStateFeedback(Block):
                 and sample_time_s > 0):
             problems.append(f"block '{name}': sample_time_s = {sample_time_s!r}: expected a number > 0 s")
             sample_time_s = 1.0
+        if isinstance(ref_weight, bool) or not isinstance(ref_weight, int | float) or not 0.0 <= ref_weight <= 1.0:
+            problems.append(f"block '{name}': ref_weight = {ref_weight!r}: expected a number in [0, 1]")
+            ref_weight = 1.0
         if aw_time_s is not None and not (isinstance(aw_time_s, int | float) and aw_time_s > 0):
             problems.append(f"block '{name}': aw_time_s = {aw_time_s!r}: expected a time > 0 s or None")
             aw_time_s = None
@@ -100,8 +108,9 @@ class IntegralStateFeedback(Block):
         Kr = np.zeros((m, p))
         for j, i in enumerate(sidx):
             if i >= 0:
-                Kr[:, j] = self.Kx[:, i]
+                Kr[:, j] = float(ref_weight) * self.Kx[:, i]
         self.Kr = Kr
+        self.ref_weight = float(ref_weight)
         self._c = self.u0 + self.Kx @ self.x0 - (Kr @ self.y0 if self.references else 0.0)
         self.Kaw = (np.linalg.pinv(self.Ki) / self.aw_time_s) if self.aw_time_s is not None else np.zeros((p, m))
         self.inputs = tuple(Signal(s, u, "state (true or estimated)") for s, u in zip(state_names, state_units,
@@ -122,7 +131,8 @@ class IntegralStateFeedback(Block):
 
     @classmethod
     def from_model(cls, model, Kx, Ki, op, *, sample_time_s: float, name: str = "lqi", saturate: bool = True,
-                   aw_time_s: float | None = 1.0, references: bool = False) -> IntegralStateFeedback:
+                   aw_time_s: float | None = 1.0, references: bool = False,
+                   ref_weight: float = 1.0) -> IntegralStateFeedback:
         """Build from a PlantModel (names, units, limits; integrators on all its outputs)."""
         ci = list(model.control_indices)
         return cls(Kx, Ki, state_names=model.state_names, state_units=[v.unit for v in model.states],
@@ -131,7 +141,7 @@ class IntegralStateFeedback(Block):
                    control_units=[model.inputs[i].unit for i in ci], x0=op.x0,
                    u0=np.asarray(op.u0, float)[ci], sample_time_s=sample_time_s,
                    limits=model.input_limits if saturate else None, aw_time_s=aw_time_s, references=references,
-                   name=name)
+                   ref_weight=ref_weight, name=name)
 
     def reset(self, *, rng: np.random.Generator, t0_s: float) -> np.ndarray:
         """Clear the integrators; the initial output is ``u0`` (saturated)."""
@@ -185,4 +195,4 @@ class IntegralStateFeedback(Block):
         """Gains, operating point, limits, anti-windup."""
         return {"Kx": self.Kx.tolist(), "Ki": self.Ki.tolist(), "x0": self.x0.tolist(), "u0": self.u0.tolist(),
                 "y0": self.y0.tolist(), "limits": self.limits, "aw_time_s": self.aw_time_s,
-                "outputs": list(self.output_names_), "references": self.references}
+                "outputs": list(self.output_names_), "references": self.references, "ref_weight": self.ref_weight}

@@ -147,7 +147,7 @@ def run_twin_cosim(model, run: TwinRun) -> Traj:
                                         control_names=controls, control_units=cunits,
                                         x0=np.asarray(run.x_op, float), u0=np.asarray(run.u_op, float),
                                         sample_time_s=run.ctrl_dt_s, limits=limits, aw_time_s=run.aw_time_s,
-                                        references=bool(refs), name="lqr")
+                                        references=bool(refs), ref_weight=float(run.ref_weight), name="lqr")
             wires += [f"{y_src[o]} -> lqr.y_{o}" for o in outs]
         elif extra and run.controller == "lqg":
             K_ext = np.hstack([np.asarray(run.K, float), np.asarray(run.observer["K_extra"], float)])

@@ -129,6 +129,8 @@ class TwinRun:
         ``ref_steps`` every output gets a reference.
     aw_time_s : float or None
         Anti-windup tracking time constant of the integral controller (None: off).
+    ref_weight : float
+        Set-point weight of the integral controller's proportional path (see ``IntegralStateFeedback``).
 
     An ``observer`` may also carry ``"extra_states"`` (names of augmented estimator states, e.g. the
     input-disturbance estimates of ``kalman_disturbance``), ``"extra_units"`` and ``"K_extra"`` (the
@@ -156,6 +158,7 @@ class TwinRun:
     seed: int = 0
     Ki: Any = None
     aw_time_s: float | None = 1.0
+    ref_weight: float = 1.0
 
 
 @dataclass(frozen=True)
