@@ -970,11 +970,12 @@ def rig_lqg(ctx: Context) -> None:
     ctx.number("chosen.ss_error_phi_rad", ms[best]["ss_error_phi_rad"])
     ctx.number("chosen.ss_error_theta_rad", ms[best]["ss_error_theta_rad"])
     ctx.number("chosen.settling_time_s", ms[best]["settling_time_s"])
-    failing = {f"{q:g}": [c for c in ("regulates", "fast", "unsaturated", "completes")
-                          if not ctx.numbers[f"q{q:g}.{c}"]] for q in qs if q not in ok}
+    crit = ("regulates", "fast", "unsaturated", "completes")
+    failing = [f"Q × {q:g} ({', '.join(c for c in crit if not ctx.numbers[f'q{q:g}.{c}'])})" for q in qs if q not in ok]
     ctx.finding("rig.lqg_tuned", q_scale=best, passes_all=bool(ok), settling_time_s=ms[best]["settling_time_s"],
                 ss_phi_rad=ms[best]["ss_error_phi_rad"], ss_theta_rad=ms[best]["ss_error_theta_rad"],
-                sat_fraction=ms[best]["sat_fraction"], failing=failing, vw_ratio_factor=vw)
+                sat_fraction=ms[best]["sat_fraction"], failing=failing, n_failing=len(failing), vw_ratio_factor=vw,
+                peak_du_V=ms[best]["peak_du_V"])
     # section 5: the demonstration at phi = 0, theta = 0 with the chosen design
     demo_run = design_run(ctx, dq[best], integral=True, ref_steps=demo_steps)
     demo, = run_on_rig(ctx, [demo_run])
