@@ -65,9 +65,14 @@ def test_the_choices_are_the_ones_used_later(chain):
         n = chain[name]["numbers"]
         assert (n["carried.vw_ratio_factor"], n["carried.q_scale"]) == (vw, q), name
         assert n["carried.vw_ratio_factor_from_upstream"] is True and n["carried.q_scale_from_upstream"] is True
-        assert chain[name]["meta"]["uses"] == {twin_rig.USES_VW: vw, twin_rig.USES_Q: q}
-    # 3.3.5's base case (Q/R x 1) is the chosen design itself: same gains, other noise seed
-    assert "ratio1.ss_error_max_rad" in chain["guide-3.3.5-rig-qr"]["numbers"]
+        uses = chain[name]["meta"]["uses"]
+        assert (uses[twin_rig.USES_VW], uses[twin_rig.USES_Q]) == (vw, q)
+    # 3.3.7's discussion reads what 3.3.3-3.3.6 measured: the very numbers of their results
+    eff = chain["guide-3.3.7-rig-effects"]
+    for key, ref in twin_rig.EFFECTS_USES.items():
+        up, number = ref.split(":")
+        assert eff["numbers"][f"earlier.{key}"] == chain[up]["numbers"][number], key
+    assert "rig.effects_from_items" in [f["key"] for f in eff["findings"]]
 
 
 def test_estimator_bias_is_diagnosed_and_removed(chain):

@@ -383,6 +383,20 @@ RIG_CL_DEFAULTS = CL_DEFAULTS | KF_DEFAULTS | RIG_DEFAULTS | {
 USES_VW = "guide-3.3.3-rig-observers:chosen.vw_ratio_factor"
 USES_Q = "guide-3.3.4-rig-lqg:chosen.q_scale"
 USES_KPHI = "guide-3.3.1-rig-step:estimate.K_phi"
+#: Numbers of the earlier items the discussion of 3.3.7 reads (its spec lists them in ``uses``).
+EFFECTS_USES = {
+    "innov_chosen_rad": "guide-3.3.3-rig-observers:chosen.innov_rms_rad",
+    "innov_nominal_rad": "guide-3.3.3-rig-observers:ratio1.innov_rms_rad",
+    "plain_ss_rad": "guide-3.3.4-rig-lqg:plain.ss_error_max_rad",
+    "integral_ss_rad": "guide-3.3.4-rig-lqg:integral.ss_error_max_rad",
+    "qr_lo_peak_du_V": "guide-3.3.5-rig-qr:ratio0.5.peak_du_V",
+    "qr_hi_peak_du_V": "guide-3.3.5-rig-qr:ratio2.peak_du_V",
+    "qr_lo_wander_rad": "guide-3.3.5-rig-qr:ratio0.5.wander_phi_rad",
+    "qr_hi_wander_rad": "guide-3.3.5-rig-qr:ratio2.wander_phi_rad",
+    "ref_worst_ss_rad": "guide-3.3.6-rig-reference:steps.worst_ss_error_rad",
+    "ref_overshoot_rig_pct": "guide-3.3.6-rig-reference:steps.max_overshoot_rig_pct",
+    "ref_overshoot_sim_pct": "guide-3.3.6-rig-reference:steps.max_overshoot_sim_pct",
+}
 #: The example logs shipped with labsuite (made by ``labsuite rig-log``, see :func:`make_example_logs`).
 EXAMPLE_LOG_DIR = Path(__file__).resolve().parents[1] / "data"
 
@@ -1132,6 +1146,10 @@ def rig_reference(ctx: Context) -> None:
     dv = {c: m_rig[f"mean_{c}_V"] - m_sim[f"mean_{c}_V"] for c in lm.control_names}
     all_reg = all(bool(ctx.numbers[f"{tag}.rig.regulates"]) for tag, _, _ in per)
     all_fast = all(bool(ctx.numbers[f"{tag}.rig.fast"]) for tag, _, _ in per)
+    ctx.number("steps.worst_ss_error_rad", max((abs(a["ss_error_rad"]) for _, a, _ in per), default=float("nan")))
+    ctx.number("steps.max_overshoot_rig_pct", max((a["overshoot_pct"] for _, a, _ in per), default=float("nan")))
+    ctx.number("steps.max_overshoot_sim_pct", max((b["overshoot_pct"] for _, _, b in per), default=float("nan")))
+    ctx.number("steps.all_regulate", all_reg)
     ctx.finding("rig.reference_steps", all_regulate=all_reg, all_fast=all_fast, n_steps=len(per),
                 worst_settle_rig_s=max((a["settling_time_s"] for _, a, _ in per), default=float("nan")),
                 worst_settle_sim_s=max((b["settling_time_s"] for _, _, b in per), default=float("nan")),
@@ -1208,6 +1226,12 @@ def rig_effects(ctx: Context) -> None:
                     hi_faster=bool(hi["settling_time_s"] < lo["settling_time_s"]),
                     hi_quieter=bool(hi["wander_phi_rad"] < lo["wander_phi_rad"]),
                     all_regulate=all(bool(ctx.numbers[f"{which}x{f:g}.regulates"]) for f in fs))
+    # what the earlier items measured (spec.uses): the discussion of V/W, the model mismatch, Q/R and tracking
+    earlier = {k: float(ctx.upstream(ref)) for k, ref in EFFECTS_USES.items() if ctx.uses(ref)}
+    for k, v in earlier.items():
+        ctx.number(f"earlier.{k}", v)
+    if len(earlier) == len(EFFECTS_USES):
+        ctx.finding("rig.effects_from_items", vw=vw, q=q0, **earlier)
     if not virtual:
         label_partly_virtual(ctx)
         measured_loop(ctx, ds[0], integral=integral, label="3.3.7")
