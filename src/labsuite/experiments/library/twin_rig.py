@@ -272,6 +272,11 @@ def model_phi_eq(model, v_phi_V: float, *, K_phi: float | None = None) -> float:
 
 
 @kind("twin.rig_step", plant="twin-rotor", uses_fmu=True, cost=3.0,
+      criteria={"identifies": {"op": "<=", "threshold": 0.02, "unit": "1",
+                               "description": "relative standard error of the least-squares K_phi"},
+                "explains": {"op": "<=", "threshold": 0.01, "unit": "rad",
+                             "description": "RMS of the measured minus the model's equilibrium angle over the "
+                                            "voltage levels, with the estimated K_phi in the model"}},
       defaults=RIG_DEFAULTS | {"csv_path": "", "v_levels_V": [4.3, 4.6, 4.9, 5.1], "level_s": 20.0,
                                "settle_s": 4.0, "dt_s": 0.002, "ctrl_dt_s": 0.002, "yaw_hold_kp_V_rad": 2.0,
                                "yaw_hold_kd_V_s_rad": 10.0, "omega_min_rad_s": 1.0, "omega_max_rad_s": 3.0,
@@ -326,6 +331,9 @@ def rig_step(ctx: Context) -> None:
               [(s["v_V"], round(s["phi_eq_rad"], 6), float(f"{s['phi_eq_std_rad']:.3g}"), round(a, 6), round(b, 6),
                 round(s["omega_rad_s"], 4), s["n"]) for s, a, b in zip(segs, eq_nom, eq_est, strict=True)],
               units=("V", "rad", "rad", "rad", "rad", "rad/s", ""), virtual=truth is not None)
+    ctx.number("model_eq.mean_diff_nominal_rad", float(np.mean(d_nom)))
+    ctx.verdict("estimate.identifies", "identifies", abs(est["K_phi_std"] / est["K_phi"]))
+    ctx.verdict("model_eq.explains", "explains", ctx.numbers["model_eq.rms_diff_estimated_rad"])
     ctx.finding("rig.step_vs_model", rms_nominal_rad=ctx.numbers["model_eq.rms_diff_nominal_rad"],
                 rms_estimated_rad=ctx.numbers["model_eq.rms_diff_estimated_rad"],
                 mean_diff_nominal_rad=float(np.mean(d_nom)), n_levels=len(segs))
@@ -672,12 +680,19 @@ def measured_loop(ctx: Context, d: dict[str, Any], *, integral: bool, tag: str =
     diff = {o: rms(y[o] - ysim[o]) for o in lm.output_names}
     for o, v in diff.items():
         ctx.number(f"{tag}_vs_sim.{o}_rms_diff_rad", v)
-    ctx.finding("rig.measured_vs_sim", label=label, n_samples=int(t.size), ss_phi_rad=m["ss_error_phi_rad"],
+    dv_phi = m["mean_v_phi_V"] - ms["mean_v_phi_V"]
+    dv_theta = m["mean_v_theta_V"] - ms["mean_v_theta_V"]
+    ctx.number(f"{tag}_vs_sim.dv_phi_V", dv_phi)
+    ctx.number(f"{tag}_vs_sim.dv_theta_V", dv_theta)
+    ctx.number(f"{tag}.n_steps", len(steps) - 1)
+    named = [f"{tag}.regulates"] + ([f"{tag}.fast"] if f"{tag}.fast" in ctx.numbers else [])
+    ctx.finding("rig.measured_vs_sim", verdicts=named, label=label, n_samples=int(t.size),
+                ss_phi_rad=m["ss_error_phi_rad"],
                 ss_theta_rad=m["ss_error_theta_rad"], regulates=ctx.numbers[f"{tag}.regulates"],
                 settle_s=m["settling_time_s"], fast=ctx.numbers.get(f"{tag}.fast"), n_steps=len(steps) - 1,
                 sim_ss_phi_rad=ms["ss_error_phi_rad"], sim_ss_theta_rad=ms["ss_error_theta_rad"],
                 phi_rms_diff_rad=diff["phi"], theta_rms_diff_rad=diff["theta"],
-                dv_phi_V=m["mean_v_phi_V"] - ms["mean_v_phi_V"], dv_theta_V=m["mean_v_theta_V"] - ms["mean_v_theta_V"])
+                dv_phi_V=dv_phi, dv_theta_V=dv_theta)
     ctx.figure(f"{tag}_log", "fig.rig.measured", [
         panel([line(t, ref["phi"], "φ_ref", "step"), line(t, y["phi"], "φ measured"),
                line(sim.t_s, sim.state("phi"), "φ simulation", "--")], "t [s]", "φ [rad]"),
@@ -820,11 +835,14 @@ def rig_kalman(ctx: Context) -> None:
     ctx.table("bias", "tab.rig.kalman_bias", ("filter", "mean innov φ", "mean innov θ", "rms innov φ",
                                               "rms innov θ", "max |mean|/√V", "unbiased"), rows,
               units=("", "rad", "rad", "rad", "rad", "1", ""), virtual=virtual)
-    ctx.finding("rig.kalman_bias", unbiased=bool(ctx.numbers[f"{tags[0]}.unbiased"]),
+    for o, v in sqrtV.items():
+        ctx.number(f"design.sqrtV_{o}_rad", v)
+    ctx.finding("rig.kalman_bias", unbiased=bool(ctx.numbers[f"{tags[0]}.unbiased"]), verdicts=[f"{tags[0]}.unbiased"],
                 mean_phi_rad=m_plain["innov_mean_phi_rad"], mean_theta_rad=m_plain["innov_mean_theta_rad"],
                 sqrtV_phi_rad=sqrtV["phi"], sqrtV_theta_rad=sqrtV["theta"], ratio=m_plain["innov_bias_ratio"],
                 k=float(ctx.spec.criteria["unbiased"].threshold))
     ctx.finding("rig.kalman_bias_fix", unbiased=bool(ctx.numbers[f"{tags[1]}.unbiased"]),
+                verdicts=[f"{tags[1]}.unbiased"],
                 ratio=m_dist["innov_bias_ratio"], d_v_phi_V=float(dhat[lm.control_names.index("v_phi")]),
                 d_v_theta_V=float(dhat[lm.control_names.index("v_theta")]),
                 mean_phi_rad=m_dist["innov_mean_phi_rad"], mean_theta_rad=m_dist["innov_mean_theta_rad"])
@@ -949,7 +967,8 @@ def rig_lqg(ctx: Context) -> None:
     u_eq = np.array([m_int[f"mean_{c}_V"] for c in lm.control_names])
     dg = bias_diagnosis(ctx, d0, u_eq=u_eq, ss_plain={"phi": m_plain["ss_error_phi_rad"],
                                                        "theta": m_plain["ss_error_theta_rad"]}, virtual=True)
-    ctx.finding("rig.lqg_plain_vs_integral", plain_regulates=bool(ctx.numbers["plain.regulates"]),
+    ctx.finding("rig.lqg_plain_vs_integral", verdicts=["plain.regulates", "integral.regulates"],
+                plain_regulates=bool(ctx.numbers["plain.regulates"]),
                 integral_regulates=bool(ctx.numbers["integral.regulates"]),
                 plain_ss_phi_rad=m_plain["ss_error_phi_rad"], plain_ss_theta_rad=m_plain["ss_error_theta_rad"],
                 int_ss_phi_rad=m_int["ss_error_phi_rad"], int_ss_theta_rad=m_int["ss_error_theta_rad"],
@@ -986,7 +1005,9 @@ def rig_lqg(ctx: Context) -> None:
     ctx.number("chosen.settling_time_s", ms[best]["settling_time_s"])
     crit = ("regulates", "fast", "unsaturated", "completes")
     failing = [f"Q × {q:g} ({', '.join(c for c in crit if not ctx.numbers[f'q{q:g}.{c}'])})" for q in qs if q not in ok]
-    ctx.finding("rig.lqg_tuned", q_scale=best, passes_all=bool(ok), settling_time_s=ms[best]["settling_time_s"],
+    ctx.number("tuning.n_failing", len(failing))
+    ctx.finding("rig.lqg_tuned", verdicts=[f"q{q:g}.{c}" for q in qs for c in crit], q_scale=best,
+                passes_all=bool(ok), settling_time_s=ms[best]["settling_time_s"],
                 ss_phi_rad=ms[best]["ss_error_phi_rad"], ss_theta_rad=ms[best]["ss_error_theta_rad"],
                 sat_fraction=ms[best]["sat_fraction"], failing=failing, n_failing=len(failing), vw_ratio_factor=vw,
                 peak_du_V=ms[best]["peak_du_V"])
@@ -994,7 +1015,8 @@ def rig_lqg(ctx: Context) -> None:
     demo_run = design_run(ctx, dq[best], integral=True, ref_steps=demo_steps)
     demo, = run_on_rig(ctx, [demo_run])
     m_demo = evaluate_traj(ctx, "demo", demo, dq[best], steps=demo_steps)
-    ctx.finding("rig.demo", regulates=bool(ctx.numbers["demo.regulates"]), phi_ref_rad=float(P["demo_phi_ref_rad"]),
+    ctx.finding("rig.demo", verdicts=["demo.regulates", "demo.fast"], regulates=bool(ctx.numbers["demo.regulates"]),
+                phi_ref_rad=float(P["demo_phi_ref_rad"]),
                 theta_ref_rad=float(P["demo_theta_ref_rad"]), ss_phi_rad=m_demo["ss_error_phi_rad"],
                 ss_theta_rad=m_demo["ss_error_theta_rad"], wander_phi_rad=m_demo["wander_phi_rad"],
                 wander_theta_rad=m_demo["wander_theta_rad"], settle_s=m_demo["settling_time_s"],
@@ -1047,7 +1069,8 @@ def rig_qr(ctx: Context) -> None:
     if 1.0 in ms:
         for f in fs:
             if f != 1.0:
-                ctx.finding("rig.qr_effect", factor=f, settle_s=ms[f]["settling_time_s"],
+                ctx.finding("rig.qr_effect", verdicts=[f"ratio{f:g}.regulates"], factor=f,
+                            settle_s=ms[f]["settling_time_s"],
                             settle_base_s=ms[1.0]["settling_time_s"],
                             faster=bool(ms[f]["settling_time_s"] < ms[1.0]["settling_time_s"]),
                             wander_phi_rad=ms[f]["wander_phi_rad"], wander_base_phi_rad=ms[1.0]["wander_phi_rad"],
@@ -1150,12 +1173,16 @@ def rig_reference(ctx: Context) -> None:
     ctx.number("steps.max_overshoot_rig_pct", max((a["overshoot_pct"] for _, a, _ in per), default=float("nan")))
     ctx.number("steps.max_overshoot_sim_pct", max((b["overshoot_pct"] for _, _, b in per), default=float("nan")))
     ctx.number("steps.all_regulate", all_reg)
-    ctx.finding("rig.reference_steps", all_regulate=all_reg, all_fast=all_fast, n_steps=len(per),
+    ctx.number("steps.n_steps", len(per))
+    ctx.finding("rig.reference_steps", verdicts=[f"{tag}.rig.{c}" for tag, _, _ in per for c in ("regulates", "fast")],
+                all_regulate=all_reg, all_fast=all_fast, n_steps=len(per),
                 worst_settle_rig_s=max((a["settling_time_s"] for _, a, _ in per), default=float("nan")),
                 worst_settle_sim_s=max((b["settling_time_s"] for _, _, b in per), default=float("nan")),
                 worst_ss_rad=max((abs(a["ss_error_rad"]) for _, a, _ in per), default=float("nan")),
                 max_overshoot_rig_pct=max((a["overshoot_pct"] for _, a, _ in per), default=float("nan")),
                 max_overshoot_sim_pct=max((b["overshoot_pct"] for _, _, b in per), default=float("nan")))
+    ctx.number("rig_vs_sim.dv_phi_V", dv["v_phi"])
+    ctx.number("rig_vs_sim.dv_theta_V", dv["v_theta"])
     ctx.finding("rig.reference_vs_sim", phi_rms_diff_rad=ctx.numbers["rig_vs_sim.phi_rms_diff_rad"],
                 theta_rms_diff_rad=ctx.numbers["rig_vs_sim.theta_rms_diff_rad"], dv_phi_V=dv["v_phi"],
                 dv_theta_V=dv["v_theta"], plain_regulates=bool(ctx.numbers["rig_plain.regulates"]),
@@ -1214,15 +1241,18 @@ def rig_effects(ctx: Context) -> None:
         lo, hi = ms.get(f"{which}x{fs[0]:g}"), ms.get(f"{which}x{fs[-1]:g}")
         if lo is None or hi is None:
             continue
+        summ = {"wander_lo_pct": pct(lo["wander_phi_rad"], base["wander_phi_rad"]),
+                "wander_hi_pct": pct(hi["wander_phi_rad"], base["wander_phi_rad"]),
+                "du_lo_pct": pct(lo["peak_du_V"], base["peak_du_V"]),
+                "du_hi_pct": pct(hi["peak_du_V"], base["peak_du_V"]),
+                "est_lo_pct": pct(lo.get("est_rms_dphi", np.nan), base.get("est_rms_dphi", np.nan)),
+                "est_hi_pct": pct(hi.get("est_rms_dphi", np.nan), base.get("est_rms_dphi", np.nan))}
+        for k2, v2 in summ.items():
+            ctx.number(f"summary.{which}.{k2}", v2)
         ctx.finding("rig.effect_summary", matrix=which, f_lo=fs[0], f_hi=fs[-1],
                     settle_lo_s=lo["settling_time_s"], settle_hi_s=hi["settling_time_s"],
                     settle_base_s=base["settling_time_s"],
-                    wander_lo_pct=pct(lo["wander_phi_rad"], base["wander_phi_rad"]),
-                    wander_hi_pct=pct(hi["wander_phi_rad"], base["wander_phi_rad"]),
-                    du_lo_pct=pct(lo["peak_du_V"], base["peak_du_V"]),
-                    du_hi_pct=pct(hi["peak_du_V"], base["peak_du_V"]),
-                    est_lo_pct=pct(lo.get("est_rms_dphi", np.nan), base.get("est_rms_dphi", np.nan)),
-                    est_hi_pct=pct(hi.get("est_rms_dphi", np.nan), base.get("est_rms_dphi", np.nan)),
+                    **summ,
                     hi_faster=bool(hi["settling_time_s"] < lo["settling_time_s"]),
                     hi_quieter=bool(hi["wander_phi_rad"] < lo["wander_phi_rad"]),
                     all_regulate=all(bool(ctx.numbers[f"{which}x{f:g}.regulates"]) for f in fs))
@@ -1244,6 +1274,7 @@ def rig_effects(ctx: Context) -> None:
 
 
 @kind("twin.rig_reaction", plant="twin-rotor", uses_fmu=True, cost=2.0,
+      criteria={"completes": RIG_CRITERIA["completes"]},
       defaults=RIG_CL_DEFAULTS | {"t_final_s": 20.0, "open_loop_v_phi_V": 4.5})
 def rig_reaction(ctx: Context) -> None:
     """Guide §3.3 item 8 (bonus): the main rotor's reaction torque on the yaw axis, its expression, the model
@@ -1266,6 +1297,9 @@ def rig_reaction(ctx: Context) -> None:
                  xhat_init=tuple(lm.x0), ctrl_dt_s=float(P["ctrl_dt_s"]), seed=ctx.spec.seed)
     items = [(ctx.spec, ol, "spec"), (ctx.spec, ol, var_on), (ctx.spec, cl, "spec"), (ctx.spec, cl, var_on)]
     ol_off, ol_on, cl_off, cl_on = ctx.map(run_point, items)
+    for tag, tr in (("open_loop.off", ol_off), ("open_loop.on", ol_on), ("lqg.off", cl_off), ("lqg.on", cl_on)):
+        ctx.verdict(f"{tag}.completes", "completes",
+                    min(1.0, float(tr.t_s[-1] - tr.t_s[0] + 1e-9) / float(P["t_final_s"])))
     ctx.number("open_loop.off.dtheta_final_rad_s", float(ol_off.state("dtheta")[-1]))
     ctx.number("open_loop.on.dtheta_final_rad_s", float(ol_on.state("dtheta")[-1]))
     ctx.number("open_loop.on.theta_final_rad", float(ol_on.state("theta")[-1]))
@@ -1277,6 +1311,7 @@ def rig_reaction(ctx: Context) -> None:
     react = -float(model.parameter_values["c_react"]) * float(model.parameter_values["G_phi"]) * lm.x0[
         lm.state_index("i_phi")] * np.cos(lm.x0[0])
     ctx.number("tau_react_at_op_N_m", float(react))
+    ctx.number("lqg.J_change_pct", pct_change(ctx.numbers["lqg.on.J"], ctx.numbers["lqg.off.J"]))
     ctx.finding("rig.reaction_effect", tau_N_m=float(react),
                 yaw_rate_open_loop_rad_s=ctx.numbers["open_loop.on.dtheta_final_rad_s"],
                 theta_offset_lqg_rad=ctx.numbers["lqg.on.theta_offset_rad"],
