@@ -169,3 +169,19 @@ def test_a_measured_log_drives_every_rig_item(logs, tmp_path):
         assert res.numbers["measured.step1_phi.regulates"] in (True, False)
         assert any(fig.key == "measured_log" for fig in res.figures)
         assert np.isfinite(res.numbers["measured_vs_sim.phi_rms_diff_rad"])
+
+
+def test_the_K_phi_estimate_of_3_3_1_can_update_the_design_model(tmp_path):
+    from labsuite.experiments.spec import parse_spec
+
+    step = get_spec("guide-3.3.1-rig-step").with_params(v_levels_V=[4.6, 5.1], level_s=12.0)
+    data = get_spec("guide-3.3.2-rig-kalman").with_params(t_final_s=4.0, use_K_phi_estimate=True).to_dict()
+    data["uses"] = [twin_rig.USES_KPHI]
+    kal = parse_spec(data)
+    r_step, r_kal = (r.result for r in run_many([step, kal], cache_dir=tmp_path, workers=1))
+    assert r_kal.status == "ok", r_kal.error
+    assert r_kal.numbers["design.K_phi"] == r_step.numbers["estimate.K_phi"] != r_step.numbers["nominal.K_phi"]
+    # without `uses` the option is a clear error naming what is missing
+    bad = run_many([get_spec("guide-3.3.2-rig-kalman").with_params(t_final_s=2.0, use_K_phi_estimate=True)],
+                   cache_dir=tmp_path, workers=1)[0].result
+    assert bad.status == "failed" and twin_rig.USES_KPHI in bad.error
