@@ -114,7 +114,8 @@ def resolve_upstream(spec: ExperimentSpec, *, cache_dir: str | Path | None = Non
     """The values of the earlier results ``spec.uses`` lists (``{"<experiment>:<key>": value}``).
 
     An upstream experiment is taken from ``known`` (results of the same batch) or run through the cache
-    (the shipped spec of that name).
+    (the shipped spec of that name, its own upstream resolved first); the results run here are added to
+    ``known``, so a chain of experiments runs each one once.
 
     Raises
     ------
@@ -125,16 +126,24 @@ def resolve_upstream(spec: ExperimentSpec, *, cache_dir: str | Path | None = Non
 
     results: dict[str, ExperimentResult] = {}
     problems: list[str] = []
+    memo = {} if known is None else known
     for name in spec.upstream_names():
-        if known and name in known:
-            results[name] = known[name]
+        if name in memo:
+            results[name] = memo[name]
             continue
         try:
             up = get_spec(name)
         except InputError as exc:
             problems.append(f"experiment '{spec.name}' uses '{name}': {exc}")
             continue
-        results[name] = run_experiment(up, cache_dir=cache_dir, use_cache=use_cache, workers=1).result
+        try:  # the upstream's own upstream from the same memo (each experiment runs once per resolution)
+            up_values = resolve_upstream(up, cache_dir=cache_dir, use_cache=use_cache, known=memo) if up.uses else None
+        except InputError as exc:
+            problems.append(f"experiment '{spec.name}' uses '{name}': {exc}")
+            continue
+        results[name] = run_experiment(up, cache_dir=cache_dir, use_cache=use_cache, workers=1,
+                                       upstream=up_values).result
+        memo[name] = results[name]
     out: dict[str, Any] = {}
     for ref in spec.uses:
         name, key = ref.split(":", 1)
