@@ -98,4 +98,8 @@ def test_rig_step_kind_on_measured_csv(tmp_path, rng):
     # equilibria of the nominal model: the estimate is the nominal K_phi up to the fit noise
     np.testing.assert_allclose(res.numbers["estimate.K_phi"], model.parameter_values["K_phi"], rtol=2e-3)
     assert "rig.K_phi_true" not in res.numbers
-    assert [f.key for f in res.findings] == ["rig.K_phi_estimate_measured"]
+    assert [f.key for f in res.findings] == ["rig.step_vs_model", "rig.K_phi_estimate_measured"]
+    # the data are the nominal model's equilibria: the model's equilibrium angles match them up to the fit of
+    # the oscillation centre (noise 5e-4 rad per sample, 1100 samples per level): atol 1e-3 rad
+    assert res.numbers["model_eq.rms_diff_nominal_rad"] < 1e-3
+    assert res.numbers["estimate.identifies"] is True
