@@ -302,6 +302,8 @@ def test_qualitative_words_only_with_a_verdict_that_backs_them(results, lang):
     for name, res in results.items():
         for f in res.findings:
             text = cat.text(f.key, f.params)
+            if re.search(r"[{}]|\bnan\b|\bNone\b|\binf\b", text) or f.key in cat.missing:
+                bad.append(f"{name}: {f.key} does not render cleanly in {lang}: {text}")
             named = _named_verdicts(res, f)
             for rx in QUALITATIVE[lang]:
                 for m in re.finditer(rx, text):
@@ -312,6 +314,15 @@ def test_qualitative_words_only_with_a_verdict_that_backs_them(results, lang):
                         bad.append(f"{name}: {f.key} says '{'not ' if negative else ''}{m.group(0)}' but its "
                                    f"verdicts {[(v.key, v.passed) for v in named]} do not back it: {text}")
     assert not bad, "\n".join(bad)
+
+
+def test_every_failed_verdict_is_discussed(results):
+    # a criterion that fails is named by a finding of its experiment, which gives the diagnosis and next step
+    bad = []
+    for name, res in results.items():
+        named = {v.key for f in res.findings for v in _named_verdicts(res, f)}
+        bad += [f"{name}: {v.key}" for v in res.verdicts if not v.passed and v.key not in named]
+    assert not bad, "failed verdicts no finding discusses:\n" + "\n".join(bad)
 
 
 def _shown_values(res) -> list[float]:
