@@ -87,6 +87,23 @@ def rig_parameters(ctx: Context, model) -> dict[str, float]:
     return out
 
 
+def discuss_failures(ctx: Context) -> None:
+    """One finding per criterion that some case fails and no other finding discusses: the cases, and the
+    diagnosis and next step of that criterion (catalog ``rig.failure_diagnosis.<criterion>``)."""
+    named = set()
+    for f in ctx.findings:
+        named |= set(f.params.get("verdicts") or ())
+        if isinstance(f.params.get("verdict"), str):
+            named.add(f.params["verdict"])
+    by_crit: dict[str, list[str]] = {}
+    for v in ctx.verdicts:
+        if not v.passed and v.key not in named:
+            by_crit.setdefault(v.criterion, []).append(v.key)
+    for crit, keys in by_crit.items():
+        cases = [k[:-len(crit) - 1] if k.endswith("." + crit) else k for k in keys]
+        ctx.finding("rig.criterion_failed", criterion=crit, verdicts=keys, cases=cases, n=len(keys))
+
+
 def label_partly_virtual(ctx: Context) -> None:
     """With a measured log, the other designs of the item still run on the virtual rig: say so."""
     ctx.finding("rig.partly_virtual", mismatch=dict(ctx.params["rig_mismatch"]), c_react=ctx.params["rig_c_react"],
@@ -361,6 +378,7 @@ def rig_step(ctx: Context) -> None:
                     nominal=float(model.parameter_values["K_phi"]))
         ctx.figure("steps", "fig.rig.steps", [panel([line(t, phi, "φ measured")], "t [s]", "φ [rad]"),
                                              panel([line(t, v, "v_φ")], "t [s]", "v_φ [V]")], virtual=False)
+    discuss_failures(ctx)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -860,6 +878,7 @@ def rig_kalman(ctx: Context) -> None:
                         + ([line(tt, rig.state("dphi"), "dφ true", "--")] if virtual else []),
                         "t [s]", "dφ/dt [rad/s]"))
     ctx.figure("estimate", "fig.rig.kalman", panels, ncols=len(panels), virtual=virtual)
+    discuss_failures(ctx)
 
 
 @kind("twin.rig_observers", plant="twin-rotor", uses_fmu=True, cost=3.0, criteria=RIG_CRITERIA,
@@ -923,6 +942,7 @@ def rig_observers(ctx: Context) -> None:
     if truth is not None:
         lines_.append(line(truth.t_s, truth.state("dphi"), "true (virtual rig)", "--"))
     ctx.figure("dphi", "fig.rig.observers", [panel(lines_, "t [s]", "dφ/dt [rad/s]")], virtual=virtual)
+    discuss_failures(ctx)
 
 
 def _loop_row(label, m, tag, ctx) -> tuple:
@@ -1045,6 +1065,7 @@ def rig_lqg(ctx: Context) -> None:
                                                                                 "θ_ref"))),
         panel([line(demo.t_s, demo.control("v_phi"), "v_φ"), line(demo.t_s, demo.control("v_theta"), "v_θ")],
               "t [s]", "v [V]")], ncols=2, virtual=True)
+    discuss_failures(ctx)
 
 
 @kind("twin.rig_qr", plant="twin-rotor", uses_fmu=True, cost=2.0, criteria=RIG_CRITERIA,
@@ -1085,6 +1106,7 @@ def rig_qr(ctx: Context) -> None:
               "φ [rad]"),
         panel([line(tr.t_s, tr.control("v_phi"), f"Q/R × {f:g}") for f, tr in zip(fs, trajs, strict=True)], "t [s]",
               "v_φ [V]")], ncols=2, virtual=True)
+    discuss_failures(ctx)
 
 
 def step_metrics(t_s, y, r, *, t0: float, t1: float, r_before: float, band: float, smooth_s: float,
@@ -1199,6 +1221,7 @@ def rig_reference(ctx: Context) -> None:
                line(sim.t_s, sim.state("theta"), "θ simulation", "--"),
                line(rig_plain.t_s, rig_plain.y[:, 1], "θ rig, LQG without integral", ":")], "t [s]", "θ [rad]"),
     ], ncols=2, virtual=True)
+    discuss_failures(ctx)
 
 
 @kind("twin.rig_effects", plant="twin-rotor", uses_fmu=True, cost=5.0, criteria=RIG_CRITERIA,
@@ -1271,6 +1294,7 @@ def rig_effects(ctx: Context) -> None:
         panel([line(np.arange(len(rows)), [r[4] for r in rows], "max|Δu|")], "case", "[V]", kind="bar",
               categories=tuple(r[0] for r in rows)),
     ], ncols=2, virtual=True)
+    discuss_failures(ctx)
 
 
 @kind("twin.rig_reaction", plant="twin-rotor", uses_fmu=True, cost=2.0,
@@ -1323,6 +1347,7 @@ def rig_reaction(ctx: Context) -> None:
         panel([line(cl_off.t_s, cl_off.state("theta"), "θ without"), line(cl_on.t_s, cl_on.state("theta"), "θ with",
                                                                           "--")], "t [s]", "θ [rad]", title="LQG"),
     ], ncols=2)
+    discuss_failures(ctx)
 
 
 # ---------------------------------------------------------------------------------------------------------
