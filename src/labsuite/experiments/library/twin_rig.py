@@ -987,8 +987,9 @@ def rig_lqg(ctx: Context) -> None:
     u_eq = np.array([m_int[f"mean_{c}_V"] for c in lm.control_names])
     dg = bias_diagnosis(ctx, d0, u_eq=u_eq, ss_plain={"phi": m_plain["ss_error_phi_rad"],
                                                        "theta": m_plain["ss_error_theta_rad"]}, virtual=True)
-    ctx.finding("rig.lqg_plain_vs_integral", verdicts=["plain.regulates", "integral.regulates"],
-                plain_regulates=bool(ctx.numbers["plain.regulates"]),
+    # the plain loop's settling fails with its regulation (it settles, if at all, off the set-point)
+    ctx.finding("rig.lqg_plain_vs_integral", verdicts=["plain.regulates", "integral.regulates", "plain.fast"],
+                plain_regulates=bool(ctx.numbers["plain.regulates"]), plain_fast=bool(ctx.numbers["plain.fast"]),
                 integral_regulates=bool(ctx.numbers["integral.regulates"]),
                 plain_ss_phi_rad=m_plain["ss_error_phi_rad"], plain_ss_theta_rad=m_plain["ss_error_theta_rad"],
                 int_ss_phi_rad=m_int["ss_error_phi_rad"], int_ss_theta_rad=m_int["ss_error_theta_rad"],
