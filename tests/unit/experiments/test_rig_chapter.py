@@ -138,7 +138,7 @@ def test_the_shipped_example_logs_load():
 def test_a_measured_log_drives_every_rig_item(logs, tmp_path):
     short = {"t_final_s": 8.0}
     specs = []
-    for name in ("guide-3.3.1-rig-step", *CHAIN):
+    for name in ("guide-3.3.1-rig-step", *CHAIN, "guide-3.3.8-rig-reaction-torque"):
         kw = {"csv_path": str(logs["steps"] if name.endswith("3.3.1-rig-step") else logs["lqg"])}
         if name.endswith("3.3.1-rig-step"):
             kw |= {"level_s": 10.0}
@@ -146,6 +146,8 @@ def test_a_measured_log_drives_every_rig_item(logs, tmp_path):
             kw |= {"t_final_s": 10.0, "ref_steps": [[3.0, 0.3, 0.0]]}
         elif name.endswith("effects"):
             kw |= short | {"factors": [2.0]}
+        elif name.endswith("torque"):
+            kw |= {"t_final_s": 4.0}
         elif name.endswith("lqg"):
             kw |= short | {"q_scales": [1.0, 3.0]}
         else:
@@ -161,6 +163,9 @@ def test_a_measured_log_drives_every_rig_item(logs, tmp_path):
     assert "measured.innov_mean_phi_rad" in reps["guide-3.3.2-rig-kalman"].numbers
     assert reps["guide-3.3.2-rig-kalman"].numbers["measured_dist.unbiased"] is True
     assert "ratio1.innov_rms_rad" in reps["guide-3.3.3-rig-observers"].numbers
+    # the reaction torque seen in the log: the virtual rig has c_react = 1; the estimate absorbs the K_theta
+    # mismatch and the tail's dead band near zero speed, so only its sign and order are checked
+    assert 0.3 < reps["guide-3.3.8-rig-reaction-torque"].numbers["measured.c_react_estimate"] < 3.0
     for name in CHAIN[2:]:
         res = reps[name]
         keys = [f.key for f in res.findings]

@@ -1298,6 +1298,39 @@ def rig_effects(ctx: Context) -> None:
     discuss_failures(ctx)
 
 
+def reaction_from_log(ctx: Context) -> None:
+    """The reaction torque seen in a measured log: at the end of a regulated run (integral action, so the
+    rig holds the set-point with its own equilibrium voltages) the tail voltage the rig needs differs from
+    the model's; the ``c_react`` that makes the model's equilibrium tail voltage equal to the measured mean
+    is the estimate (other parameters nominal: a K_theta mismatch is absorbed into it)."""
+    from scipy.optimize import brentq
+
+    P = ctx.params
+    data = load_rig_log(P["csv_path"])
+    t = data["t_s"]
+    k = t >= t[-1] - float(P["ss_window_fraction"]) * (t[-1] - t[0]) - 1e-12
+    phi_m = float(np.mean(data["phi_rad"][k]))
+    v_theta_m = float(np.mean(data["v_theta_V"][k]))
+    model_on = ctx.plant(variant=rig_variant(ctx.spec))
+    ci = list(model_on.control_indices)
+    names = [model_on.inputs[i].name for i in ci]
+
+    def v_theta_of(c: float) -> float:
+        op = model_on.operating_point(model_on.p_vector({"c_react": c}), phi0_rad=phi_m)
+        return float(np.asarray(op.u0, float)[ci][names.index("v_theta")])
+
+    v0 = v_theta_of(0.0)
+    ctx.number("measured.phi_end_rad", phi_m)
+    ctx.number("measured.v_theta_end_V", v_theta_m)
+    ctx.number("model.v_theta_no_reaction_V", v0)
+    try:
+        c_est = float(brentq(lambda c: v_theta_of(c) - v_theta_m, -5.0, 5.0, xtol=1e-10))
+    except ValueError:
+        c_est = float("nan")
+    ctx.number("measured.c_react_estimate", c_est)
+    ctx.finding("rig.reaction_from_log", phi_rad=phi_m, v_theta_V=v_theta_m, v_theta_model_V=v0, c_react=c_est)
+
+
 @kind("twin.rig_reaction", plant="twin-rotor", uses_fmu=True, cost=2.0,
       criteria={"completes": RIG_CRITERIA["completes"]},
       defaults=RIG_CL_DEFAULTS | {"t_final_s": 20.0, "open_loop_v_phi_V": 4.5})
@@ -1306,8 +1339,10 @@ def rig_reaction(ctx: Context) -> None:
     option that adds it and its effect (open loop and under LQG)."""
     from labsuite.models.twin_rotor import DECISIONS
 
-    label_virtual(ctx)
     P = ctx.params
+    label_virtual(ctx, not P["csv_path"])
+    if P["csv_path"]:
+        reaction_from_log(ctx)
     dec = {d.key: d for d in DECISIONS}["reaction_torque"]
     ctx.table("expression", "tab.rig.reaction_expression", ("option", "expression", "source"),
               [("reaction_torque = on", "tau_react = -c_react G_phi i_phi cos(phi)", dec.equations)])
