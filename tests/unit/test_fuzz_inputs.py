@@ -20,12 +20,11 @@ import tomllib
 from collections.abc import Iterator
 from pathlib import Path
 
+import hypothesis  # a declared test dependency (pyproject's test extra): never skipped
 import pytest
-
-hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
-from hypothesis.configuration import set_hypothesis_home_dir  # noqa: E402
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.configuration import set_hypothesis_home_dir
 
 # Hypothesis's own caches go to the temporary directory, not to the working tree
 set_hypothesis_home_dir(Path(tempfile.gettempdir()) / "labsuite-hypothesis")

@@ -114,12 +114,12 @@ def test_full_fmu_diverges_with_forward_euler_at_1_ms():
 
 
 @pytest.mark.parametrize("version", VERSIONS)
-def test_fmutool_check_passes_on_the_reduced_fmu(version):
+def test_fmutool_check_passes_on_the_reduced_fmu(version, optional_import):
     # the same third-party checker as tests/integration/test_fmu_importers.py (skipped when it is missing)
     import subprocess
     import sys
 
-    pytest.importorskip("fmu_manipulation_toolbox")
+    optional_import("fmu_manipulation_toolbox", needs="pip install 'labsuite[importers]'")
     exe = shutil.which("fmutool") or str(Path(sys.executable).with_name("fmutool"))
     if not Path(exe).exists():
         pytest.skip("fmutool not on PATH")
