@@ -315,3 +315,31 @@ def test_grade_all_refuses_duplicate_ids(tmp_path, env_secret, capsys):
     assert main(["grade-all", str(cls), "--assignment", str(spec_path), "--out", str(tmp_path / "out")]) == 2
     assert "student id 'ann' is given by ann and ann.zip" in capsys.readouterr().err
     assert not (tmp_path / "out" / "class_summary.csv").exists()
+
+
+def test_gradescope_and_handout_outputs_replace_only_their_own_files(tmp_path, env_secret):
+    """Issue 16: a second `assignment gradescope` / `assignment make` into its own output keeps the user's files."""
+    wheel = _fake_wheel(tmp_path / "labsuite-0.1.0-py3-none-any.whl")
+    pkg = tmp_path / "pkg"
+    args = ["assignment", "gradescope", "helicopter-delay", "--out", str(pkg), "--wheel", str(wheel), "--no-fmu"]
+    assert main(args) == 0
+    (pkg / "autograder" / "my-notes.txt").write_text("mine")
+    (pkg / "README-for-TAs.md").write_text("mine too")
+    assert main(args) == 0
+    assert (pkg / "autograder" / "my-notes.txt").read_text() == "mine"
+    assert (pkg / "README-for-TAs.md").read_text() == "mine too"
+    assert (pkg / "autograder" / "setup.sh").is_file() and (pkg / "autograder.zip").is_file()
+    roster = tmp_path / "roster.csv"
+    roster.write_text("student_id\nalice\n")
+    handouts = tmp_path / "h"
+    make = ["assignment", "make", "twin-rotor-lqg", "--roster", str(roster), "--out", str(handouts), "--no-fmu"]
+    assert main(make) == 0
+    (handouts / "alice" / "my-answers.toml").write_text("x = 1\n")
+    assert main(make) == 0
+    assert (handouts / "alice" / "my-answers.toml").read_text() == "x = 1\n"
+    user_dir = tmp_path / "thesis"
+    user_dir.mkdir()
+    (user_dir / "thesis.tex").write_text("precious")
+    assert main(["assignment", "make", "twin-rotor-lqg", "--roster", str(roster), "--out", str(user_dir),
+                 "--no-fmu"]) == 2
+    assert sorted(p.name for p in user_dir.iterdir()) == ["thesis.tex"]

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from labsuite.outputs import claim_output_dir, prepare_output_files, record_output_files
+from labsuite.outputs import claim_output_dir, prepare_output_files, record_output_files, staged_output_dir
 
 
 def _secret(args, spec) -> bytes:
@@ -38,9 +38,10 @@ def _cmd_make(args) -> int:
 
     spec = load_assignment(args.assignment)
     ids = _read_roster(args.roster)
-    claim_output_dir(args.out, command="labsuite assignment make")
-    folders = make_handouts(spec, ids, secret=_secret(args, spec), out_dir=args.out, fmu=not args.no_fmu,
-                            fmi_version=args.fmi_version)
+    secret = _secret(args, spec)
+    with staged_output_dir(args.out, command="labsuite assignment make") as stage:  # replaces only its own files
+        folders = make_handouts(spec, ids, secret=secret, out_dir=stage.path, fmu=not args.no_fmu,
+                                fmi_version=args.fmi_version)
     print(f"wrote {len(folders)} handouts to {args.out} (parameters{'' if args.no_fmu else ' + plant FMU'}; "
           "no answers)")
     return 0
@@ -51,10 +52,11 @@ def _cmd_gradescope(args) -> int:
     from labsuite.grading.spec import load_assignment
 
     spec = load_assignment(args.assignment)
-    claim_output_dir(args.out, command="labsuite assignment gradescope")
-    pkg = write_gradescope_package(spec, args.out, wheel=args.wheel, secret_file=args.secret_file,
-                                   fmu=not args.no_fmu)
-    print(f"wrote {pkg.folder} and {pkg.zip} (wheel {pkg.wheel.name}"
+    with staged_output_dir(args.out, command="labsuite assignment gradescope") as stage:  # only its own files
+        pkg = write_gradescope_package(spec, stage.path, wheel=args.wheel, secret_file=args.secret_file,
+                                       fmu=not args.no_fmu)
+    out = Path(args.out)
+    print(f"wrote {out / pkg.folder.name} and {out / pkg.zip.name} (wheel {pkg.wheel.name}"
           + (f", FMU {pkg.fmu.name}" if pkg.fmu else ", FMU built by setup.sh") + ")")
     if pkg.has_secret:
         print("the zip contains the instructor secret: upload it to Gradescope only, keep it out of any handout")

@@ -219,8 +219,9 @@ def write_gradescope_package(spec, out_dir: str | Path, *, wheel: str | Path | N
         raise InputError(problems)
     out = Path(out_dir)
     folder = out / "autograder"
-    if folder.exists():
-        shutil.rmtree(folder)
+    if folder.exists() or (out / "autograder.zip").exists():  # never delete or overwrite: the CLI writes a new stage
+        raise InputError(f"'{folder}' or '{out / 'autograder.zip'}' exists already: write the package into a new or "
+                         "empty directory (`labsuite assignment gradescope --out DIR` replaces its own earlier output)")
     (folder / "wheels").mkdir(parents=True)
     shutil.copy2(src, folder / "assignment.toml")
     whl = Path(shutil.copy2(wheel, folder / "wheels" / Path(wheel).name)) if wheel is not None \
