@@ -20,8 +20,7 @@ import tomllib
 from collections.abc import Iterator
 from pathlib import Path
 
-import hypothesis  # a declared test dependency (pyproject's test extra): never skipped
-import pytest
+# hypothesis is a declared test dependency (pyproject's test extra): imported, never skipped
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.configuration import set_hypothesis_home_dir
