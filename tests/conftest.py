@@ -53,3 +53,19 @@ def import_optional(name: str, *, needs: str = ""):
 def optional_import():
     """:func:`import_optional` as a fixture (conftest modules are not importable with --import-mode=importlib)."""
     return import_optional
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked ``sandbox`` run student code and need the grading sandbox (bubblewrap + user namespaces):
+    on a machine without it they are skipped with the reason (the grader then fails closed, which
+    tests/unit/grading/test_isolation.py checks); .ci/run installs bubblewrap, so CI runs them."""
+    marked = [item for item in items if item.get_closest_marker("sandbox")]
+    if not marked:
+        return
+    from labsuite.grading.sandbox import isolation_status
+
+    iso = isolation_status()
+    if not iso.available:
+        skip = pytest.mark.skip(reason=f"the grading sandbox is not available here: {iso.problem}")
+        for item in marked:
+            item.add_marker(skip)

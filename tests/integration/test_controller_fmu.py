@@ -257,6 +257,7 @@ def _submission(tmp_path, *, xhat0: bool):
     return sub
 
 
+@pytest.mark.sandbox
 def test_exported_controller_fmu_gets_full_closed_loop_marks(tmp_path, monkeypatch, capsys):
     from labsuite.cli import main
 
@@ -270,6 +271,7 @@ def test_exported_controller_fmu_gets_full_closed_loop_marks(tmp_path, monkeypat
     assert tests["lqg"]["score"] == tests["lqg"]["max_score"] == 5.0, tests["lqg"]["output"]
 
 
+@pytest.mark.sandbox
 def test_zero_initial_estimate_loses_settling_and_cost_points(tmp_path):
     """Without the known offset the estimate starts at the operating point: slower (14.8 s vs 7.4 s), J/J* 2.1."""
     from labsuite.grading.grade import grade_submission

@@ -27,6 +27,7 @@ def env_secret(monkeypatch):
     return SECRET.encode()
 
 
+@pytest.mark.sandbox
 def test_reference_solution_full_marks_via_cli(tmp_path, env_secret, capsys):
     sub = write_reference_submission(load_assignment("twin-rotor-lqg"), "alice", env_secret, tmp_path / "alice")
     out = tmp_path / "out"
@@ -40,6 +41,7 @@ def test_reference_solution_full_marks_via_cli(tmp_path, env_secret, capsys):
     assert "<svg" in html and "alice" in html and "20 / 20" in html
 
 
+@pytest.mark.sandbox
 def test_helicopter_delay_reference_full_marks(tmp_path, env_secret):
     spec = load_assignment("helicopter-delay")
     sub = write_reference_submission(spec, "bob", env_secret, tmp_path / "bob", answers_format="json")
@@ -136,6 +138,7 @@ def _check_csv(path, spec):
     assert float(rows["zed"]["score"]) == 0.0 and "not a readable zip" in rows["zed"]["problems"]
 
 
+@pytest.mark.sandbox
 def test_grade_all_local_pool(tmp_path, env_secret, capsys):
     spec_path, spec, cls = _class(tmp_path, env_secret)
     out = tmp_path / "out"
@@ -145,6 +148,7 @@ def test_grade_all_local_pool(tmp_path, env_secret, capsys):
     assert (out / "eve" / "results.json").exists() and (out / "eve" / "feedback.html").exists()
 
 
+@pytest.mark.sandbox
 def test_grade_all_dask_local_cluster(tmp_path, env_secret, optional_import):
     distributed = optional_import("distributed", needs="pip install distributed")
     from labsuite.grading.grade import grade_all
@@ -158,6 +162,7 @@ def test_grade_all_dask_local_cluster(tmp_path, env_secret, optional_import):
     _check_csv(tmp_path / "out" / "class_summary.csv", spec)
 
 
+@pytest.mark.sandbox
 def test_gradescope_layout(tmp_path, env_secret):
     """On Gradescope: submission folder, metadata with the student's sid, results in /autograder/results."""
     spec = load_assignment("twin-rotor-lqg")
@@ -193,6 +198,7 @@ def _run_autograder(root, monkeypatch_env):
     return json.loads((root / "results" / "results.json").read_text()), proc.stdout
 
 
+@pytest.mark.sandbox
 def test_gradescope_package_run_autograder_on_a_fake_tree(tmp_path, monkeypatch):
     monkeypatch.delenv("LABSUITE_GRADING_SECRET", raising=False)
     secret_file = tmp_path / "secret.txt"
@@ -283,6 +289,7 @@ class _DiesOnUnpickle:
         return (os._exit, (7,))
 
 
+@pytest.mark.sandbox
 def test_grade_all_a_dying_grading_process_costs_only_its_grade(tmp_path, env_secret, monkeypatch):
     import labsuite.grading.grade as grade_mod
 

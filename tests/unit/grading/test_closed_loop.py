@@ -49,6 +49,7 @@ def _with_controller(tmp_path, spec, secret, body):
     return grade_submission(sub, spec, secret=secret, student_id="s005")
 
 
+@pytest.mark.sandbox
 def test_no_feedback_keeps_only_the_input_limit_points(tmp_path, secret):
     spec = load_assignment("twin-rotor-lqg")
     body = ("class Controller(Reference):\n    def step(self, t_s, y):\n"
@@ -63,6 +64,7 @@ def test_no_feedback_keeps_only_the_input_limit_points(tmp_path, secret):
     assert r.score == pytest.approx(spec.max_score - lost, abs=1e-12)
 
 
+@pytest.mark.sandbox
 def test_positive_feedback_runs_away_and_scores_zero(tmp_path, secret):
     spec = load_assignment("twin-rotor-lqg")
     body = ("class Controller(Reference):\n    def step(self, t_s, y):\n"
@@ -74,6 +76,7 @@ def test_positive_feedback_runs_away_and_scores_zero(tmp_path, secret):
     assert loop.score == 0.0 and "outside [-10, 10]" in loop.output and "does not return" in loop.output
 
 
+@pytest.mark.sandbox
 def test_runaway_helicopter_is_stopped_as_diverged(tmp_path, secret):
     """Full thrust on the front motor, full reverse on the back: the angles run away, the episode is cut."""
     spec = load_assignment("helicopter-delay")
