@@ -8,8 +8,10 @@ Modules: :mod:`~labsuite.control.design.trim` (``trim``, ``trim_point``), :mod:`
 (``linearize``, ``symbolic_linearization``), :mod:`~labsuite.control.design.structured` (``structured_linearization``:
 the Twin Rotor's A, B through named intermediates), :mod:`~labsuite.control.design.decomposition`
 (``kalman_decomposition``), :mod:`~labsuite.control.design.structure` (``analyze_structure``,
-``sweep_structure``), :mod:`~labsuite.control.design.lqr`, :mod:`~labsuite.control.design.kalman` (``kalman``,
-``discretize_observer``), :mod:`~labsuite.control.design.cost` (``cost_J``, ``theoretical_cost``,
+``sweep_structure``), :mod:`~labsuite.control.design.lqr`,
+:mod:`~labsuite.control.design.integral` (``lqi``, ``augment_integral``, ``kalman_disturbance``: integral action
+and offset-free estimation), :mod:`~labsuite.control.design.kalman` (``kalman``, ``discretize_observer``),
+:mod:`~labsuite.control.design.cost` (``cost_J``, ``theoretical_cost``,
 ``lqr_margins``), :mod:`~labsuite.control.design.delay_lmi` (``theorem1``, ``proposition1``, ``minimize_mu``,
 ``lmi_map``, ``verify_map``, ``verify_gains``, ``delay_spectrum``, ``sweep_disturbance``, ``disturbance_gamma``).
 CLI: ``labsuite analyze | lqr | kalman | lmi`` (:mod:`~labsuite.control.design.commands`).
@@ -57,6 +59,15 @@ from labsuite.control.design.delay_lmi import (
     verify_gains,
     verify_map,
 )
+from labsuite.control.design.integral import (
+    DisturbanceKalmanDesign,
+    IntegralLQRDesign,
+    augment_disturbance,
+    augment_integral,
+    integral_rank,
+    kalman_disturbance,
+    lqi,
+)
 from labsuite.control.design.kalman import DiscreteObserver, KalmanDesign, discretize_observer, kalman
 from labsuite.control.design.linear import (
     LinearModel,
@@ -81,6 +92,13 @@ from labsuite.control.design.trim import TrimResult, trim, trim_point
 __all__ = [
     "LQRDesign",
     "lqr",
+    "IntegralLQRDesign",
+    "lqi",
+    "augment_integral",
+    "integral_rank",
+    "DisturbanceKalmanDesign",
+    "augment_disturbance",
+    "kalman_disturbance",
     "KalmanDesign",
     "kalman",
     "DiscreteObserver",
