@@ -23,7 +23,8 @@ import json
 import numpy as np
 import pytest
 
-from labsuite.control.blocks import build_loop, default_weights
+from labsuite.control.blocks import default_weights
+from labsuite.control.recipe import LoopRecipe, build_loop_simulation
 from labsuite.control.export import controller_design, export_controller
 from labsuite.cosim import FMUBlock, Simulation
 from labsuite.fmu import ensure_fmu
@@ -31,6 +32,11 @@ from labsuite.models import get_plant
 
 SECRET = "integration-secret-0123456789"
 PHI0_RAD = 0.3
+
+
+def build_loop(model, fmu, **kw):
+    """The recipe of these options built by labsuite's one loop builder (plant FMU given)."""
+    return build_loop_simulation(LoopRecipe(plant=model.name, plant_fmu=str(fmu), **kw), model=model)
 
 
 @pytest.fixture(scope="module")

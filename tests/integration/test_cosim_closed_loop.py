@@ -8,11 +8,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from labsuite.control.blocks import build_loop
+from labsuite.control.recipe import LoopRecipe, build_loop_simulation
 from labsuite.errors import InputError, SimulationError
 from labsuite.models import get_plant
 
 HELPER = Path(__file__).resolve().parents[1] / "unit" / "cosim" / "casadi_fmu.py"
+
+
+def build_loop(model, fmu, **kw):
+    """The recipe of these options built by labsuite's one loop builder (plant FMU given)."""
+    return build_loop_simulation(LoopRecipe(plant=model.name, plant_fmu=str(fmu), **kw), model=model)
 
 
 @pytest.fixture(scope="module")

@@ -110,8 +110,11 @@ class Simulation:
 
     def __init__(self, blocks: Sequence[Block | ContinuousBlock], connections: Iterable, *, dt_s: float,
                  t0_s: float = 0.0, divergence_bound: float = DEFAULT_DIVERGENCE_BOUND,
-                 divergence_bounds: Mapping[str, float] | None = None):
+                 divergence_bounds: Mapping[str, float] | None = None,
+                 metadata: Mapping[str, Any] | None = None):
         problems: list[str] = []
+        #: Extra metadata copied into every result (e.g. ``{"recipe": {...}}``, the loop recipe it came from).
+        self.metadata = dict(metadata or {})
         try:
             self.dt_s = float(dt_s)
             self.t0_s = float(t0_s)
@@ -798,4 +801,5 @@ class Simulation:
             "versions": {"labsuite": labsuite.__version__, "fmpy": fmpy.__version__, "numpy": np.__version__,
                          "scipy": scipy.__version__},
         }
+        meta.update(self.metadata)
         return SimResult(time_s, signals, units, meta, status, message)

@@ -64,6 +64,15 @@ class SimResult:
         return self.units[name]
 
     @property
+    def recipe(self) -> dict[str, Any] | None:
+        """The loop recipe the result came from (``metadata["recipe"]``, a plain dict), or None.
+
+        :func:`labsuite.control.recipe.rerun` runs it again (same seed: the identical result).
+        """
+        value = self.metadata.get("recipe")
+        return dict(value) if isinstance(value, Mapping) else None
+
+    @property
     def ok(self) -> bool:
         """Whether the run completed without instability or failure."""
         return self.status == "ok"

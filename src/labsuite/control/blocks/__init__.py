@@ -3,8 +3,8 @@
 State feedback (LQR) with saturation, state feedback with integral action and anti-windup (LQI), the Kalman
 filter (continuous design, exact discretization),
 the paper's delayed PI law (15), references, seeded process/measurement noise, encoder
-quantization, saturation, the paper's frequency-sweep disturbance, sums, and the standard closed
-loops behind ``labsuite simulate`` (:func:`build_loop`).
+quantization, saturation, the paper's frequency-sweep disturbance, sums, and the defaults of the standard
+loops (built from a :class:`labsuite.control.recipe.LoopRecipe`).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from __future__ import annotations
 from labsuite.control.blocks.feedback import DelayedPI, StateFeedback
 from labsuite.control.blocks.integral import IntegralStateFeedback
 from labsuite.control.blocks.kalman import KalmanFilter
-from labsuite.control.blocks.loops import CONTROLLERS, GUIDE_V, GUIDE_W, Loop, build_loop, default_weights
+from labsuite.control.blocks.loops import CONTROLLERS, GUIDE_V, GUIDE_W, default_weights
 from labsuite.control.blocks.sources import (
     PAPER_SWEEP,
     FrequencySweep,
@@ -44,7 +44,5 @@ __all__ = [
     "CONTROLLERS",
     "GUIDE_W",
     "GUIDE_V",
-    "Loop",
-    "build_loop",
     "default_weights",
 ]

@@ -1,37 +1,21 @@
-"""Standard closed loops (open loop, LQR, LQG, delayed PI) assembled from the runtime blocks.
+"""Defaults of labsuite's standard closed loops: controller kinds, weights and noise, the step bound.
 
-:func:`build_loop` is what ``labsuite simulate`` runs; it is also the Python API with the same power
-(every block is available for hand-wired loops too, see docs/cosim.md).
-
-Wiring of the LQG loop (names as recorded in the result)::
-
-    pnoise.tau_d_* -> plant.tau_d_*                   process noise (W, PSD) on the torque equations
-    plant.<outputs> -> meas.<outputs>                 measurement noise (V, per-sample variance)
-    meas.<outputs> [-> encoder.<outputs>] -> kalman.y_<outputs>
-    lqr.<controls> -> kalman.u_<controls>             (held value from the previous sample)
-    kalman.<state>_hat -> lqr.<state>
-    lqr.<controls> -> plant.<controls>                (saturated at model.input_limits)
+The loops themselves are described by a :class:`labsuite.control.recipe.LoopRecipe` and built by
+:func:`labsuite.control.recipe.build_loop_simulation` (the one place where they are assembled).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
-
 import numpy as np
 
-from labsuite.control.blocks.feedback import DelayedPI, StateFeedback
-from labsuite.control.blocks.kalman import KalmanFilter
-from labsuite.control.blocks.sources import FrequencySweep, MeasurementNoise, Quantizer, Sum, WhiteNoise
-from labsuite.cosim import FMUBlock, SimResult, Simulation
 from labsuite.errors import InputError
 
-__all__ = ["CONTROLLERS", "Loop", "build_loop", "default_weights", "GUIDE_W", "GUIDE_V", "DEFAULT_MAX_STEPS",
+__all__ = ["CONTROLLERS", "default_weights", "encoder_resolutions", "GUIDE_W", "GUIDE_V", "DEFAULT_MAX_STEPS",
            "max_steps"]
 
-CONTROLLERS = ("open-loop", "lqr", "lqg", "delayed-pi")
+#: Controller kinds of a loop recipe: ``lqi`` is the integral-action LQR/LQG, ``fmu`` a controller FMU,
+#: ``block`` a user's Python block (Python API only).
+CONTROLLERS = ("open-loop", "lqr", "lqg", "delayed-pi", "lqi", "fmu", "block")
 
 #: Bound on the master steps of one run given by a user (``labsuite simulate``, a spec's t_final_s / dt_s):
 #: every step is recorded in memory (about 100 bytes a step for these loops, so 2e6 steps ~ 200 MB), and a
@@ -88,228 +72,8 @@ def default_weights(model) -> dict[str, np.ndarray]:
     return {"Q": Q, "R": np.eye(len(model.control_indices)), "W": 1e-8 * np.eye(nd), "V": V}
 
 
-@dataclass(frozen=True)
-class Loop:
-    """A ready-to-run closed loop.
-
-    Parameters
-    ----------
-    simulation : Simulation
-        The wired master.
-    controller : str
-        One of :data:`CONTROLLERS`.
-    designs : mapping
-        The design results used (``"lqr"``: LQRDesign, ``"kalman"``: KalmanDesign).
-    """
-
-    simulation: Simulation
-    controller: str
-    designs: Mapping[str, Any] = field(default_factory=dict)
-
-    def run(self, *, t_final_s: float, seed: int | None = 0, engine: str = "auto") -> SimResult:
-        """Run the loop (see :meth:`Simulation.run`)."""
-        return self.simulation.run(t_final_s=t_final_s, seed=seed, engine=engine)
-
-
-def build_loop(model, fmu_path: str | Path, *, controller: str = "lqg", dt_s: float = 1e-3,
-               sample_time_s: float | None = None, initial_state: Mapping[str, float] | None = None,
-               Q=None, R=None, W=None, V=None, process_noise: bool = True, measurement_noise: bool = True,
-               quantize: bool = False, xhat0: Mapping[str, float] | None = None, kalman_mode: str = "continuous",
-               K0=None, K1=None, delay_s: float | None = None, sweep: Mapping[str, Any] | None = None,
-               saturate: bool = True, interface: str = "auto", divergence_bounds: Mapping[str, float] | None = None,
-               fmu_start_values: Mapping[str, float] | None = None,
-               references: Mapping[str, Sequence[tuple[float, float]]] | None = None) -> Loop:
-    """Assemble a standard closed loop around a plant FMU.
-
-    Parameters
-    ----------
-    model : PlantModel
-        The plant (names, units, linearization, limits); the FMU must have the same variable names.
-    fmu_path : str or Path
-        Plant FMU (e.g. from :func:`labsuite.fmu.ensure_fmu`).
-    controller : {"open-loop", "lqr", "lqg", "delayed-pi"}
-        ``lqr`` feeds back the FMU's true states, ``lqg`` the Kalman estimate, ``delayed-pi`` is the
-        paper's law (15) on the true states and the measured outputs, ``open-loop`` holds ``u0``.
-    dt_s : float
-        Master step in s.
-    sample_time_s : float, optional
-        Controller/estimator/noise sample time (default ``dt_s``; delayed PI: the paper's 0.01 s if
-        it is a multiple of ``dt_s``).
-    initial_state : mapping, optional
-        Initial plant states by name (absolute; others start at the operating point), e.g.
-        ``{"phi": 0.3}``.
-    Q, R, W, V : array_like, optional
-        Design weights and noise intensities (default :func:`default_weights`).
-    process_noise, measurement_noise, quantize : bool
-        Add seeded process noise on the disturbance inputs, measurement noise, encoder
-        quantization (helicopter resolutions of the paper).
-    xhat0 : mapping, optional
-        Initial Kalman estimate by state name (default: the operating point).
-    kalman_mode : {"continuous", "discrete"}
-        See :class:`~labsuite.control.blocks.KalmanFilter`.
-    K0, K1, delay_s : optional
-        Delayed-PI gains and delay (default: the paper's printed gains, ``h = 0.01`` s; helicopter only).
-    sweep : mapping, optional
-        Add the paper's frequency-sweep disturbance: keyword arguments of
-        :class:`~labsuite.control.blocks.FrequencySweep` (e.g. ``{"intervals": [(5, 10)]}``), applied
-        to every disturbance input.
-    saturate : bool
-        Apply ``model.input_limits``.
-    interface : {"auto", "cs", "me"}
-        FMU interface.
-    divergence_bounds : mapping, optional
-        Per-signal bounds for the instability verdict (default: 2 rad on every plant angle output).
-    fmu_start_values : mapping, optional
-        Extra FMU start values (parameters).
-    references : mapping of str to sequence of (float, float), optional
-        LQR/LQG state references, ``{"phi": [(0.0, 0.0), (5.0, 0.1)]}`` (absolute values from each
-        time on); the other states keep ``x0`` as reference.
-
-    Returns
-    -------
-    Loop
-    """
-    from labsuite.control.design import kalman, linearize, lqr
-
-    problems: list[str] = []
-    if controller not in CONTROLLERS:
-        from labsuite.errors import suggest
-
-        problems.append(f"controller '{controller}' is unknown{suggest(controller, CONTROLLERS)}; "
-                        f"expected one of {', '.join(CONTROLLERS)}")
-    if kalman_mode not in ("continuous", "discrete"):
-        problems.append(f"kalman_mode = {kalman_mode!r}: expected 'continuous' or 'discrete'")
-    for key in (initial_state or {}):
-        if key not in model.state_names:
-            from labsuite.errors import suggest
-
-            problems.append(f"initial_state: unknown state '{key}'{suggest(key, model.state_names)}")
-    for key in (xhat0 or {}):
-        if key not in model.state_names:
-            from labsuite.errors import suggest
-
-            problems.append(f"xhat0: unknown state '{key}'{suggest(key, model.state_names)}")
-    for key in (references or {}):
-        if key not in model.state_names:
-            from labsuite.errors import suggest
-
-            problems.append(f"references: unknown state '{key}'{suggest(key, model.state_names)}")
-    if references and controller not in ("lqr", "lqg"):
-        problems.append(f"references are used by the lqr and lqg controllers, not '{controller}'")
-    if controller == "delayed-pi" and K0 is None and model.name != "helicopter-3dof":
-        problems.append(f"controller 'delayed-pi': the paper's gains K0, K1 are for helicopter-3dof; pass K0 and "
-                        f"K1 for {model.name}")
-    if problems:
-        raise InputError(problems)
-    op = model.default_operating_point()
-    weights = default_weights(model)
-    Q = weights["Q"] if Q is None else np.asarray(Q, float)
-    R = weights["R"] if R is None else np.asarray(R, float)
-    W = weights["W"] if W is None else np.asarray(W, float)
-    V = weights["V"] if V is None else np.asarray(V, float)
-    if controller == "delayed-pi" and sample_time_s is None:
-        r = 0.01 / dt_s
-        sample_time_s = 0.01 if abs(r - round(r)) < 1e-9 and r >= 1 else dt_s
-    Ts = float(dt_s if sample_time_s is None else sample_time_s)
-    start = dict(fmu_start_values or {})
-    start.update({k: float(v) for k, v in (initial_state or {}).items()})
-    plant = FMUBlock(fmu_path, name="plant", start_values=start, interface=interface)
-    missing = [n for n in (*model.state_names, *model.input_names) if n not in
-               {s.name for s in (*plant.outputs, *plant.inputs)}]
-    if missing:
-        raise InputError(f"FMU '{Path(fmu_path).name}' lacks the model's variables {missing} (states must be "
-                         "exposed for state feedback)")
-    blocks: list[Any] = [plant]
-    wires: list[str] = []
-    designs: dict[str, Any] = {}
-    ci = list(model.control_indices)
-    controls = [model.inputs[i] for i in ci]
-    dist = [model.inputs[i] for i in model.disturbance_indices]
-    outs = list(model.outputs)
-    lin = linearize(model, op)
-
-    # disturbances: process noise and/or sweep into the FMU's disturbance inputs
-    sources = []
-    if process_noise and dist:
-        blocks.append(WhiteNoise([(d.name, d.unit) for d in dist], W, sample_time_s=Ts, kind="psd", name="pnoise"))
-        sources.append("pnoise")
-    if sweep is not None and dist:
-        blocks.append(FrequencySweep([(d.name, d.unit) for d in dist], name="sweep", **dict(sweep)))
-        sources.append("sweep")
-    if len(sources) == 1:
-        wires += [f"{sources[0]}.{d.name} -> plant.{d.name}" for d in dist]
-    elif len(sources) == 2:
-        blocks.append(Sum([(d.name, d.unit) for d in dist], n_terms=2, name="dist"))
-        for j, s in enumerate(sources, start=1):
-            wires += [f"{s}.{d.name} -> dist.{d.name}_{j}" for d in dist]
-        wires += [f"dist.{d.name} -> plant.{d.name}" for d in dist]
-
-    # measurement chain
-    meas = "plant"
-    if measurement_noise and controller in ("lqg", "delayed-pi"):
-        blocks.append(MeasurementNoise([(o.name, o.unit) for o in outs], V, sample_time_s=Ts, name="meas"))
-        wires += [f"plant.{o.name} -> meas.{o.name}" for o in outs]
-        meas = "meas"
-    if quantize and controller in ("lqg", "delayed-pi"):
-        res = _encoder_resolutions(model)
-        blocks.append(Quantizer({o.name: (o.unit, res[o.name]) for o in outs}, name="encoder"))
-        wires += [f"{meas}.{o.name} -> encoder.{o.name}" for o in outs]
-        meas = "encoder"
-
-    if controller == "open-loop":
-        from labsuite.control.blocks.sources import Reference
-
-        blocks.append(Reference({c.name: (c.unit, [(-np.inf, float(op.u0[i]))]) for c, i in zip(controls, ci,
-                                                                                             strict=True)},
-                                name="u0"))
-        wires += [f"u0.{c.name} -> plant.{c.name}" for c in controls]
-    elif controller in ("lqr", "lqg"):
-        design = lqr(lin.A, lin.B, Q, R)
-        designs["lqr"] = design
-        refs = dict(references or {})
-        fb = StateFeedback.from_model(model, design.K, op, name="lqr", sample_time_s=Ts, saturate=saturate,
-                                      reference_states=tuple(refs))
-        blocks.append(fb)
-        if refs:
-            from labsuite.control.blocks.sources import Reference
-
-            units = {v.name: v.unit for v in model.states}
-            blocks.append(Reference({f"{k}_ref": (units[k], list(v)) for k, v in refs.items()}, name="ref"))
-            wires += [f"ref.{k}_ref -> lqr.ref_{k}" for k in refs]
-        wires += [f"lqr.{c.name} -> plant.{c.name}" for c in controls]
-        if controller == "lqr":
-            wires += [f"plant.{s} -> lqr.{s}" for s in model.state_names]
-        else:
-            kd = kalman(lin.A, lin.C, lin.G, W, V, H=lin.H)
-            designs["kalman"] = kd
-            x_init = op.x0.copy()
-            for k, v in (xhat0 or {}).items():
-                x_init[model.state_names.index(k)] = float(v)
-            kf = KalmanFilter.from_model(model, lin, op, sample_time_s=Ts, L=kd.L, W=W, V=V, xhat0=x_init,
-                                         mode=kalman_mode, name="kalman")
-            blocks.append(kf)
-            wires += [f"{meas}.{o.name} -> kalman.y_{o.name}" for o in outs]
-            wires += [f"lqr.{c.name} -> kalman.u_{c.name}" for c in controls]
-            wires += [f"kalman.{s}_hat -> lqr.{s}" for s in model.state_names]
-    else:  # delayed-pi
-        if K0 is None:
-            from labsuite.models.helicopter import PAPER_K0, PAPER_K1
-
-            K0, K1 = PAPER_K0, PAPER_K1
-        h = 0.01 if delay_s is None else float(delay_s)
-        pi = DelayedPI.from_model(model, K0, K1, op, delay_s=h, sample_time_s=Ts, saturate=saturate)
-        designs["delayed_pi"] = {"K0": np.asarray(K0).tolist(), "K1": np.asarray(K1).tolist(), "delay_s": h}
-        blocks.append(pi)
-        wires += [f"plant.{s} -> delayed_pi.{s}" for s in model.state_names]
-        wires += [f"{meas}.{o.name} -> delayed_pi.y_{o.name}" for o in outs]
-        wires += [f"delayed_pi.{c.name} -> plant.{c.name}" for c in controls]
-    bounds = {f"plant.{o.name}": 2.0 for o in outs if o.unit == "rad"} if divergence_bounds is None else \
-        dict(divergence_bounds)
-    sim = Simulation(blocks, wires, dt_s=dt_s, divergence_bounds=bounds)
-    return Loop(sim, controller, designs)
-
-
-def _encoder_resolutions(model) -> dict[str, float]:
+def encoder_resolutions(model) -> dict[str, float]:
+    """Encoder resolution of each plant output in rad (helicopter: the paper's; twin rotor: 4096 counts/rev)."""
     if model.name == "helicopter-3dof":
         from labsuite.models.helicopter import ENCODER_RESOLUTION_RAD
 
@@ -317,5 +81,3 @@ def _encoder_resolutions(model) -> dict[str, float]:
     # The guide gives no encoder for the Twin Rotor; assume 4096 counts per revolution (labsuite assumption).
     return {o.name: 2 * np.pi / 4096 for o in model.outputs}
 
-
-_ = Sequence
