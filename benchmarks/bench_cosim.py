@@ -4,7 +4,8 @@ Both loops run the same closed loop on the same FMI 2.0 co-simulation FMU (labsu
 process noise (guide W, PSD) on the torque disturbances, measurement noise (guide V), the
 continuous Kalman filter discretized exactly at 1 kHz, LQR on the estimate with saturation.
 
-* "labsuite": :func:`labsuite.control.blocks.build_loop` + :class:`labsuite.cosim.Simulation`, with the
+* "labsuite": a loop recipe, :func:`labsuite.control.recipe.build_loop_simulation` and
+  :class:`labsuite.cosim.Simulation`, with the
   default engine (the compiled step loop when every block has a compiled form) and, for reference,
   ``engine="python"`` (the generated Python loop).
 * "baseline": the loop as usually written, ``fmpy.fmi2.FMU2Slave`` with ``setReal`` / ``doStep`` /
@@ -102,7 +103,8 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", action="store_true", help="cProfile one labsuite run (python engine)")
     args = ap.parse_args(argv)
 
-    from labsuite.control.blocks import GUIDE_V, GUIDE_W, build_loop
+    from labsuite.control.blocks import GUIDE_V, GUIDE_W
+    from labsuite.control.recipe import LoopRecipe, build_loop_simulation
     from labsuite.control.design import kalman, linearize
     from labsuite.fmu import ensure_fmu
     from labsuite.models import get_plant
@@ -113,13 +115,14 @@ def main(argv=None) -> int:
     lin = linearize(model, op)
     n = int(round(args.t_final / args.dt))
 
-    loop = build_loop(model, fmu_path, controller="lqg", dt_s=args.dt, initial_state={"phi": 0.3})
+    recipe = LoopRecipe(plant=model.name, plant_fmu=str(fmu_path), controller="lqg", dt_s=args.dt,
+                        initial_state={"phi": 0.3}, t_final_s=args.t_final)
+    loop = build_loop_simulation(recipe, model=model)
     K = loop.designs["lqr"].K
     kd = kalman(lin.A, lin.C, lin.G, GUIDE_W, GUIDE_V, H=lin.H)
 
     # like-for-like check without noise
-    quiet = build_loop(model, fmu_path, controller="lqg", dt_s=args.dt, initial_state={"phi": 0.3},
-                       process_noise=False, measurement_noise=False)
+    quiet = build_loop_simulation(recipe.with_run(process_noise=False, measurement_noise=False), model=model)
     r_q = quiet.run(t_final_s=min(args.t_final, 2.0), seed=0)
     b_q = baseline_loop(fmu_path, model, K, kd.L, lin, op, dt_s=args.dt, t_final_s=min(args.t_final, 2.0),
                         W=GUIDE_W, V=GUIDE_V, seed=0, noise=False)

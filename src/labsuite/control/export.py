@@ -48,8 +48,11 @@ from labsuite.models.base import OperatingPoint, Parameter, PlantModel, Variable
 __all__ = ["CONTROLLER_KINDS", "CONTROLLER_RESOURCE", "ControllerDesign", "controller_design", "controller_model",
            "export_controller", "read_controller_design"]
 
-#: Controller kinds that can be exported.
-CONTROLLER_KINDS = ("lqg",)
+#: Controller kinds that can be exported: ``lqr`` (state feedback on the plant's states, no internal state),
+#: ``lqg`` (LQR on the continuous Kalman estimate) and ``lqi`` (the integral-action LQG: LQR with integrators on
+#: the measured outputs, back-calculation anti-windup, on the Kalman estimate). The paper's delayed PI is a
+#: sampled law with a delay buffer (see docs/controller_fmu.md): not exported.
+CONTROLLER_KINDS = ("lqr", "lqg", "lqi")
 #: Where :func:`export_controller` stores the design inside the FMU.
 CONTROLLER_RESOURCE = "resources/labsuite-controller.json"
 
@@ -87,7 +90,14 @@ class ControllerDesign:
     label : str
         Operating point description.
     controller_poles : ndarray
-        Eigenvalues of the LQR (``A - B K``) and Kalman (``A - L C``) designs, concatenated (1/s).
+        Eigenvalues of the LQR (``A - B K``) and Kalman (``A - L C``) designs, concatenated (1/s) (``lqi``:
+        the augmented LQR's).
+    Ki : ndarray, shape (m, p)
+        ``lqi``: gain on the output integrals (empty otherwise); ``K`` is then the state gain ``Kx``.
+    Qi : ndarray, shape (p, p)
+        ``lqi``: weight of the integrals.
+    aw_time_s : float or None
+        ``lqi``: anti-windup tracking time ``T_t`` in s (None: off).
     """
 
     plant: str
@@ -114,6 +124,9 @@ class ControllerDesign:
     limits: dict[str, tuple[float, float]] = field(default_factory=dict)
     label: str = ""
     controller_poles: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    Ki: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    Qi: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    aw_time_s: float | None = None
 
     def to_dict(self) -> dict:
         """JSON-able dict (matrices as lists of rows, poles as ``[re, im]`` pairs)."""
@@ -152,14 +165,14 @@ def _as_matrix(label: str, value, n: int, problems: list[str]) -> np.ndarray | N
 
 
 def controller_design(plant: PlantModel, *, kind: str = "lqg", Q=None, R=None, W=None, V=None,
-                      op: OperatingPoint | None = None) -> ControllerDesign:
+                      op: OperatingPoint | None = None, Qi=None, aw_time_s: float | None = 1.0) -> ControllerDesign:
     """Design the controller of ``plant`` at its operating point with :mod:`labsuite.control.design`.
 
     Parameters
     ----------
     plant : PlantModel
         The plant (its parameters are the design's).
-    kind : {"lqg"}
+    kind : {"lqr", "lqg", "lqi"}
         Controller kind.
     Q, R : array_like, optional
         LQR weights (vector = diagonal, or a matrix) on the states / controls; default
@@ -169,6 +182,10 @@ def controller_design(plant: PlantModel, *, kind: str = "lqg", Q=None, R=None, W
         measurement-noise intensity on the outputs (rad^2 s); same defaults.
     op : OperatingPoint, optional
         Design point (default ``plant.default_operating_point()``).
+    Qi : array_like, optional
+        ``lqi``: weight of the output integrals (default the identity, as the loop recipe).
+    aw_time_s : float or None
+        ``lqi``: anti-windup tracking time in s (default 1 s, as ``IntegralStateFeedback``).
 
     Returns
     -------
@@ -194,20 +211,38 @@ def controller_design(plant: PlantModel, *, kind: str = "lqg", Q=None, R=None, W
     mats = {}
     for label, value, size in (("Q", Q, n), ("R", R, m), ("W", W, nd), ("V", V, p)):
         mats[label] = _as_matrix(label, defaults[label] if value is None else value, size, problems)
+    mats["Qi"] = _as_matrix("Qi", np.eye(p) if Qi is None else Qi, p, problems)
+    if aw_time_s is not None and (isinstance(aw_time_s, bool) or not isinstance(aw_time_s, int | float)
+                                  or not aw_time_s > 0):
+        problems.append(f"aw_time_s = {aw_time_s!r}: expected a time > 0 s or None")
     if problems:
         raise InputError(problems)
     op = plant.default_operating_point() if op is None else op
     lin = linearize(plant, op)
-    K = np.asarray(lqr(lin.A, lin.B, mats["Q"], mats["R"]).K, float)
-    kd = kalman(lin.A, lin.C, lin.G, mats["W"], mats["V"], H=lin.H)
-    L = np.asarray(kd.L, float)
+    Ki = np.zeros((0, 0))
+    if kind == "lqi":
+        from labsuite.control.design import lqi
+
+        di = lqi(lin.A, lin.B, lin.C, mats["Q"], mats["R"], mats["Qi"], state_names=plant.state_names)
+        K, Ki = np.asarray(di.Kx, float), np.asarray(di.Ki, float)
+        lqr_poles = np.asarray(di.poles)
+    else:
+        K = np.asarray(lqr(lin.A, lin.B, mats["Q"], mats["R"]).K, float)
+        lqr_poles = np.linalg.eigvals(lin.A - lin.B @ K)
+    if kind == "lqr":
+        L = np.zeros((n, 0))
+        kalman_poles = np.zeros(0)
+    else:
+        kd = kalman(lin.A, lin.C, lin.G, mats["W"], mats["V"], H=lin.H)
+        L = np.asarray(kd.L, float)
+        kalman_poles = np.linalg.eigvals(lin.A - L @ lin.C)
     ci = list(plant.control_indices)
     controls = [plant.inputs[i] for i in ci]
     u0 = np.asarray(op.u0, float)[ci]
     y0 = plant.eval_h(op.x0, op.u0)
     limits = {c.name: tuple(float(v) for v in plant.input_limits[c.name]) for c in controls
               if c.name in plant.input_limits}
-    poles = np.concatenate([np.linalg.eigvals(lin.A - lin.B @ K), np.linalg.eigvals(lin.A - L @ lin.C)])
+    poles = np.concatenate([lqr_poles, kalman_poles])
     return ControllerDesign(
         plant=plant.name, kind=kind, K=K, L=L, A=np.asarray(lin.A, float), B=np.asarray(lin.B, float),
         C=np.asarray(lin.C, float), D=np.asarray(lin.D, float), Q=mats["Q"], R=mats["R"], W=mats["W"],
@@ -215,7 +250,8 @@ def controller_design(plant: PlantModel, *, kind: str = "lqg", Q=None, R=None, W
         control_names=tuple(c.name for c in controls), output_names=plant.output_names,
         state_units=tuple(v.unit for v in plant.states), control_units=tuple(c.unit for c in controls),
         output_units=tuple(v.unit for v in plant.outputs), limits=limits, label=op.label,
-        controller_poles=poles)
+        controller_poles=poles, Ki=Ki, Qi=mats["Qi"] if kind == "lqi" else np.zeros((0, 0)),
+        aw_time_s=(None if aw_time_s is None else float(aw_time_s)) if kind == "lqi" else None)
 
 
 def controller_model(plant: PlantModel, *, kind: str = "lqg", Q=None, R=None, W=None, V=None,
@@ -266,33 +302,58 @@ def controller_model(plant: PlantModel, *, kind: str = "lqg", Q=None, R=None, W=
             dx0[design.state_names.index(key)] = float(value)
     if problems:
         raise InputError(problems)
+    if design.kind == "lqr" and xhat0:
+        raise InputError("xhat0: the lqr controller has no estimate (it feeds back the plant's states)")
     n, p = len(design.state_names), len(design.output_names)
-    states = tuple(Variable(f"xhat_{s}", unit, f"estimate of {s} - {s}0 (deviation from the operating point)",
-                            symbol=rf"\delta\hat{{{s}}}") for s, unit in zip(design.state_names, design.state_units,
-                                                                               strict=True))
-    inputs = tuple(Variable(f"{measurement_prefix}{o}", unit, f"measured plant output {o}", symbol=o)
-                   for o, unit in zip(design.output_names, design.output_units, strict=True))
-    outputs = tuple(Variable(c, unit, f"control {c} = sat({c}0 - K xhat) applied to the plant", symbol=c)
+    lqr_only = design.kind == "lqr"
+    states = () if lqr_only else tuple(
+        Variable(f"xhat_{s}", unit, f"estimate of {s} - {s}0 (deviation from the operating point)",
+                 symbol=rf"\delta\hat{{{s}}}") for s, unit in zip(design.state_names, design.state_units, strict=True))
+    if design.kind == "lqi":
+        states += tuple(Variable(f"int_{o}", f"{unit}.s", f"integral of {o} - {o}0 (with anti-windup)",
+                                 symbol=rf"z_{{{o}}}") for o, unit in zip(design.output_names, design.output_units,
+                                                                          strict=True))
+    if lqr_only:
+        inputs = tuple(Variable(s, unit, f"plant state {s} (absolute)", symbol=s)
+                       for s, unit in zip(design.state_names, design.state_units, strict=True))
+    else:
+        inputs = tuple(Variable(f"{measurement_prefix}{o}", unit, f"measured plant output {o}", symbol=o)
+                       for o, unit in zip(design.output_names, design.output_units, strict=True))
+    law = {"lqr": "sat(u0 - K (x - x0))", "lqg": "sat(u0 - K xhat)", "lqi": "sat(u0 - Kx xhat - Ki z)"}[design.kind]
+    outputs = tuple(Variable(c, unit, f"control {c} = {law} applied to the plant", symbol=c)
                     for c, unit in zip(design.control_names, design.control_units, strict=True))
     src = f"{design.kind} design of {design.plant} at {design.label}"
     params = [Parameter(f"u0_{c}", float(v), unit, f"operating-point control {c}", src, positive=False)
               for c, v, unit in zip(design.control_names, design.u0, design.control_units, strict=True)]
-    params += [Parameter(f"y0_{o}", float(v), unit, f"plant output {o} at the operating point", src,
-                         positive=False)
-               for o, v, unit in zip(design.output_names, design.y0, design.output_units, strict=True)]
+    if lqr_only:
+        params += [Parameter(f"x0_{s}", float(v), unit, f"plant state {s} at the operating point", src,
+                             positive=False)
+                   for s, v, unit in zip(design.state_names, design.x0, design.state_units, strict=True)]
+    else:
+        params += [Parameter(f"y0_{o}", float(v), unit, f"plant output {o} at the operating point", src,
+                             positive=False)
+                   for o, v, unit in zip(design.output_names, design.y0, design.output_units, strict=True)]
     limited = [c for c in design.control_names if c in design.limits]
     for c in limited:
         unit = design.control_units[design.control_names.index(c)]
         lo, hi = design.limits[c]
         params += [Parameter(f"{c}_min", lo, unit, f"lower saturation of {c}", "plant input_limits", positive=False),
                    Parameter(f"{c}_max", hi, unit, f"upper saturation of {c}", "plant input_limits", positive=False)]
-    x = ca.SX.sym("xhat", n)
-    y = ca.SX.sym("y", p)
+    nz = len(states)
+    xs = ca.SX.sym("xhat", nz)
+    y = ca.SX.sym("y", len(inputs))
     psym = ca.SX.sym("p", len(params))
     pidx = {q.name: k for k, q in enumerate(params)}
     u0 = ca.vertcat(*[psym[pidx[f"u0_{c}"]] for c in design.control_names])
-    y0 = ca.vertcat(*[psym[pidx[f"y0_{o}"]] for o in design.output_names])
-    u_raw = u0 - ca.mtimes(ca.DM(design.K), x)
+    if lqr_only:
+        x0 = ca.vertcat(*[psym[pidx[f"x0_{s}"]] for s in design.state_names])
+        u_raw = u0 - ca.mtimes(ca.DM(design.K), y - x0)
+    else:
+        x = xs[:n]
+        y0 = ca.vertcat(*[psym[pidx[f"y0_{o}"]] for o in design.output_names])
+        u_raw = u0 - ca.mtimes(ca.DM(design.K), x)
+        if design.kind == "lqi":
+            u_raw = u_raw - ca.mtimes(ca.DM(design.Ki), xs[n:])
     u_sat = []
     for j, c in enumerate(design.control_names):
         uj = u_raw[j]
@@ -300,22 +361,42 @@ def controller_model(plant: PlantModel, *, kind: str = "lqg", Q=None, R=None, W=
             uj = ca.fmin(ca.fmax(uj, psym[pidx[f"{c}_min"]]), psym[pidx[f"{c}_max"]])
         u_sat.append(uj)
     u = ca.vertcat(*u_sat)
-    du = u - u0
-    innovation = (y - y0) - ca.mtimes(ca.DM(design.C), x) - ca.mtimes(ca.DM(design.D), du)
-    xdot = ca.mtimes(ca.DM(design.A), x) + ca.mtimes(ca.DM(design.B), du) + ca.mtimes(ca.DM(design.L), innovation)
+    if lqr_only:
+        xdot = ca.SX(0, 1)
+    else:
+        du = u - u0
+        innovation = (y - y0) - ca.mtimes(ca.DM(design.C), x) - ca.mtimes(ca.DM(design.D), du)
+        xdot = (ca.mtimes(ca.DM(design.A), x) + ca.mtimes(ca.DM(design.B), du)
+                + ca.mtimes(ca.DM(design.L), innovation))
+        if design.kind == "lqi":
+            # z' = (y - y0) + Kaw (v - u), Kaw = Ki^+ / T_t: the back-calculation of IntegralStateFeedback
+            Kaw = (np.linalg.pinv(design.Ki) / design.aw_time_s if design.aw_time_s is not None
+                   else np.zeros((p, len(design.control_names))))
+            xdot = ca.vertcat(xdot, (y - y0) + ca.mtimes(ca.DM(Kaw), u_raw - u))
+    z0 = np.concatenate([dx0, np.zeros(nz - n)]) if not lqr_only else np.zeros(0)
 
     def operating_point(model: PlantModel, p_values, **_kwargs) -> OperatingPoint:
         pv = np.asarray(p_values, float)
-        u_start = np.array([pv[pidx[f"y0_{o}"]] for o in design.output_names])
-        res = float(np.max(np.abs(model.eval_f(dx0, u_start, pv))))
-        return OperatingPoint(dx0.copy(), u_start, f"{design.kind} controller at {design.label}", res)
+        if lqr_only:
+            u_start = np.array([pv[pidx[f"x0_{s}"]] for s in design.state_names])
+        else:
+            u_start = np.array([pv[pidx[f"y0_{o}"]] for o in design.output_names])
+        res = float(np.max(np.abs(model.eval_f(z0, u_start, pv)))) if nz else 0.0
+        return OperatingPoint(z0.copy(), u_start, f"{design.kind} controller at {design.label}", res)
 
-    description = (f"Continuous-time {design.kind.upper()} controller of {design.plant} at {design.label}: "
-                   f"xhat' = A xhat + B du + L (y - y0 - C xhat - D du), u = sat(u0 - K xhat), du = u - u0; "
-                   f"K (LQR) and L (Kalman) designed with labsuite.control.design.")
+    description = {
+        "lqr": f"LQR state feedback of {design.plant} at {design.label}: u = sat(u0 - K (x - x0)) on the plant's "
+               "states; K designed with labsuite.control.design.lqr.",
+        "lqg": f"Continuous-time LQG controller of {design.plant} at {design.label}: "
+               "xhat' = A xhat + B du + L (y - y0 - C xhat - D du), u = sat(u0 - K xhat), du = u - u0; "
+               "K (LQR) and L (Kalman) designed with labsuite.control.design.",
+        "lqi": f"Continuous-time integral-action LQG controller of {design.plant} at {design.label}: the LQG "
+               "observer, z' = (y - y0) + Kaw (v - u), v = u0 - Kx xhat - Ki z, u = sat(v), Kaw = Ki^+ / T_t; "
+               "Kx, Ki (lqi) and L (Kalman) designed with labsuite.control.design.",
+    }[design.kind]
     return PlantModel(
         name=f"{design.plant}-{design.kind}-controller", title=f"{design.kind.upper()} controller of {design.plant}",
-        states=states, inputs=inputs, outputs=outputs, parameters=params, x=x, u=y, p=psym, xdot=xdot, y=u,
+        states=states, inputs=inputs, outputs=outputs, parameters=params, x=xs, u=y, p=psym, xdot=xdot, y=u,
         variant={}, decisions=(), operating_point=operating_point, description=description,
         input_limits={})
 
@@ -323,7 +404,7 @@ def controller_model(plant: PlantModel, *, kind: str = "lqg", Q=None, R=None, W=
 def export_controller(plant: PlantModel, *, fmi_version: int = 2, out_dir: str | Path, file_name: str | None = None,
                       kind: str = "lqg", Q=None, R=None, W=None, V=None, op: OperatingPoint | None = None,
                       measurement_prefix: str = "y_", xhat0: Mapping[str, float] | None = None,
-                      model_identifier: str | None = None) -> Path:
+                      model_identifier: str | None = None, Qi=None, aw_time_s: float | None = 1.0) -> Path:
     """Design the controller of ``plant`` and write it as an FMU (ModelExchange + CoSimulation).
 
     Parameters
@@ -336,8 +417,8 @@ def export_controller(plant: PlantModel, *, fmi_version: int = 2, out_dir: str |
         Output folder (created).
     file_name : str, optional
         Default ``<plant>-<kind>-controller-fmi<v>.fmu``.
-    kind, Q, R, W, V, op, measurement_prefix, xhat0
-        As for :func:`controller_model`.
+    kind, Q, R, W, V, op, measurement_prefix, xhat0, Qi, aw_time_s
+        As for :func:`controller_model` and :func:`controller_design`.
     model_identifier : str, optional
         C identifier (default ``<plant>_<kind>_controller`` with ``_``).
 
@@ -356,7 +437,7 @@ def export_controller(plant: PlantModel, *, fmi_version: int = 2, out_dir: str |
     """
     from labsuite.fmu import build_fmu
 
-    design = controller_design(plant, kind=kind, Q=Q, R=R, W=W, V=V, op=op)
+    design = controller_design(plant, kind=kind, Q=Q, R=R, W=W, V=V, op=op, Qi=Qi, aw_time_s=aw_time_s)
     model = controller_model(plant, design=design, measurement_prefix=measurement_prefix, xhat0=xhat0)
     ident = model_identifier or model.name.replace("-", "_")
     name = file_name or f"{model.name}-fmi{fmi_version}.fmu"

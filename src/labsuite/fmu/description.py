@@ -97,12 +97,14 @@ def model_description(*, fmi_version: int, model_name: str, description: str, mo
         outs = ET.SubElement(ms, "Outputs")
         for vr, deps in table.output_deps.items():
             ET.SubElement(outs, "Unknown", index=str(index(vr)), dependencies=_deps(deps, index))
-        ders = ET.SubElement(ms, "Derivatives")
-        for vr, deps in table.derivative_deps.items():
-            ET.SubElement(ders, "Unknown", index=str(index(vr)), dependencies=_deps(deps, index))
-        ini = ET.SubElement(ms, "InitialUnknowns")
-        for vr, deps in table.initial_deps.items():
-            ET.SubElement(ini, "Unknown", index=str(index(vr)), dependencies=_deps(deps, index))
+        if table.derivative_deps:  # a stateless model (e.g. the LQR controller) has no Derivatives element
+            ders = ET.SubElement(ms, "Derivatives")
+            for vr, deps in table.derivative_deps.items():
+                ET.SubElement(ders, "Unknown", index=str(index(vr)), dependencies=_deps(deps, index))
+        if table.initial_deps:
+            ini = ET.SubElement(ms, "InitialUnknowns")
+            for vr, deps in table.initial_deps.items():
+                ET.SubElement(ini, "Unknown", index=str(index(vr)), dependencies=_deps(deps, index))
     else:
         root.attrib.update({"fmiVersion": "3.0", **common, "instantiationToken": token})
         flags = {"canGetAndSetFMUState": "true", "canSerializeFMUState": "true",
