@@ -81,3 +81,68 @@ def register(sub) -> None:
                    help="initial estimate deviation of plant states (start values of xhat_<state>, state units); "
                         "repeatable")
     p.set_defaults(func=_cmd_export_controller)
+    register_system(sub)
+
+
+def _is_system_export(path: Path) -> bool:
+    """Whether ``path`` is an SSP or a closed-loop FMU that labsuite wrote (it may then be replaced)."""
+    import zipfile
+
+    from labsuite.control.ssp import LOOP_FMU_RECIPE, read_ssp_recipe
+
+    try:
+        if path.suffix == ".ssp":
+            return read_ssp_recipe(path) is not None
+        with zipfile.ZipFile(path) as zf:
+            return LOOP_FMU_RECIPE in zf.namelist()
+    except (OSError, KeyError, zipfile.BadZipFile, ValueError, InputError):
+        return False
+
+
+def _cmd_export_system(args) -> int:
+    from labsuite.control.recipe import load_recipe
+    from labsuite.control.ssp import export_loop_fmu, export_ssp
+
+    recipe = load_recipe(args.recipe)
+    stem = Path(args.recipe).stem
+    out = Path(args.out) if args.out else Path(f"{stem}.fmu" if args.fmu else f"{stem}.ssp")
+    want = ".fmu" if args.fmu else ".ssp"
+    if out.suffix != want:
+        raise InputError(f"--out '{out}': expected a file name ending in {want}"
+                         + (" (--fmu writes one FMU)" if args.fmu else " (without --fmu an SSP archive is written)"))
+    check_output_file(out, is_ours=_is_system_export)
+    result = {}
+
+    def write(tmp: Path) -> None:
+        if args.fmu:
+            result["r"] = export_loop_fmu(recipe, tmp, fmi_version=args.fmi_version)
+        else:
+            result["r"] = export_ssp(recipe, tmp, fmi_version=args.fmi_version)
+
+    path = write_output_file(out, write, is_ours=_is_system_export)
+    r = result["r"]
+    print(path)
+    if args.fmu:
+        print(f"  inputs:  {', '.join(r.inputs) or '(none)'}")
+        print(f"  outputs: {', '.join(r.outputs)}")
+    else:
+        for c in r.connections:
+            print(f"  {c}")
+    for item in r.left_out:
+        print(f"  left out (not representable in {'the FMU' if args.fmu else 'SSP'}): {item}")
+    return 0
+
+
+def register_system(sub) -> None:
+    """Register ``export-system``."""
+    p = sub.add_parser("export-system",
+                       help="write a loop recipe's deterministic closed loop as an SSP archive (plant and controller "
+                            "FMUs, connections with units, parameter values) or, with --fmu, as one FMU")
+    p.add_argument("recipe", metavar="RECIPE", help="loop recipe (.toml with a [loop] table; see docs/cosim.md)")
+    p.add_argument("--out", default=None, metavar="FILE",
+                   help="output .ssp (or .fmu with --fmu; default: the recipe's name here)")
+    p.add_argument("--fmu", action="store_true",
+                   help="one co-simulation FMU containing the whole loop (an FMU container) instead of an SSP")
+    p.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                   help="FMI version of the FMUs (SSP: of the plant and controller; --fmu: of the container)")
+    p.set_defaults(func=_cmd_export_system)

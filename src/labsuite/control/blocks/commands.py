@@ -78,7 +78,8 @@ def _recipe_from_args(args):
                       controller_fmu=str(Path(args.controller_fmu).resolve()) if args.controller_fmu else None,
                       sample_time_s=args.sample_time_s, process_noise=not args.no_noise,
                       measurement_noise=not args.no_noise, seed=args.seed, quantize=args.quantize, sweep=sweep,
-                      dt_s=args.dt_s, t_final_s=args.t_final_s, engine=args.engine), model
+                      dt_s=1e-3 if args.dt_s is None else args.dt_s,
+                      t_final_s=10.0 if args.t_final_s is None else args.t_final_s, engine=args.engine), model
 
 
 def _cmd_simulate(args) -> int:
@@ -178,8 +179,10 @@ def register(sub) -> None:
     add_plant_arguments(p)
     p.add_argument("--controller", choices=[c for c in CONTROLLERS if c != "block"], default="lqg",
                    help="the controller in the loop")
-    p.add_argument("--t-final-s", type=positive_float, default=10.0, metavar="S", help="final time in s")
-    p.add_argument("--dt-s", type=positive_float, default=1e-3, metavar="S", help="master step in s")
+    p.add_argument("--t-final-s", type=positive_float, default=None, metavar="S",
+                   help="final time in s (default 10; an SSP's DefaultExperiment)")
+    p.add_argument("--dt-s", type=positive_float, default=None, metavar="S",
+                   help="master step in s (default 0.001; an SSP's labsuite master annotation)")
     p.add_argument("--max-steps", type=positive_int, default=None, metavar="N",
                    help="refuse runs longer than N master steps, each recorded in memory (default: "
                         f"$LABSUITE_MAX_STEPS or {DEFAULT_MAX_STEPS})")
