@@ -104,8 +104,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from labsuite.control.blocks import GUIDE_V, GUIDE_W
-    from labsuite.control.recipe import LoopRecipe, build_loop_simulation
     from labsuite.control.design import kalman, linearize
+    from labsuite.control.recipe import LoopRecipe, build_loop_simulation
     from labsuite.fmu import ensure_fmu
     from labsuite.models import get_plant
 

@@ -24,8 +24,8 @@ import numpy as np
 import pytest
 
 from labsuite.control.blocks import default_weights
-from labsuite.control.recipe import LoopRecipe, build_loop_simulation
 from labsuite.control.export import controller_design, export_controller
+from labsuite.control.recipe import LoopRecipe, build_loop_simulation
 from labsuite.cosim import FMUBlock, Simulation
 from labsuite.fmu import ensure_fmu
 from labsuite.models import get_plant

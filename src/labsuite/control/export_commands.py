@@ -48,7 +48,8 @@ def _cmd_export_controller(args) -> int:
     check_output_file(out, is_ours=is_ours)  # before the design and the build
 
     def write(tmp: Path) -> None:
-        export_controller(plant, fmi_version=args.fmi_version, out_dir=tmp.parent, file_name=tmp.name, kind=args.controller,
+        export_controller(plant, fmi_version=args.fmi_version, out_dir=tmp.parent, file_name=tmp.name,
+                          kind=args.controller,
                           measurement_prefix=args.input_prefix, xhat0=xhat0 or None, **weights)
 
     print(write_output_file(out, write, is_ours=is_ours))
@@ -61,8 +62,8 @@ def register(sub) -> None:
     from labsuite.models.commands import add_plant_arguments
 
     p = sub.add_parser("export-controller",
-                       help="write a designed controller (LQR, LQG, integral-action LQG) of a plant as an FMI 2.0/3.0 FMU "
-                            "(ME + CS)")
+                       help="write a designed controller (LQR, LQG, integral-action LQG) of a plant as an FMI "
+                            "2.0/3.0 FMU (ME + CS)")
     add_plant_arguments(p)
     p.add_argument("--controller", default="lqg", choices=CONTROLLER_KINDS, help="controller kind")
     p.add_argument("--fmi-version", type=int, choices=(2, 3), default=2, help="FMI version")
@@ -140,7 +141,7 @@ def register_system(sub) -> None:
                             "FMUs, connections with units, parameter values) or, with --fmu, as one FMU")
     p.add_argument("recipe", metavar="RECIPE", help="loop recipe (.toml with a [loop] table; see docs/cosim.md)")
     p.add_argument("--out", default=None, metavar="FILE",
-                   help="output .ssp (or .fmu with --fmu; default: the recipe's name here)")
+                   help="output .ssp, or .fmu with --fmu (default: RECIPE's name with .ssp or .fmu, here)")
     p.add_argument("--fmu", action="store_true",
                    help="one co-simulation FMU containing the whole loop (an FMU container) instead of an SSP")
     p.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,

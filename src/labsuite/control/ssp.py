@@ -37,7 +37,6 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
-
 from labsuite.control.recipe import LoopRecipe, recipe_from_dict
 from labsuite.errors import InputError
 
@@ -228,7 +227,7 @@ def export_ssp(recipe: LoopRecipe, out: str | Path, *, fmi_version: int = 2) -> 
                           source="resources/parameters.ssv")
         elements = ET.SubElement(system, f"{{{SSD}}}Elements")
         units: set[str] = set()
-        for el, path in fmus.items():
+        for el in fmus:
             comp = ET.SubElement(elements, f"{{{SSD}}}Component", name=el, type=_FMU_TYPE,
                                  source=f"resources/{el}.fmu")
             cons = ET.SubElement(comp, f"{{{SSD}}}Connectors")
@@ -262,7 +261,8 @@ def export_ssp(recipe: LoopRecipe, out: str | Path, *, fmi_version: int = 2) -> 
         rec = ET.SubElement(ET.SubElement(anns, f"{{{SSC}}}Annotation", type="org.labsuite.recipe"),
                             f"{{{LS}}}recipe", format="toml")
         rec.text = recipe.to_toml()
-        lo = ET.SubElement(ET.SubElement(anns, f"{{{SSC}}}Annotation", type="org.labsuite.left-out"), f"{{{LS}}}leftOut")
+        lo = ET.SubElement(ET.SubElement(anns, f"{{{SSC}}}Annotation", type="org.labsuite.left-out"),
+                           f"{{{LS}}}leftOut")
         for item in left:
             ET.SubElement(lo, f"{{{LS}}}item").text = item
         ssv = None

@@ -180,9 +180,9 @@ def register(sub) -> None:
     p.add_argument("--controller", choices=[c for c in CONTROLLERS if c != "block"], default="lqg",
                    help="the controller in the loop")
     p.add_argument("--t-final-s", type=positive_float, default=None, metavar="S",
-                   help="final time in s (default 10; an SSP's DefaultExperiment)")
+                   help="final time in s (default: 10, or an SSP's DefaultExperiment stop time)")
     p.add_argument("--dt-s", type=positive_float, default=None, metavar="S",
-                   help="master step in s (default 0.001; an SSP's labsuite master annotation)")
+                   help="master step in s (default: 0.001, or an SSP's labsuite master annotation)")
     p.add_argument("--max-steps", type=positive_int, default=None, metavar="N",
                    help="refuse runs longer than N master steps, each recorded in memory (default: "
                         f"$LABSUITE_MAX_STEPS or {DEFAULT_MAX_STEPS})")

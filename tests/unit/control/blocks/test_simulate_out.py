@@ -9,7 +9,8 @@ def test_simulate_out_replaces_only_its_own_results(tmp_path, monkeypatch, capsy
     monkeypatch.chdir(tmp_path)
     (tmp_path / "data.csv").write_text("my measurements\n")
     (tmp_path / "afile").write_text("mine")
-    assert main(["simulate", "twin-rotor", "--controller", "open-loop", "--t-final-s", "0.01", "--out", "data.csv"]) == 2
+    assert main(["simulate", "twin-rotor", "--controller", "open-loop", "--t-final-s", "0.01", "--out",
+                 "data.csv"]) == 2
     err = capsys.readouterr().err
     assert "--out 'data.csv': the file exists already and was not written by labsuite" in err
     assert main(["simulate", "twin-rotor", "--t-final-s", "0.01", "--out", "afile/run.csv"]) == 2
