@@ -67,3 +67,32 @@ def test_cli_saves_the_recipe_and_runs_it_again(tmp_path, capsys):
     ra, rb = load_npz(a), load_npz(b)
     for key in ra.names:
         np.testing.assert_array_equal(ra[key], rb[key], err_msg=key)
+
+
+def test_a_user_block_as_the_controller_is_wired_by_name():
+    from labsuite.control.blocks import StateFeedback, default_weights
+    from labsuite.control.design import linearize, lqr
+    from labsuite.models import get_plant
+
+    model = get_plant("twin-rotor")
+    common = dict(plant="twin-rotor", initial_state={"phi": 0.3}, process_noise=False, measurement_noise=False,
+                  t_final_s=0.5)
+    ref = build_loop_simulation(LoopRecipe(controller="lqr", **common), model=model)
+    op = model.default_operating_point()
+    lin, w = linearize(model, op), default_weights(model)
+    K = lqr(lin.A, lin.B, w["Q"], w["R"]).K
+    user = StateFeedback.from_model(model, K, op, name="mine", sample_time_s=1e-3)
+    loop = build_loop_simulation(LoopRecipe(controller="block", **common), model=model, controller_block=user)
+    assert "plant.phi -> mine.phi" in [str(c) for c in loop.simulation.connections]
+    a, b = ref.run(), loop.run()
+    np.testing.assert_array_equal(a["plant.phi"], b["plant.phi"])  # the same block under another name
+    with pytest.raises(InputError, match="needs the user's block"):
+        build_loop_simulation(LoopRecipe(controller="block", **common), model=model)
+
+
+def test_ssp_export_refuses_a_controller_without_fmu(tmp_path):
+    from labsuite.control.ssp import export_ssp
+
+    with pytest.raises(InputError, match="no controller FMU exists for it yet"):
+        export_ssp(LoopRecipe(plant="helicopter-3dof", controller="delayed-pi"), tmp_path / "x.ssp")
+    assert not (tmp_path / "x.ssp").exists()
