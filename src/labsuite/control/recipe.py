@@ -85,7 +85,7 @@ ESTIMATORS = ("kalman", "true-state")
 SECTIONS: dict[str, tuple[tuple[str, str], ...]] = {
     "plant": (("name", "plant"), ("variant", "variant"), ("parameters", "parameters"), ("fmu", "plant_fmu"),
               ("fmi_version", "fmi_version"), ("interface", "interface"), ("initial_state", "initial_state"),
-              ("start_values", "start_values")),
+              ("start_values", "start_values"), ("operating_point", "operating_point")),
     "controller": (("kind", "controller"), ("Q", "Q"), ("R", "R"), ("Qi", "Qi"), ("aw_time_s", "aw_time_s"),
                    ("K0", "K0"), ("K1", "K1"), ("delay_s", "delay_s"), ("fmu", "controller_fmu"),
                    ("estimator", "estimator"), ("kalman_mode", "kalman_mode"), ("xhat0", "xhat0"),
@@ -97,7 +97,7 @@ SECTIONS: dict[str, tuple[tuple[str, str], ...]] = {
             ("divergence_bounds", "divergence_bounds")),
 }
 _MATRICES = ("Q", "R", "Qi", "W", "V", "K0", "K1")
-_NAME_MAPS = ("parameters", "initial_state", "start_values", "xhat0", "divergence_bounds")
+_NAME_MAPS = ("parameters", "initial_state", "start_values", "operating_point", "xhat0", "divergence_bounds")
 
 
 def _freeze(value):
@@ -161,6 +161,9 @@ class LoopRecipe:
         Initial plant states by name (absolute; the others start at the operating point).
     start_values : mapping of str to float
         Extra FMU start values.
+    operating_point : mapping of str to float
+        Operating-point keywords of the design (``model.operating_point(**...)``, e.g. ``{"phi0_rad": 0.2}``;
+        default the model's default operating point, or the Twin Rotor delayed PI's design point).
     controller : str
         One of :data:`CONTROLLERS`.
     Q, R : sequence, optional
@@ -170,7 +173,10 @@ class LoopRecipe:
     aw_time_s : float or None
         ``lqi``: anti-windup tracking time in s (None: off).
     K0, K1 : sequence, optional
-        ``delayed-pi``: gains (default the paper's printed ones, helicopter only).
+        ``delayed-pi``: gains. Default: the helicopter's printed ones (h = 0.01 s); for the Twin Rotor the
+        mu-minimizing delay-LMI design on the reduced model at the design point ``phi0 = 0.2 rad``
+        (:func:`labsuite.control.design.twin_delay.design_twin_delayed_pi`), with the loop's operating point
+        moved there.
     delay_s : float, optional
         ``delayed-pi``: delay ``h`` in s (default 0.01).
     controller_fmu : str, optional
@@ -217,6 +223,7 @@ class LoopRecipe:
     interface: str = "auto"
     initial_state: Mapping[str, float] = field(default_factory=dict)
     start_values: Mapping[str, float] = field(default_factory=dict)
+    operating_point: Mapping[str, float] = field(default_factory=dict)
     controller: str = "lqg"
     Q: Any = None
     R: Any = None
@@ -601,9 +608,9 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
             if key not in valid:
                 problems.append(f"{fname}: unknown {what} '{key}' of {model.name}{suggest(key, valid)}; expected one "
                                 f"of {', '.join(valid)}")
-    if r.controller == "delayed-pi" and r.K0 is None and model.name != "helicopter-3dof":
-        problems.append(f"K0, K1: the paper's gains K0, K1 are for helicopter-3dof (delayed PI); give K0 and K1 for "
-                        f"{model.name}")
+    if r.controller == "delayed-pi" and r.K0 is None and model.name not in ("helicopter-3dof", "twin-rotor"):
+        problems.append(f"K0, K1: default delayed-PI gains exist for helicopter-3dof (the paper's) and twin-rotor "
+                        f"(designed); give K0 and K1 for {model.name}")
     if r.controller == "block" and controller_block is None:
         problems.append("controller = 'block' needs the user's block: build_loop_simulation(recipe, "
                         "controller_block=...)")
@@ -617,7 +624,19 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
     if problems:
         raise InputError(problems)
 
-    op = model.default_operating_point()
+    op_kwargs = dict(r.operating_point)
+    twin_pi = None
+    if r.controller == "delayed-pi" and r.K0 is None and model.name == "twin-rotor":
+        from labsuite.control.design.twin_delay import H_S, PHI0_RAD, design_twin_delayed_pi
+
+        phi0 = float(op_kwargs.get("phi0_rad", PHI0_RAD))
+        twin_pi = design_twin_delayed_pi(phi0_rad=phi0, h_s=H_S if r.delay_s is None else float(r.delay_s),
+                                         variant=dict(model.variant), parameters=dict(model.parameter_values))
+        op_kwargs = {"phi0_rad": phi0, **op_kwargs}
+    try:
+        op = model.operating_point(**op_kwargs) if op_kwargs else model.default_operating_point()
+    except TypeError as exc:
+        raise InputError(f"operating_point = {op_kwargs!r}: {exc}") from None
     dt_s = float(r.dt_s)
     sample_time_s = r.sample_time_s
     if r.controller == "delayed-pi" and sample_time_s is None:
@@ -725,7 +744,10 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
         ctrl = "lqi"
     elif r.controller == "delayed-pi":
         K0, K1 = r.K0, r.K1
-        if K0 is None:
+        if twin_pi is not None:
+            K0, K1 = twin_pi.gains_for(model.state_names)
+            designs["twin_delay"] = twin_pi
+        elif K0 is None:
             from labsuite.models.helicopter import PAPER_K0, PAPER_K1
 
             K0, K1 = PAPER_K0, PAPER_K1

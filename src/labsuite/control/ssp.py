@@ -124,7 +124,8 @@ def loop_parts(recipe: LoopRecipe, work: Path, *, fmi_version: int = 2):
         from labsuite.fmu import ensure_fmu
 
         plant_fmu = ensure_fmu(model, fmi_version=fmi_version)
-    op = model.default_operating_point()
+    op = (model.operating_point(**dict(r.operating_point)) if r.operating_point
+          else model.default_operating_point())
     states, outs = model.state_names, model.output_names
     controls = [model.inputs[i].name for i in model.control_indices]
     start: dict[str, dict[str, float]] = {"plant": {k: float(v) for k, v in r.start_values.items()}}
@@ -141,7 +142,8 @@ def loop_parts(recipe: LoopRecipe, work: Path, *, fmi_version: int = 2):
             kind = "lqr"
         xhat0 = {k: float(v) - float(op.x0[states.index(k)]) for k, v in r.xhat0.items()} if kind != "lqr" else None
         ctrl = export_controller(model, fmi_version=fmi_version, out_dir=work, file_name="controller.fmu", kind=kind,
-                                 Q=r.Q, R=r.R, W=r.W, V=r.V, Qi=r.Qi, aw_time_s=r.aw_time_s, xhat0=xhat0 or None)
+                                 Q=r.Q, R=r.R, W=r.W, V=r.V, Qi=r.Qi, aw_time_s=r.aw_time_s, xhat0=xhat0 or None,
+                                 op=op)
     if ctrl is not None:
         from fmpy import read_model_description
 

@@ -147,9 +147,27 @@ def _copy_spec(name: str, to: str | None) -> int:
     return 0
 
 
+def _cmd_rig_log(args) -> int:
+    """Write example rig logs made with the virtual rig (the output folder follows ``labsuite.outputs``)."""
+    from pathlib import Path
+
+    from labsuite.experiments.library.twin_rig import make_example_logs
+    from labsuite.outputs import staged_output_dir
+
+    out = Path(args.out)
+    with staged_output_dir(out, command="labsuite rig-log") as stage:
+        staged = make_example_logs(stage.path, t_final_s=args.t_final_s, level_s=args.level_s)
+    paths = {kind: out / Path(path).name for kind, path in staged.items()}
+    for kind, path in paths.items():
+        print(f"wrote {path} ({kind}; VIRTUAL rig)")
+    print("use them as measured data: `labsuite experiments --copy guide-3.3.4-rig-lqg`, set "
+          f"params.csv_path = \"{paths['lqg']}\" (3.3.1: {paths['steps']}), then `labsuite run --spec FILE`")
+    return 0
+
+
 def register(sub) -> None:
-    """Register ``experiments`` and ``run``."""
-    from labsuite.models.commands import positive_int
+    """Register ``experiments``, ``run`` and ``rig-log``."""
+    from labsuite.models.commands import positive_float, positive_int
 
     p = sub.add_parser("experiments", help="list the experiments (guide 3.1-3.3, paper 4)")
     p.add_argument("--kinds", action="store_true", help="list the experiment kinds and their params instead")
@@ -170,3 +188,11 @@ def register(sub) -> None:
                    help="worker processes (default: the local cores)")
     p.add_argument("--json", action="store_true", help="machine-readable output (JSON on stdout)")
     p.set_defaults(func=_cmd_run)
+    p = sub.add_parser("rig-log", help="write example Twin Rotor logs (CSV, documented header) made with the "
+                                       "virtual rig, the format measured logs of guide 3.3 use")
+    p.add_argument("--out", default="rig-logs", metavar="DIR", help="output directory (a labsuite output folder)")
+    p.add_argument("--t-final-s", type=positive_float, default=53.0, metavar="S",
+                   help="duration of the closed-loop log in s (53: the reference steps of 3.3.6)")
+    p.add_argument("--level-s", type=positive_float, default=15.0, metavar="S",
+                   help="duration of each step test in s")
+    p.set_defaults(func=_cmd_rig_log)

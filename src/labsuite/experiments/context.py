@@ -10,6 +10,7 @@ import numpy as np
 
 from labsuite.experiments.results import FigureSpec, Finding, Line, Panel, Table
 from labsuite.experiments.spec import ExperimentSpec
+from labsuite.experiments.verdicts import Verdict, evaluate
 from labsuite.processes import process_pool
 
 __all__ = ["Context", "line", "grid", "panel", "figure", "default_workers"]
@@ -32,6 +33,8 @@ class Context:
         The validated spec.
     workers : int
         Processes available for :meth:`map` (1: run sweep points serially in this process).
+    upstream : mapping, optional
+        Values of the earlier results listed in ``spec.uses`` (see :meth:`upstream`).
 
     Attributes
     ----------
@@ -40,12 +43,13 @@ class Context:
     rng : numpy.random.Generator
         ``default_rng(spec.seed)``; sweep points get :meth:`point_seeds` instead, so results do not
         depend on the order or parallelism of their execution.
-    numbers, tables, figures, findings, meta
+    numbers, tables, figures, findings, verdicts, meta
         The result being built (a failing experiment keeps what it had already computed).
     """
 
-    def __init__(self, spec: ExperimentSpec, *, workers: int = 1):
+    def __init__(self, spec: ExperimentSpec, *, workers: int = 1, upstream: Mapping[str, Any] | None = None):
         self.spec = spec
+        self._upstream = dict(upstream or {})
         self.params: Mapping[str, Any] = spec.params
         self.rng = np.random.default_rng(spec.seed)
         self.workers = max(1, int(workers))
@@ -53,6 +57,7 @@ class Context:
         self.tables: list[Table] = []
         self.figures: list[FigureSpec] = []
         self.findings: list[Finding] = []
+        self.verdicts: list[Verdict] = []
         self.meta: dict[str, Any] = {}
         self._plants: dict[str, Any] = {}
 
@@ -68,6 +73,28 @@ class Context:
         if key not in self._plants:
             self._plants[key] = get_plant(self.spec.plant, variant=var, parameters=pars or None)
         return self._plants[key]
+
+    # -- results of earlier experiments (spec.uses) ---------------------------------------------
+    def upstream(self, ref: str) -> Any:
+        """The value of an earlier experiment's number listed in ``spec.uses`` (``"<experiment>:<key>"``).
+
+        Raises
+        ------
+        InputError
+            ``ref`` is not in ``spec.uses``, or the runner did not provide it.
+        """
+        from labsuite.errors import InputError
+
+        if ref not in self.spec.uses:
+            raise InputError(f"experiment '{self.spec.name}' reads '{ref}', which its spec does not list in `uses`")
+        if ref not in self._upstream:
+            raise InputError(f"experiment '{self.spec.name}': the value of '{ref}' was not provided (run it through "
+                             "labsuite.experiments.run_experiment / run_many, which run the upstream experiment)")
+        return self._upstream[ref]
+
+    def uses(self, ref: str) -> bool:
+        """Whether ``ref`` is listed in ``spec.uses``."""
+        return ref in self.spec.uses
 
     # -- randomness and parallelism -----------------------------------------------------------
     def point_seeds(self, n: int, *, stream: int = 0) -> list[int]:
@@ -98,6 +125,55 @@ class Context:
         """Record several numbers (``prefix`` prepended to each key)."""
         for k, v in values.items():
             self.number(prefix + k, v)
+
+    def verdict(self, key: str, criterion: str, value: Any) -> bool:
+        """Apply the spec's criterion ``criterion`` to ``value`` and record the outcome.
+
+        Records a :class:`~labsuite.experiments.verdicts.Verdict` in :attr:`verdicts`,
+        ``numbers[key] = passed`` and ``numbers[key + "_value"] = value``.
+
+        Parameters
+        ----------
+        key : str
+            Numbers key of the outcome (``"q1.regulates"``), unique within the experiment.
+        criterion : str
+            Name of a criterion of ``spec.criteria`` (the kind's defaults merged with the spec's ``[criteria]``).
+        value : float
+            The measured value, in the criterion's unit (NaN: not measurable, fails).
+
+        Returns
+        -------
+        bool
+            Whether the criterion holds.
+
+        Raises
+        ------
+        InputError
+            ``criterion`` is not declared for this experiment, or ``key`` was already recorded.
+        """
+        from labsuite.errors import InputError, suggest
+
+        crit = self.spec.criteria.get(criterion)
+        if crit is None:
+            declared = ", ".join(self.spec.criteria) or "(none)"
+            hint = suggest(criterion, self.spec.criteria)
+            raise InputError(f"experiment '{self.spec.name}': criterion '{criterion}'{hint}"
+                             f" is not declared by kind '{self.spec.kind}' nor in the spec's [criteria]; "
+                             f"declared: {declared}")
+        if any(v.key == key for v in self.verdicts):
+            raise InputError(f"experiment '{self.spec.name}': verdict key '{key}' recorded twice")
+        if isinstance(value, np.generic):
+            value = value.item()
+        try:
+            fval = float(value)
+        except (TypeError, ValueError):
+            fval = float("nan")
+        passed = bool(evaluate(crit, fval))
+        self.verdicts.append(Verdict(key=key, criterion=criterion, value=fval, op=crit.op,
+                                     threshold=float(crit.threshold), unit=crit.unit, passed=passed))
+        self.numbers[key] = passed
+        self.numbers[key + "_value"] = fval
+        return passed
 
     def table(self, key: str, caption_key: str, columns: Sequence[str], rows: Iterable[Sequence[Any]], *,
               units: Sequence[str] = (), **caption_params: Any) -> Table:

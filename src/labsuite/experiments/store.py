@@ -29,6 +29,7 @@ from labsuite.experiments.results import (
     Table,
     to_jsonable,
 )
+from labsuite.experiments.verdicts import verdict_from_dict
 from labsuite.outputs import file_sha256
 
 __all__ = ["write_result", "load_result", "is_complete", "RESULT_FILE", "FIGURES_FILE", "DATA_FILE",
@@ -144,4 +145,4 @@ def load_result(directory: str | Path) -> ExperimentResult:
         name=res["name"], title_key=res["title_key"], section=res["section"], status=res["status"],
         error=res["error"], numbers=res["numbers"], tables=tuple(_table(t) for t in res["tables"]),
         figures=figures, findings=tuple(Finding(f["key"], f["params"]) for f in res["findings"]),
-        meta=res["meta"])
+        meta=res["meta"], verdicts=tuple(verdict_from_dict(v) for v in res.get("verdicts", ())))
