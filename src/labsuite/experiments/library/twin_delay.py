@@ -65,7 +65,7 @@ def _sweep_kw(P: Mapping[str, Any]) -> dict[str, Any]:
 
 def _run(args) -> dict[str, Any]:
     """Worker: one closed-loop or open-loop run on a Twin Rotor FMU (module level: it pickles)."""
-    from labsuite.control.blocks.loops import build_loop
+    from labsuite.control.recipe import LoopRecipe, build_loop_simulation
     from labsuite.fmu import ensure_fmu
     from labsuite.models import get_plant
 
@@ -74,8 +74,9 @@ def _run(args) -> dict[str, Any]:
     fmu = ensure_fmu(model, fmi_version=2)
     if controller == "open-step":
         return _open_step(model, fmu, kw, t_final_s)
-    loop = build_loop(model, fmu, controller=controller, process_noise=False, measurement_noise=False, **kw)
-    res = loop.run(t_final_s=t_final_s, seed=seed)
+    recipe = LoopRecipe(plant="twin-rotor", variant=dict(variant), plant_fmu=str(fmu), controller=controller,
+                        process_noise=False, measurement_noise=False, t_final_s=t_final_s, seed=seed, **kw)
+    res = build_loop_simulation(recipe, model=model).run()
     ctrl = "delayed_pi" if controller == "delayed-pi" else "lqr"
     out = {"t_s": np.asarray(res.time_s), "status": res.status, "states": model.state_names,
            "x": np.column_stack([res[f"plant.{s}"] for s in model.state_names]),
