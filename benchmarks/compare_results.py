@@ -14,7 +14,6 @@ import json
 import math
 from pathlib import Path
 
-
 IGNORE: tuple[str, ...] = ()
 
 
