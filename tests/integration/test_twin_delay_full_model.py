@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from labsuite.control.blocks.loops import build_loop
+from labsuite.control.recipe import LoopRecipe, build_loop_simulation
 from labsuite.control.design.delay_lmi import disturbance_gamma, sweep_disturbance
 from labsuite.control.design.twin_delay import H_S, PHI0_RAD, design_twin_delayed_pi
 from labsuite.models import get_plant
@@ -36,10 +36,11 @@ def _start(model):
 
 
 def _run(model, fmu, controller, **kw):
-    loop = build_loop(model, fmu, controller=controller, dt_s=0.002, sample_time_s=0.002, process_noise=False,
-                      measurement_noise=False, operating_point={"phi0_rad": PHI0_RAD}, initial_state=_start(model),
-                      **kw)
-    res = loop.run(t_final_s=40.0, seed=0)
+    recipe = LoopRecipe(plant=model.name, variant=dict(model.variant), plant_fmu=str(fmu), controller=controller,
+                        dt_s=0.002, sample_time_s=0.002, process_noise=False, measurement_noise=False,
+                        operating_point={"phi0_rad": PHI0_RAD}, initial_state=_start(model), t_final_s=40.0, seed=0,
+                        **kw)
+    res = build_loop_simulation(recipe, model=model).run()
     assert res.ok, res.message
     return res
 
