@@ -84,8 +84,8 @@ def test_fmpy_runs_the_ssp_like_labsuite(ssp):
     assert 1.6 < diffs[1] / diffs[0] < 2.4, diffs
 
 
-def test_single_loop_fmu_runs_in_fmpy_like_the_blocks(tmp_path):
-    pytest.importorskip("fmu_manipulation_toolbox", reason="pip install fmu-manipulation-toolbox")
+def test_single_loop_fmu_runs_in_fmpy_like_the_blocks(tmp_path, optional_import):
+    optional_import("fmu_manipulation_toolbox", needs="pip install fmu-manipulation-toolbox")
     from fmpy import simulate_fmu
 
     loop = export_loop_fmu(RECIPE, tmp_path / "loop.fmu")

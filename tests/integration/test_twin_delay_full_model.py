@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from labsuite.control.recipe import LoopRecipe, build_loop_simulation
 from labsuite.control.design.delay_lmi import disturbance_gamma, sweep_disturbance
 from labsuite.control.design.twin_delay import H_S, PHI0_RAD, design_twin_delayed_pi
+from labsuite.control.recipe import LoopRecipe, build_loop_simulation
 from labsuite.models import get_plant
 
 FMUS = Path(__file__).resolve().parents[2] / "fmus"
