@@ -178,3 +178,22 @@ def test_handwritten_ssp_with_third_party_fmus_and_unsupported_features(tmp_path
         assert needle in text, needle
     with pytest.raises(InputError, match="no master step"):
         load_ssp(path)
+
+
+def test_cli_export_system_then_simulate_the_ssp(tmp_path, capsys):
+    from labsuite.cli import main
+    from labsuite.cosim import load_npz
+
+    rec = RECIPE.with_run(t_final_s=0.2, process_noise=True).save(tmp_path / "r.toml")
+    assert main(["export-system", str(rec), "--out", str(tmp_path / "loop.ssp")]) == 0
+    out = capsys.readouterr().out
+    assert "plant.phi -> controller.y_phi" in out and "left out (not representable in SSP): process noise" in out
+    assert main(["export-system", str(rec), "--out", str(tmp_path / "loop.ssp")]) == 0  # ours: replaced
+    assert main(["simulate", str(tmp_path / "loop.ssp"), "--out", str(tmp_path / "r.npz")]) == 0
+    res = load_npz(tmp_path / "r.npz")
+    assert res.time_s[-1] == pytest.approx(0.2, abs=1e-12) and res["plant.phi"][0] == 0.3
+    (tmp_path / "other.ssp").write_text("not labsuite's")
+    assert main(["export-system", str(rec), "--out", str(tmp_path / "other.ssp")]) == 2
+    assert "never overwritten" in capsys.readouterr().err
+    assert main(["export-system", str(rec), "--fmu", "--out", str(tmp_path / "x.ssp")]) == 2
+    assert "expected a file name ending in .fmu" in capsys.readouterr().err
