@@ -79,13 +79,15 @@ def test_duplicate_names_rejected(tmp_path):
         run_many([_spec("d"), _spec("d")], cache_dir=tmp_path)
 
 
-def test_missing_layer_api_fails_cleanly(tmp_path):
-    from labsuite.experiments.library._common import MissingAPIError, require
+def test_no_dynamic_imports_of_labsuite_modules_remain():
+    # issue 15: the experiments import the co-simulation and control layers directly (no require(...))
+    from pathlib import Path
 
-    with pytest.raises(MissingAPIError, match="not available"):
-        require("labsuite.cosim", ["NoSuchThing"], purpose="test")
-    with pytest.raises(MissingAPIError, match="no_such_module"):
-        require("labsuite.no_such_module", ["x"], purpose="test")
+    import labsuite.experiments.library as lib
+
+    offenders = [p.name for p in Path(lib.__file__).parent.glob("*.py")
+                 if "require(" in p.read_text(encoding="utf-8") or "import_module(" in p.read_text(encoding="utf-8")]
+    assert offenders == []
 
 
 @kind("test.fmu", plant="twin-rotor", uses_fmu=True, defaults={"value": 1.0})

@@ -9,7 +9,7 @@ import numpy as np
 
 from labsuite.errors import InputError
 
-__all__ = ["matrix_rows", "pct_change", "twin_op_kwargs", "diag_matrix", "require"]
+__all__ = ["matrix_rows", "pct_change", "twin_op_kwargs", "diag_matrix"]
 
 
 def matrix_rows(M: np.ndarray, row_names: Sequence[str], col_names: Sequence[str], *, digits: int = 6
@@ -56,31 +56,3 @@ def record_noise_convention(ctx, ctrl_dt_s: float) -> None:
     ctx.number("noise.W_convention", W_KIND)
     ctx.number("noise.V_convention", V_KIND)
     ctx.number("noise.sample_time_s", float(ctrl_dt_s))
-
-
-def require(module: str, names: Sequence[str], *, purpose: str):
-    """Import ``names`` from ``module`` or raise a clear error saying which layer API is missing.
-
-    Raises
-    ------
-    labsuite.errors.LabsuiteError
-        ``MissingAPIError`` naming the module, the missing attributes and what needs them.
-    """
-    import importlib
-
-    try:
-        mod = importlib.import_module(module)
-    except ImportError as exc:
-        raise MissingAPIError(f"{purpose} needs {module} ({', '.join(names)}), which is not available: {exc}"
-                              ) from None
-    missing = [n for n in names if not hasattr(mod, n)]
-    if missing:
-        raise MissingAPIError(f"{purpose} needs {module}.{', '.join(missing)}, which is not available yet")
-    return [getattr(mod, n) for n in names]
-
-
-from labsuite.errors import LabsuiteError  # noqa: E402
-
-
-class MissingAPIError(LabsuiteError, RuntimeError):
-    """A layer this experiment needs is not installed/implemented (the experiment fails cleanly)."""

@@ -8,7 +8,20 @@ from pathlib import Path
 
 import numpy as np
 
-from labsuite.experiments.library._common import require
+from labsuite.control.blocks import (
+    DelayedPI,
+    FrequencySweep,
+    IntegralStateFeedback,
+    KalmanFilter,
+    MeasurementNoise,
+    Quantizer,
+    Reference,
+    Saturation,
+    StateFeedback,
+    Sum,
+    WhiteNoise,
+)
+from labsuite.cosim import FMUBlock, Simulation
 from labsuite.experiments.library._sim import HeliRun, Traj, TwinRun
 
 __all__ = ["fmu_path", "run_twin_cosim", "run_heli_cosim", "W_KIND", "V_KIND"]
@@ -28,14 +41,8 @@ def _fmu_for(name: str, variant_key: str, fmi_version: int) -> str:
 
     variant = json.loads(variant_key)
     model = get_plant(name, variant=variant)
-    try:
-        from labsuite.fmu import ensure_fmu
-    except ImportError:
-        ensure_fmu = None
-    if ensure_fmu is None:
-        from labsuite.experiments.library._common import MissingAPIError
+    from labsuite.fmu import ensure_fmu
 
-        raise MissingAPIError("the plant FMU is needed, but labsuite.fmu.ensure_fmu is not available yet")
     return str(ensure_fmu(model, fmi_version=fmi_version))
 
 
@@ -50,7 +57,6 @@ def fmu_path(model, *, fmi_version: int = 2) -> Path:
 
 
 def _simulate(blocks, wires, *, dt_s: float, t_final_s: float, seed: int, bounds):
-    Simulation, = require("labsuite.cosim", ["Simulation"], purpose="co-simulation")
     from labsuite.errors import SimulationError
 
     sim = Simulation(blocks, wires, dt_s=dt_s, divergence_bounds=bounds)
@@ -63,7 +69,6 @@ def _simulate(blocks, wires, *, dt_s: float, t_final_s: float, seed: int, bounds
 
 
 def _plant_block(model, run_parameters, x_init):
-    FMUBlock, = require("labsuite.cosim", ["FMUBlock"], purpose="co-simulation")
     start = {n: float(v) for n, v in zip(model.state_names, x_init, strict=True)}
     nominal = model.parameter_values
     for k, v in dict(run_parameters).items():
@@ -75,11 +80,6 @@ def _plant_block(model, run_parameters, x_init):
 
 def run_twin_cosim(model, run: TwinRun) -> Traj:
     """Run a Twin Rotor scenario; see :class:`TwinRun`."""
-    (StateFeedback,) = require("labsuite.control.blocks.feedback", ["StateFeedback"], purpose="LQR block")
-    (KalmanFilter,) = require("labsuite.control.blocks.kalman", ["KalmanFilter"], purpose="Kalman block")
-    Reference, WhiteNoise, MeasurementNoise, Quantizer, Sum, Saturation = require(
-        "labsuite.control.blocks.sources",
-        ["Reference", "WhiteNoise", "MeasurementNoise", "Quantizer", "Sum", "Saturation"], purpose="signal blocks")
     states = model.state_names
     sunits = [v.unit for v in model.states]
     ci = list(model.control_indices)
@@ -138,8 +138,6 @@ def run_twin_cosim(model, run: TwinRun) -> Traj:
         refs = tuple(sorted({k for _, vals in run.ref_steps for k in vals}))
         extra = tuple(run.observer.get("extra_states", ())) if run.observer is not None else ()
         if run.Ki is not None:
-            from labsuite.control.blocks.integral import IntegralStateFeedback
-
             if refs:
                 refs = tuple(outs)
             lqr = IntegralStateFeedback(np.asarray(run.K, float), np.asarray(run.Ki, float), state_names=states,
@@ -224,9 +222,6 @@ def _u_all(model, u_controls) -> np.ndarray:
 
 def run_heli_cosim(model, run: HeliRun) -> Traj:
     """Run the helicopter with the delayed PI law; see :class:`HeliRun`."""
-    (DelayedPI,) = require("labsuite.control.blocks.feedback", ["DelayedPI"], purpose="delayed PI block")
-    FrequencySweep, Quantizer = require("labsuite.control.blocks.sources", ["FrequencySweep", "Quantizer"],
-                                        purpose="disturbance blocks")
     from labsuite.models.base import OperatingPoint
     from labsuite.models.helicopter import ENCODER_RESOLUTION_RAD
 

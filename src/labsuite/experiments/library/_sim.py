@@ -4,8 +4,7 @@ Experiments describe a run as a frozen :class:`TwinRun` / :class:`HeliRun` and g
 :class:`Traj` (time, true states, applied controls, measurements, estimates) addressed by the
 model's names. The runs themselves are built from ``labsuite.cosim`` (fixed-step master, FMU block)
 and ``labsuite.control.blocks`` (LQR/Kalman/LQG/delayed PI, noise, quantizer, saturation,
-frequency-sweep disturbance); when those layers are missing the run raises
-:class:`~labsuite.experiments.library._common.MissingAPIError` and the experiment fails cleanly.
+frequency-sweep disturbance), imported directly (no dynamic imports of labsuite's own modules).
 
 Linear-model responses (guide §3.2 item 6) are computed here exactly (zero-order-hold matrix
 exponential), they are not a co-simulation.
