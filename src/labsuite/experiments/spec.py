@@ -39,6 +39,7 @@ TOP_LEVEL_KEYS: dict[str, tuple[type, ...]] = {
     "name": (str,), "kind": (str,), "section": (str,), "title_key": (str,), "seed": (int,),
     "plant": (str,), "variant": (str, dict), "parameters": (dict,), "params": (dict,), "description": (str,),
     "based_on": (str,),
+    "uses": (list,),
     "criteria": (dict,),
 }
 REQUIRED_KEYS = ("name", "kind", "section", "title_key", "seed", "plant")
@@ -70,6 +71,11 @@ class ExperimentSpec:
         The kind's options, with every default filled in.
     description : str
         Free text.
+    uses : tuple of str
+        Results of earlier experiments this one reads, ``"<experiment>:<number key>"`` (e.g.
+        ``"guide-3.3.3-rig-observers:chosen.vw_ratio_factor"``): the runner runs (or loads) the upstream
+        experiment first, hands the values to the context (:meth:`Context.upstream`) and puts them in the
+        cache key, so a changed upstream result re-runs this experiment.
     criteria : mapping
         Criterion name -> :class:`~labsuite.experiments.verdicts.Criterion`: the kind's defaults with the
         spec's ``[criteria]`` merged over them (part of :meth:`to_dict` and :meth:`digest`).
@@ -92,6 +98,7 @@ class ExperimentSpec:
     description: str = ""
     source: str = "<dict>"
     based_on: str | None = None
+    uses: tuple[str, ...] = ()
     criteria: Mapping[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
@@ -105,9 +112,15 @@ class ExperimentSpec:
             out["description"] = self.description
         if self.based_on is not None:
             out["based_on"] = self.based_on
+        if self.uses:
+            out["uses"] = list(self.uses)
         if self.criteria:
             out["criteria"] = {name: c.to_dict() for name, c in self.criteria.items()}
         return out
+
+    def upstream_names(self) -> tuple[str, ...]:
+        """Names of the experiments listed in :attr:`uses` (each once, in order)."""
+        return tuple(dict.fromkeys(u.split(":", 1)[0] for u in self.uses))
 
     def digest(self) -> str:
         """SHA-256 of the canonical JSON of :meth:`to_dict`."""
@@ -310,13 +323,21 @@ def parse_spec(data: Mapping[str, Any], *, source: str = "<dict>") -> Experiment
 
         problems += validate_parameter_values(PLANTS[plant].PARAMETERS, overrides, require_all=False,
                                               origin=f"{source}: [parameters]")
+    uses = data.get("uses", [])
+    if isinstance(uses, list):
+        for u in uses:
+            if not (isinstance(u, str) and u.count(":") == 1 and all(u.split(":"))):
+                problems.append(f"{source}: uses entry {u!r}: expected '<experiment name>:<number key>', e.g. "
+                                "'guide-3.3.3-rig-observers:chosen.vw_ratio_factor'")
+            elif u.split(":")[0] == data.get("name"):
+                problems.append(f"{source}: uses entry {u!r}: an experiment cannot use its own result")
     if problems:
         raise InputError(problems)
     return ExperimentSpec(name=data["name"], kind=kind, section=data["section"], title_key=data["title_key"],
                           seed=int(data["seed"]), plant=plant, variant=data.get("variant"),
                           parameters={k: float(v) for k, v in overrides.items()}, params=params,
                           description=data.get("description", ""), source=source, criteria=criteria,
-                          based_on=data.get("based_on"))
+                          based_on=data.get("based_on"), uses=tuple(uses) if isinstance(uses, list) else ())
 
 
 def _parse_criteria(data: Mapping[str, Any], kind: Any, source: str, problems: list[str]) -> dict[str, Any]:

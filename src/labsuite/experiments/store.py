@@ -29,8 +29,8 @@ from labsuite.experiments.results import (
     Table,
     to_jsonable,
 )
-from labsuite.outputs import file_sha256
 from labsuite.experiments.verdicts import verdict_from_dict
+from labsuite.outputs import file_sha256
 
 __all__ = ["write_result", "load_result", "is_complete", "RESULT_FILE", "FIGURES_FILE", "DATA_FILE",
            "COMPLETE_FILE"]
