@@ -78,7 +78,8 @@ def results_json(doc: Document) -> dict[str, Any]:
     ``experiments`` (name -> ``ExperimentResult.to_json_dict()`` plus ``report`` with the figure and table
     numbers), ``models`` (name -> variant and parameters), ``paper_reference``, ``student_specs`` (the
     ``--spec`` files: experiment name, file, shipped experiment replaced), ``figures`` and ``tables``
-    (number -> experiment, key, file).
+    (number -> experiment, key, file), ``annex`` (the copied FMUs, specs and parameter files with their
+    SHA-256) and ``title_page`` (authors, course, experiment, institution, date as given).
     """
     exps = {}
     for name, r in doc.results.items():
@@ -102,13 +103,20 @@ def results_json(doc: Document) -> dict[str, Any]:
         "figures": [{"number": f.number, "experiment": f.experiment, "key": f.key, "file": f.file}
                     for f in doc.figures],
         "tables": [{"number": t.number, "key": t.key, "anchor": t.id} for t in doc.tables],
+        "annex": [{"kind": a.kind, "file": a.file, "sha256": a.sha256, "size_bytes": a.size_bytes,
+                   "used_by": list(a.used_by), "recorded_sha256": a.recorded_sha256, "matches": a.matches}
+                  for a in doc.annex],
+        "title_page": {"authors": list(doc.info.authors) if doc.info else [],
+                       **({k: getattr(doc.info, k) for k in ("course", "experiment", "institution", "date")}
+                          if doc.info else {})},
     })
 
 
 def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *, lang: str = "es",
                  command: str = "labsuite report", pdf: bool = True, png: bool = False,
                  models: Sequence[Any] | None = None, figure_cache: str | Path | None = None,
-                 workers: int | None = None, generated_utc: str | None = None) -> ReportFiles:
+                 workers: int | None = None, generated_utc: str | None = None,
+                 info: Any = None) -> ReportFiles:
     """Render and write a report directory atomically.
 
     Parameters
@@ -133,6 +141,8 @@ def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *
         Processes for rendering uncached figures (default: the local cores, at most 4).
     generated_utc : str, optional
         Timestamp for the title page.
+    info : ReportInfo, optional
+        Title-page data (authors, course, experiment, institution, date).
 
     Returns
     -------
@@ -154,7 +164,7 @@ def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *
         workers = min(4, len(os.sched_getaffinity(0))) if hasattr(os, "sched_getaffinity") else 1
     doc = build_document(results, lang=lang, command=command, models=models, catalog=catalog,
                          figure_cache=figure_cache, print_png=pdf or png, workers=workers,
-                         generated_utc=generated_utc)
+                         generated_utc=generated_utc, info=info)
     timings["document"] = time.perf_counter() - t0
     with staged_output_dir(target, command=command) as stage:
         tmp = stage.path
@@ -173,6 +183,10 @@ def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *
             for f in doc.figures:
                 (tmp / f.file).with_suffix(".png").write_bytes(f.png or b"")
                 fig_files.append(target / Path(f.file).with_suffix(".png"))
+        for a in doc.annex:  # the FMUs, specs and parameter files behind the report (guide §4: the annex)
+            p = tmp / a.file
+            p.parent.mkdir(parents=True, exist_ok=True)
+            p.write_bytes(a.source.read_bytes())
         timings["files"] = time.perf_counter() - t0
         pdf_path = None
         if pdf:

@@ -44,6 +44,8 @@ class MessageFormatter(string.Formatter):
       instead of "sweep: yes"); the false text may be empty, and ``None`` selects neither (an em dash) unless
       a third text is given, ``{x:?if true|if false|if None}``; the texts may hold nested fields, e.g.
       ``{t_s:?{t_s:.3g} s|0 s|not reached}``;
+    * a plural spec ``{n:#singular|plural}`` prints the count and the word that agrees with it:
+      ``{n:#modo no controlable|modos no controlables}`` -> "1 modo no controlable", "0 modos no controlables";
     * a spec ``@prefix`` translates a label through the catalog: ``{gains:@heli.gains}`` with ``"paper"``
       prints the message ``heli.gains.paper`` (the label itself when that key is absent);
     * lists and tuples -> elements formatted with the spec and joined by ``", "``;
@@ -65,6 +67,12 @@ class MessageFormatter(string.Formatter):
             if value is None:
                 return if_none if bar else "—"
             return if_true if value else if_false
+        if format_spec.startswith("#"):
+            one, _, many = format_spec[1:].partition("|")
+            if value is None or isinstance(value, bool) or not isinstance(value, int | float):
+                return f"— {many}"
+            n = int(value) if float(value).is_integer() else value
+            return f"{self._num(n, 'd' if isinstance(n, int) else 'g')} {one if n == 1 else many}"
         if format_spec.startswith("@"):
             if value is None:
                 return "—"

@@ -27,9 +27,10 @@ def default_out_dir(lang: str, only: Sequence[str] | None) -> Path:
 
 
 def reproduce_command(*, lang: str, only: Sequence[str] | None, out: str | None, no_cache: bool,
-                      no_pdf: bool = False, png: bool = False, specs: Sequence[str] = ()) -> str:
+                      no_pdf: bool = False, png: bool = False, specs: Sequence[str] = (),
+                      title_args: Sequence[str] = ()) -> str:
     """The exact ``labsuite report`` command line that regenerates this report."""
-    argv = ["labsuite", "report", "--lang", lang]
+    argv = ["labsuite", "report", "--lang", lang, *title_args]
     if only:
         argv += ["--only", *only]
     for spec in specs:
@@ -117,6 +118,68 @@ def _progress(done: int, total: int, rep) -> None:
         print(f"      error: {res.error}", file=sys.stderr)
 
 
+#: Title-page fields of ``--report-config FILE`` (TOML) and their command-line options.
+TITLE_FIELDS = ("authors", "course", "experiment", "institution", "date")
+
+
+def report_info(*, config: str | None = None, authors: Sequence[str] = (), course: str | None = None,
+                experiment: str | None = None, institution: str | None = None, date: str | None = None):
+    """The title page's :class:`~labsuite.report.render.ReportInfo`: the TOML file ``config`` (keys
+    :data:`TITLE_FIELDS`; ``authors`` a list of strings), overridden by the options given.
+
+    Raises
+    ------
+    InputError
+        Unreadable file, unknown keys or wrong types (every problem listed), a date not ``YYYY-MM-DD``.
+    """
+    import datetime as dt
+
+    from labsuite.report.render import ReportInfo
+
+    data: dict = {}
+    problems: list[str] = []
+    if config:
+        from labsuite.models.base import read_toml
+
+        data = dict(read_toml(Path(config), what="report config"))
+        for k, v in data.items():
+            if k not in TITLE_FIELDS:
+                problems.append(f"--report-config {config}: unknown key '{k}'{suggest(k, TITLE_FIELDS)} "
+                                f"(expected one of {', '.join(TITLE_FIELDS)})")
+            elif k == "authors" and not (isinstance(v, list) and all(isinstance(a, str) for a in v)):
+                problems.append(f"--report-config {config}: authors = {v!r}: expected a list of names")
+            elif k != "authors" and not isinstance(v, str):
+                problems.append(f"--report-config {config}: {k} = {v!r}: expected a string")
+    given = {"course": course, "experiment": experiment, "institution": institution, "date": date}
+    fields = {k: (given[k] if given[k] is not None else data.get(k)) for k in given}
+    names = tuple(authors) if authors else tuple(data.get("authors") or ())
+    if fields["date"] is not None:
+        try:
+            dt.date.fromisoformat(str(fields["date"]))
+        except ValueError:
+            problems.append(f"date {fields['date']!r}: expected YYYY-MM-DD")
+    if any(not a.strip() for a in names):
+        problems.append("--author '': expected a name")
+    if problems:
+        raise InputError(problems)
+    return ReportInfo(authors=tuple(a.strip() for a in names), **{k: (str(v) if v is not None else None)
+                                                                    for k, v in fields.items()})
+
+
+def _title_args(args) -> list[str]:
+    out: list[str] = []
+    if args.report_config:
+        out += ["--report-config", args.report_config]
+    for a in args.author:
+        out += ["--author", a]
+    for opt, flag in (("course", "--course"), ("experiment", "--experiment-title"),
+                      ("institution", "--institution"), ("date", "--date")):
+        v = getattr(args, f"title_{opt}")
+        if v is not None:
+            out += [flag, v]
+    return out
+
+
 def _cmd_report(args) -> int:
     from labsuite.report.build import write_report
 
@@ -124,16 +187,18 @@ def _cmd_report(args) -> int:
         raise InputError(f"--lang {args.lang!r}: expected one of {', '.join(LANGUAGES)}")
     out = Path(args.out) if args.out else default_out_dir(args.lang, args.only)
     check_output_dir(out)  # refuse a user's folder or a file before running anything
+    info = report_info(config=args.report_config, authors=args.author, course=args.title_course,
+                       experiment=args.title_experiment, institution=args.title_institution, date=args.title_date)
     t0 = time.perf_counter()
     results: Mapping[str, ExperimentResult] = collect_results(
         args.only or None, cache=not args.no_cache, cache_dir=args.cache_dir, workers=args.jobs,
         spec_files=args.spec, progress=None if args.quiet else _progress)
     t_exp = time.perf_counter() - t0
     command = reproduce_command(lang=args.lang, only=args.only, out=args.out, no_cache=args.no_cache,
-                                no_pdf=args.no_pdf, png=args.png, specs=args.spec)
+                                no_pdf=args.no_pdf, png=args.png, specs=args.spec, title_args=_title_args(args))
     figure_cache = None if args.no_cache else out.parent / ".figure-cache"
     files = write_report(results, out, lang=args.lang, command=command, pdf=not args.no_pdf, png=args.png,
-                         figure_cache=figure_cache)
+                         figure_cache=figure_cache, info=info)
     t_all = time.perf_counter() - t0
     print(f"report written to {files.directory}/ ({len(results)} experiments, {len(files.figures)} figure files; "
           f"experiments {t_exp:.1f} s, rendering {t_all - t_exp:.1f} s)")
@@ -178,4 +243,18 @@ def register(sub) -> None:
     p.add_argument("--jobs", "-j", type=positive_int, default=None, metavar="N",
                    help="worker processes for the experiments (default: the local cores)")
     p.add_argument("--quiet", action="store_true", help="no per-experiment progress lines")
+    g = p.add_argument_group("title page")
+    g.add_argument("--author", action="append", default=[], metavar="NAME",
+                   help="an author of the report, repeatable, in order (default: none, the title page says so)")
+    g.add_argument("--course", dest="title_course", default=None, metavar="TEXT",
+                   help="course (default: the guide's, IEE2683 Laboratorio de Control Automático)")
+    g.add_argument("--experiment-title", dest="title_experiment", default=None, metavar="TEXT",
+                   help="experiment title (default: the guide's, Experiencia 4: Control Óptimo)")
+    g.add_argument("--institution", dest="title_institution", default=None, metavar="TEXT",
+                   help="institution (default: the guide's department)")
+    g.add_argument("--date", dest="title_date", default=None, metavar="YYYY-MM-DD",
+                   help="date on the title page (default: the generation date, UTC)")
+    g.add_argument("--report-config", default=None, metavar="FILE",
+                   help="a TOML file with authors = [...], course, experiment, institution, date; the options "
+                        "above override it")
     p.set_defaults(func=_cmd_report)

@@ -66,7 +66,7 @@ def concept_of_key(key: str) -> str | None:
 
 #: Chapter keys in report order (catalog keys ``chapter.<key>``); experiments go to the chapter
 #: :func:`chapter_of` gives their ``section``.
-CHAPTERS = ("concepts", "model", "simulation", "rig", "paper", "other", "appendix")
+CHAPTERS = ("concepts", "model", "simulation", "rig", "paper", "other", "conclusions", "appendix")
 
 #: Packages whose versions the appendix lists.
 VERSIONED_PACKAGES = ("labsuite", "numpy", "scipy", "casadi", "fmpy", "control", "cvxpy", "clarabel", "scs",
@@ -194,10 +194,12 @@ class TableView:
     numeric: list[bool]
     caption_key: str = ""
     widths: list[float] = field(default_factory=list)
+    #: Per column: typeset mathematics (wide, wraps at operators).
+    math: list[bool] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if not self.widths:
-            self.widths = column_widths(self.header, self.rows, self.numeric)
+            self.widths = column_widths(self.header, self.rows, self.numeric, self.math)
 
 
 @dataclass
@@ -218,6 +220,8 @@ class ExperimentView:
     meta: Mapping[str, Any]
     concept: str | None = None
     finding_keys: list[str] = field(default_factory=list)
+    #: The guide's explicit question this experiment answers (catalog ``question.<section slug>``), or None.
+    question: Markup | None = None
 
     def items_for(self, concept: str | None) -> dict[str, list[Any]]:
         """Findings, figures and tables of this experiment that illustrate ``concept`` (None: unmapped ones)."""
@@ -246,6 +250,27 @@ class Chapter:
     extra_tables: dict[str, Any] = field(default_factory=dict)  # tables the chapter itself builds
 
 
+@dataclass(frozen=True)
+class ReportInfo:
+    """The title page's data (``labsuite report --author ... --course ...`` or ``--report-config FILE``).
+
+    Attributes
+    ----------
+    authors : tuple of str
+        Authors, in order (empty: the title page says none was given).
+    course, experiment, institution : str or None
+        None: the catalog's default (the guide's course, experiment and department).
+    date : str or None
+        Date printed on the title page (None: the generation date, UTC).
+    """
+
+    authors: tuple[str, ...] = ()
+    course: str | None = None
+    experiment: str | None = None
+    institution: str | None = None
+    date: str | None = None
+
+
 @dataclass
 class Document:
     """Everything the templates need; also the source of ``results.json``."""
@@ -265,6 +290,14 @@ class Document:
     paper: dict[str, Any]
     #: The student's specs (``report --spec``): name, file, based_on, anchor id of the section.
     student_specs: list[dict[str, Any]] = field(default_factory=list)
+    #: Title-page data (course, experiment, institution, authors, date).
+    info: ReportInfo | None = None
+    #: The conclusions chapter (:mod:`labsuite.report.conclusions`).
+    conclusions: Any = None
+    #: The annex files (:func:`labsuite.report.annex.annex_files`), copied into the report directory.
+    annex: list[Any] = field(default_factory=list)
+    #: Equation block -> [(caption, typeset equation)] (:mod:`labsuite.report.equations`).
+    equations: dict[str, list[tuple[Markup, Markup]]] = field(default_factory=dict)
 
     @property
     def failed(self) -> list[ExperimentView]:
@@ -412,16 +445,22 @@ def section_label(cat: Catalog, section: str) -> str:
 
 
 def column_widths(header: Sequence[Any], rows: Sequence[Sequence[Any]],
-                  numeric: Sequence[bool] = ()) -> list[float]:
+                  numeric: Sequence[bool] = (), math: Sequence[bool] = ()) -> list[float]:
     """Column widths in % of the table, from the length of the text each column holds.
 
     The tables use ``table-layout: fixed`` (WeasyPrint does not measure every cell, which halves its layout
     time); these widths keep text columns wide and number columns narrow. Weight of a column: the 90th
-    percentile of its cells' text lengths or its header's length (up to 16 characters), clamped to
-    [5, 36] characters, plus 3 for the padding.
+    percentile of its cells' text lengths (the longest cell for numbers, which never wrap, so a value never
+    runs into the next column), at least its header's longest word (headers break between words, never
+    inside one) and up to 16 characters of the header, clamped to [5, 36] characters (typeset mathematics,
+    which wraps at its operators: [12, 60]), plus 3 for the padding.
     """
     def length(v: Any) -> int:
         return len(html.unescape(re.sub(r"<[^>]+>", "", str(v))))
+
+    def longest_word(v: Any) -> int:
+        words = html.unescape(re.sub(r"<[^>]+>", " ", str(v))).split()
+        return max((len(w) for w in words), default=0)
 
     n = len(header)
     if n == 0:
@@ -429,40 +468,81 @@ def column_widths(header: Sequence[Any], rows: Sequence[Sequence[Any]],
     weights = []
     for j in range(n):
         lens = sorted(length(r[j]) for r in rows if j < len(r)) or [0]
-        p90 = lens[min(len(lens) - 1, int(0.9 * len(lens)))]
-        head = min(16, length(header[j]))  # short headers stay on one line; long ones may wrap
-        # + 3 characters for the cell padding; headers are bold sans (wider): x 1.35
-        # numbers (right-aligned, never wrapped, with ×10 exponents) get 20 % more room
-        cells = 1.2 * p90 if j < len(numeric) and numeric[j] else float(p90)
-        weights.append(min(36.0, max(5.0, cells, 1.35 * head)) + 3.0)
+        is_num = j < len(numeric) and numeric[j]
+        is_math = j < len(math) and math[j]
+        p90 = lens[-1] if is_num else lens[min(len(lens) - 1, int(0.9 * len(lens)))]
+        head = min(16, length(header[j]))  # short headers stay on one line; long ones wrap between words
+        word = longest_word(header[j])
+        # headers are bold sans (wider): x 1.35; numbers (right-aligned, never wrapped, with ×10 exponents)
+        # get 20 % more room; mathematics (italic serif, fractions) 10 %
+        cells = 1.2 * p90 if is_num else (1.1 * p90 if is_math else float(p90))
+        lo, hi = (12.0, 60.0) if is_math else (5.0, 36.0)
+        # a text cell never breaks inside a word either (identifiers such as w_theta): its longest word
+        cell_word = 0 if is_math else min(18, max((longest_word(r[j]) for r in rows if j < len(r)), default=0))
+        w = min(hi, max(lo, cells, 1.35 * head, 1.05 * cell_word))
+        weights.append(max(w, 1.35 * word) + 3.0)
     total = sum(weights)
     return [round(100.0 * w / total, 2) for w in weights]
 
 
-#: Columns not displayed (kept in results.json): raw LaTeX sources, which a self-contained report without
-#: a math renderer could only print as source code.
-HIDDEN_COLUMNS = ("latex", "latex at the point")
+#: Columns of LaTeX source: typeset as mathematics (:func:`labsuite.report.mathhtml.math_html`), under the header
+#: of their raw-text sibling (``"latex"`` replaces ``"expression"``), which is then not displayed (raw CasADi
+#: text stays in results.json only). A ``"symbol"`` column is LaTeX when its table has a ``"latex"`` column.
+MATH_COLUMNS = {"latex": "expression", "latex at the point": "expression at the point"}
+
+#: Kept for callers of the earlier API: the LaTeX columns are no longer hidden but typeset.
+HIDDEN_COLUMNS: tuple[str, ...] = ()
 
 #: String cells longer than this are shown as code (small monospace, broken anywhere).
 LONG_CELL_CHARS = 40
 
+#: A cell an experiment left as a placeholder for an expression it did not print.
+LONG_EXPRESSION_KEY = "@long_expression"
 
-def _table_view(cat: Catalog, t: Table, *, id_: str, number: int) -> TableView:
-    shown = [i for i, col in enumerate(t.columns) if col.strip().lower() not in HIDDEN_COLUMNS]
+
+def _math_cell(tex: str) -> Markup:
+    from labsuite.report.mathhtml import MathSyntaxError, math_html
+
+    try:
+        return math_html(tex)
+    except MathSyntaxError as exc:  # never raw source: the construct is reported and the cell says so
+        log.warning("%s", exc)
+        return Markup('<span class="figure-error">{}</span>').format(str(exc).split(" in ")[0])
+
+
+def _table_view(cat: Catalog, t: Table, *, id_: str, number: int,
+                refs: Mapping[str, TableView | tuple[str, int]] | None = None) -> TableView:
+    cols = [c.strip().lower() for c in t.columns]
+    replaced = {raw for tex, raw in MATH_COLUMNS.items() if tex in cols and raw in cols}
+    math_cols = {i for i, c in enumerate(cols) if c in MATH_COLUMNS or (c == "symbol" and "latex" in cols)}
+    shown = [i for i, c in enumerate(cols) if c not in replaced]
     header = []
     for i in shown:
         col = t.columns[i]
-        text = cat.html(col[1:]) if _KEY_REF.match(col) else Markup(html.escape(_phrase(cat, col)))
+        label = MATH_COLUMNS.get(cols[i], col) if cols[i] in MATH_COLUMNS else col
+        text = cat.html(label[1:]) if _KEY_REF.match(label) else Markup(html.escape(_phrase(cat, label)))
         unit = t.units[i] if i < len(t.units) else ""
         if unit:
             text = Markup("{} <span class=\"unit\">[{}]</span>").format(text, unit)
         header.append(text)
+    structured = (refs or {}).get("structured")
     rows, numeric = [], [True] * len(shown)
     for r in t.rows:
         cells = []
         for j, i in enumerate(shown):
             v = r[i] if i < len(r) else None
-            if isinstance(v, str) and _KEY_REF.match(v):
+            if v == LONG_EXPRESSION_KEY:
+                # the experiment printed it through named subexpressions in its structured table
+                if structured is not None:
+                    sid, snum = structured
+                    cells.append(cat.html("table.see_structured", {"number": snum}).replace(
+                        "§", Markup('<a class="xref" href="#{}">{}&nbsp;{}</a>').format(sid, cat.text("ref.table"),
+                                                                                         snum)))
+                else:
+                    cells.append(cat.html("table.not_printed"))
+            elif i in math_cols and isinstance(v, str):
+                cells.append(_math_cell(v))
+            elif isinstance(v, str) and _KEY_REF.match(v):
                 cells.append(cat.html(v[1:]))
             elif isinstance(v, str) and v in _CELL_WORDS:
                 cells.append(cat.html(_CELL_WORDS[v]))
@@ -475,8 +555,9 @@ def _table_view(cat: Catalog, t: Table, *, id_: str, number: int) -> TableView:
             if not (v is None or (isinstance(v, int | float) and not isinstance(v, bool))):
                 numeric[j] = False
         rows.append(cells)
+    math = [i in math_cols for i in shown]
     return TableView(id=id_, number=number, key=t.key, caption=_caption(cat, t.caption_key, t.caption_params),
-                     header=header, rows=rows, numeric=numeric, caption_key=t.caption_key)
+                     header=header, rows=rows, numeric=numeric, caption_key=t.caption_key, math=math)
 
 
 #: Criterion name of the verdicts that say whether a simulation ran over its whole horizon; the title page
@@ -696,11 +777,79 @@ def _appendix_tables(cat: Catalog, model_views: Sequence[dict[str, Any]], experi
     return out
 
 
+def _question(cat: Catalog, section: str) -> Markup | None:
+    """The guide's explicit question of a section (``question.<slug>``, e.g. ``question.guide-3-2-item-2``)."""
+    key = f"question.{_slug(section)}"
+    return cat.html(key) if cat.has(key) else None
+
+
+#: Design weights of the specs (``params``) shown as full matrices: param -> (matrix, names of its rows).
+DESIGN_MATRICES = (("Q_diag", "Q", "states"), ("R_diag", "R", "controls"), ("W_diag", "W", "disturbances"),
+                   ("V_diag", "V", "outputs"))
+
+
+def _plant_names(models: Sequence[Any], plant: str) -> dict[str, tuple[str, ...]]:
+    for m in models:
+        if m.name == plant:
+            dist = set(getattr(m, "disturbance_indices", ()) or ())
+            inputs = tuple(m.input_names)
+            return {"states": tuple(m.state_names), "outputs": tuple(m.output_names),
+                    "controls": tuple(n for i, n in enumerate(inputs) if i not in dist),
+                    "disturbances": tuple(n for i, n in enumerate(inputs) if i in dist)}
+    return {}
+
+
+def _design_tables(cat: Catalog, r: ExperimentResult, models: Sequence[Any], tables: list[TableView],
+                   seen: dict[tuple, TableView], *, eid: str) -> list[TableView]:
+    """The full Q, R, W, V of an experiment's spec (diagonal weights ``*_diag``) as tables with named rows and
+    columns; a matrix already printed for an earlier experiment is referenced, not repeated."""
+    spec = r.meta.get("spec") if isinstance(r.meta, Mapping) else None
+    params = (spec or {}).get("params") or {}
+    names = _plant_names(models, (spec or {}).get("plant", ""))
+    out = []
+    for key, mat, group in DESIGN_MATRICES:
+        diag = params.get(key)
+        labels = names.get(group, ())
+        if not isinstance(diag, Sequence) or isinstance(diag, str) or len(diag) != len(labels) or not labels:
+            continue
+        sig = (mat, tuple(labels), tuple(float(v) for v in diag))
+        if sig in seen:
+            continue
+        rows = [[_code(a), *[float(diag[i]) if i == j else 0 for j in range(len(labels))]]
+                for i, a in enumerate(labels)]
+        tv = _new_table(cat, tables, id_=f"tab-{eid}-{mat.lower()}-matrix", caption_key="design.matrix_caption",
+                        caption_params={"matrix": mat, "param": key, "experiment": r.name},
+                        header=[Markup(""), *[_code(b) for b in labels]], rows=rows,
+                        numeric=[False] + [True] * len(labels))
+        tv.caption_key = "design.matrix_caption"
+        seen[sig] = tv
+        out.append(tv)
+    return out
+
+
+def _annex_table(cat: Catalog, files: Sequence[Any], tables: list[TableView]) -> TableView:
+    rows = []
+    for f in files:
+        name = Markup('<a href="{}">{}</a>').format(f.file, f.file.rsplit("/", 1)[-1])
+        if not f.matches:
+            name += Markup(' <span class="badge badge-failed">{}</span>').format(cat.text("appendix.hash_changed"))
+        used = Markup(", ").join(_code(u) for u in f.used_by[:6])
+        if len(f.used_by) > 6:
+            used += Markup(", … (+{})").format(len(f.used_by) - 6)
+        rows.append([cat.html(f"appendix.kind.{f.kind}"), name, f.size_bytes,
+                     Markup('<code class="hash">{}</code>').format(f.sha256), used])
+    return _new_table(cat, tables, id_="tab-app-files", caption_key="appendix.files_caption",
+                      header=[cat.html("appendix.kind"), cat.html("appendix.file"), cat.html("appendix.size"),
+                              Markup("SHA-256"), cat.html("appendix.used_by")], rows=rows,
+                      numeric=[False, False, True, False, False])
+
+
 # -- the document --------------------------------------------------------------------------------
 def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es", command: str = "labsuite report",
                    models: Sequence[Any] | None = None, catalog: Catalog | None = None,
                    figure_cache: str | Path | None = None, print_png: bool = False, workers: int = 1,
-                   generated_utc: str | None = None) -> Document:
+                   generated_utc: str | None = None, info: ReportInfo | None = None,
+                   annex: bool = True) -> Document:
     """Build the numbered, translated, cross-referenced document of a report.
 
     Parameters
@@ -723,6 +872,10 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
         Processes for rendering the figures that are not cached.
     generated_utc : str, optional
         Timestamp printed on the title page (default: now, ISO 8601, UTC).
+    info : ReportInfo, optional
+        Title-page data (default: the catalog's course and experiment, no author, today's date).
+    annex : bool
+        Locate the FMUs, specs and parameter files of the annex (:func:`labsuite.report.annex.annex_files`).
 
     Returns
     -------
@@ -748,13 +901,23 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
 
     model_views = _model_views(cat, models)
     versions = software_versions()
+    conclusions = None
+    annex_list: list[Any] = []
+    if annex:
+        from labsuite.report.annex import annex_files
+
+        try:
+            annex_list = annex_files(results)
+        except Exception as exc:  # noqa: BLE001 - the annex must not break the report
+            log.warning("annex: %s", exc)
     chapters: list[Chapter] = []
     figures: list[FigureView] = []
     tables: list[TableView] = []
     experiments: dict[str, ExperimentView] = {}
     templates = {"concepts": "concepts.html.j2", "model": "model.html.j2", "simulation": "experiments.html.j2",
                  "rig": "experiments.html.j2", "paper": "paper.html.j2", "other": "experiments.html.j2",
-                 "appendix": "appendix.html.j2"}
+                 "conclusions": "conclusions.html.j2", "appendix": "appendix.html.j2"}
+    design_seen: dict[tuple, TableView] = {}
     for ckey in CHAPTERS:
         if ckey in ("other", "rig") and not by_chapter[ckey]:
             continue
@@ -782,7 +945,7 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
                                 section=r.section, status=r.status, error=r.error, figures=[], tables=[],
                                 findings=[cat.html(f.key, f.params) for f in r.findings],
                                 numbers=dict(r.numbers), meta=dict(r.meta), concept=concept_of(r),
-                                finding_keys=[f.key for f in r.findings])
+                                finding_keys=[f.key for f in r.findings], question=_question(cat, r.section))
             if r.status != "ok" and not r.error:
                 ev.error = "(no error message)"
             fig_specs, tab_specs = list(r.figures), list(r.tables)
@@ -804,9 +967,14 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
                                 caption_key=spec.caption_key)
                 figures.append(fv)
                 ev.figures.append(fv)
+            refs = {t.key: (f"tab-{_slug(r.name)}-{_slug(t.key)}", len(tables) + 1 + k)
+                    for k, t in enumerate(tab_specs)}
             for t in tab_specs:
-                tv = _table_view(cat, t, id_=f"tab-{_slug(r.name)}-{_slug(t.key)}", number=len(tables) + 1)
+                tv = _table_view(cat, t, id_=f"tab-{_slug(r.name)}-{_slug(t.key)}", number=len(tables) + 1,
+                                 refs=refs)
                 tables.append(tv)
+                ev.tables.append(tv)
+            for tv in _design_tables(cat, r, models, tables, design_seen, eid=_slug(r.name)):
                 ev.tables.append(tv)
             if r.verdicts:
                 tv = _criteria_table(cat, r, id_=f"tab-{_slug(r.name)}-criteria", number=len(tables) + 1)
@@ -822,20 +990,37 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
             parts = [("app-reproduce", cat.html("appendix.reproduce"))]
             parts += [(f"app-parameters-{mv['id']}", cat.html("appendix.parameters", {"title": mv["title"]}))
                       for mv in model_views]
-            parts += [("app-runs", cat.html("appendix.runs")), ("app-versions", cat.html("appendix.versions"))]
+            parts += [("app-files", cat.html("appendix.files")), ("app-runs", cat.html("appendix.runs")),
+                      ("app-versions", cat.html("appendix.versions"))]
             ch.sections = [(sid, f"A.{i}", title) for i, (sid, title) in enumerate(parts, start=1)]
         chapters.append(ch)
         if ckey == "appendix":
             ch.extra_tables = _appendix_tables(cat, model_views, experiments, versions, tables)
+            ch.extra_tables["files"] = _annex_table(cat, annex_list, tables)
+        if ckey == "conclusions":
+            from labsuite.report.conclusions import build_conclusions
+
+            conclusions = build_conclusions(results, experiments, chapter_of_view={
+                n: chapter_of(results[n].section) for n in experiments},
+                criteria_rows=lambda res: criteria_rows(cat, res))
+            ch.sections = [(f"concl-{k}", f"{number}.{i}", cat.html(f"conclusions.{k}.title"))
+                           for i, k in enumerate(("summary", "worked", "did_not", "choices", "rig_vs_model"),
+                                                 start=1)]
 
     student = [{"name": r.name, "file": str(r.meta["user_spec"].get("file", "")),
                 "based_on": r.meta["user_spec"].get("based_on"),
                 "id": experiments[r.name].id if r.name in experiments else ""}
                for r in results.values() if isinstance(r.meta.get("user_spec"), Mapping)]
+    from labsuite.report.equations import EQUATIONS
+    from labsuite.report.mathhtml import math_html
+
+    equations = {block: [(cat.html(f"eq.{block}.{name}"), math_html(tex, display=True, label=label or None))
+                         for name, tex, label in eqs] for block, eqs in EQUATIONS.items()}
     return Document(lang=lang, catalog=cat, title=cat.html("report.title"), command=command,
                     generated_utc=stamp, chapters=chapters, experiments=experiments, figures=figures, tables=tables,
                     models=model_views, versions=versions, results=dict(results), paper=_paper_reference(),
-                    student_specs=sorted(student, key=lambda d: d["name"]))
+                    student_specs=sorted(student, key=lambda d: d["name"]), info=info or ReportInfo(),
+                    conclusions=conclusions, annex=annex_list, equations=equations)
 
 
 # -- HTML -----------------------------------------------------------------------------------------
