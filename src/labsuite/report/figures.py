@@ -25,7 +25,8 @@ from matplotlib.figure import Figure  # noqa: E402
 from labsuite.errors import InputError  # noqa: E402
 from labsuite.experiments.results import FigureSpec, Panel  # noqa: E402
 
-__all__ = ["STYLE", "PALETTE", "figure_to_matplotlib", "render_figure", "render_formats", "check_figure_spec"]
+__all__ = ["STYLE", "PALETTE", "figure_to_matplotlib", "render_figure", "render_formats", "check_figure_spec",
+           "layout_problems"]
 
 #: Okabe-Ito colour-blind-safe palette (black last: it is used for references).
 PALETTE = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442", "#000000")
@@ -186,6 +187,28 @@ def _draw_panel(ax, panel: Panel) -> None:
         ax.legend(loc="best", ncols=2 if len(labels) > 4 else 1)
 
 
+def _legend_width_in(panel: Panel) -> float:
+    """Estimated width of a panel's legend in inches (DejaVu Sans at the legend size: ~0.6 em per character)."""
+    labels = [ln.label for ln in panel.lines if ln.label] + [lb for _, lb in panel.hlines if lb]
+    if not labels or panel.kind == "heatmap":
+        return 0.0
+    em = float(STYLE["legend.fontsize"]) / 72.0
+    cols = 2 if len(labels) > 4 else 1
+    return cols * (max(len(lb) for lb in labels) * 0.6 * em + 0.45)
+
+
+def columns_that_fit(spec: FigureSpec) -> int:
+    """The number of panel columns to draw: ``spec.ncols``, reduced while some panel's legend would take more
+    than 55 % of its panel's width (a legend that cannot fit covers the curves or runs into the next panel)."""
+    ncols = max(1, min(spec.ncols, len(spec.panels)))
+    while ncols > 1:
+        axes_in = TEXT_WIDTH_IN / ncols - 0.55  # tick labels and y label
+        if all(_legend_width_in(p) <= 0.55 * axes_in for p in spec.panels):
+            break
+        ncols -= 1
+    return ncols
+
+
 def figure_to_matplotlib(spec: FigureSpec) -> Figure:
     """Draw ``spec`` on a new matplotlib figure (not registered with pyplot, nothing global is changed).
 
@@ -207,7 +230,7 @@ def figure_to_matplotlib(spec: FigureSpec) -> Figure:
     if problems:
         raise InputError(problems)
     with plt.rc_context(dict(STYLE)):
-        ncols = min(spec.ncols, len(spec.panels))
+        ncols = columns_that_fit(spec)
         nrows = math.ceil(len(spec.panels) / ncols)
         width = TEXT_WIDTH_IN
         height = ROW_HEIGHT_IN * nrows + (0.25 if ncols == 1 and nrows == 1 else 0.0)
@@ -218,6 +241,83 @@ def figure_to_matplotlib(spec: FigureSpec) -> Figure:
         for k in range(len(spec.panels), nrows * ncols):
             axes[k // ncols][k % ncols].set_visible(False)
     return fig
+
+
+def _texts(fig: Figure) -> list[tuple[str, Any, Any]]:
+    """Every visible, non-empty text of ``fig``: (description, artist, axes or None)."""
+    out = []
+    if fig._suptitle is not None and fig._suptitle.get_visible() and fig._suptitle.get_text():  # noqa: SLF001
+        out.append(("suptitle", fig._suptitle, None))  # noqa: SLF001
+    for ax in fig.axes:
+        if not ax.get_visible():
+            continue
+        items = [("title", ax.title, ax), ("title", ax._left_title, ax), ("title", ax._right_title, ax),  # noqa: SLF001
+                 ("xlabel", ax.xaxis.label, ax), ("ylabel", ax.yaxis.label, ax)]
+        for kind, axis in (("xtick", ax.xaxis), ("ytick", ax.yaxis)):
+            # the ticks matplotlib draws (inside the view interval), not every located tick
+            drawn = axis._update_ticks()  # noqa: SLF001
+            items += [(kind, lab, ax) for tick in drawn for lab in (tick.label1, tick.label2) if lab.get_visible()]
+        leg = ax.get_legend()
+        if leg is not None and leg.get_visible():
+            items += [("legend", t, ax) for t in leg.get_texts()]
+        items += [("text", t, ax) for t in ax.texts]
+        out += [(k, t, a) for k, t, a in items if t.get_visible() and t.get_text().strip()]
+    return out
+
+
+def layout_problems(fig: Figure, *, tolerance_px: float = 1.0) -> list[str]:
+    """Overlapping or clipped text in a drawn figure (call after ``fig.draw_without_rendering()``).
+
+    Checks every visible text (titles, axis labels, tick labels, legend entries, annotations): its bounding box
+    lies inside the figure, no two overlap (by more than ``tolerance_px`` on both axes; the annotations written
+    inside the cells of a heatmap are only compared with each other), and no text runs under a legend other
+    than its own entries.
+
+    Returns
+    -------
+    list of str
+        One description per problem (empty: the figure reads cleanly).
+    """
+    renderer = fig._get_renderer()  # noqa: SLF001 - the renderer of the figure's last draw (any canvas)
+    W, H = fig.bbox.width, fig.bbox.height
+    texts = _texts(fig)
+    boxes = [(k, t, a, t.get_window_extent(renderer)) for k, t, a in texts]
+    problems = []
+
+    def name(k, t):
+        return f"{k} {t.get_text()[:30]!r}"
+
+    for k, t, _a, b in boxes:
+        if b.x0 < -tolerance_px or b.y0 < -tolerance_px or b.x1 > W + tolerance_px or b.y1 > H + tolerance_px:
+            problems.append(f"{name(k, t)} is clipped (outside the figure)")
+    for i in range(len(boxes)):
+        ki, ti, ai, bi = boxes[i]
+        for j in range(i + 1, len(boxes)):
+            kj, tj, aj, bj = boxes[j]
+            if (ki == "text") != (kj == "text") and ai is aj:
+                continue  # cell annotations sit on the plot area, over nothing but the data
+            dx = min(bi.x1, bj.x1) - max(bi.x0, bj.x0)
+            dy = min(bi.y1, bj.y1) - max(bi.y0, bj.y0)
+            if dx > tolerance_px and dy > tolerance_px:
+                problems.append(f"{name(ki, ti)} overlaps {name(kj, tj)}")
+    for ax in fig.axes:
+        leg = ax.get_legend() if ax.get_visible() else None
+        if leg is None or not leg.get_visible():
+            continue
+        lb = leg.get_window_extent(renderer)
+        ab = ax.get_window_extent(renderer)
+        if lb.x0 < ab.x0 - 2 * tolerance_px or lb.x1 > ab.x1 + 2 * tolerance_px or lb.y0 < ab.y0 - 2 * tolerance_px \
+                or lb.y1 > ab.y1 + 2 * tolerance_px:
+            problems.append(f"legend {[t.get_text()[:20] for t in leg.get_texts()][:3]} spills out of its axes")
+        own = set(map(id, leg.get_texts()))
+        for k, t, _a, b in boxes:
+            if id(t) in own or k == "text":
+                continue
+            dx = min(lb.x1, b.x1) - max(lb.x0, b.x0)
+            dy = min(lb.y1, b.y1) - max(lb.y0, b.y0)
+            if dx > tolerance_px and dy > tolerance_px:
+                problems.append(f"legend covers {name(k, t)}")
+    return problems
 
 
 def render_figure(spec: FigureSpec, *, fmt: str = "svg") -> bytes:

@@ -744,7 +744,8 @@ def _paper_tables(cat: Catalog, paper: Mapping[str, Any], experiments: Sequence[
 
 
 def _appendix_tables(cat: Catalog, model_views: Sequence[dict[str, Any]], experiments: Mapping[str, ExperimentView],
-                     versions: Mapping[str, str], tables: list[TableView]) -> dict[str, Any]:
+                     versions: Mapping[str, str], tables: list[TableView],
+                     annex: Sequence[Any] = ()) -> dict[str, Any]:
     out: dict[str, Any] = {"parameters": []}
     for mv in model_views:
         rows = [[_code(q["name"]), q["value"], Markup(html.escape(q["unit"] or "—")),
@@ -756,6 +757,7 @@ def _appendix_tables(cat: Catalog, model_views: Sequence[dict[str, Any]], experi
             header=[cat.html("model.name"), cat.html("appendix.value"), cat.html("model.unit"),
                     cat.html("model.description"), cat.html("appendix.source")], rows=rows,
             numeric=[False, True, False, False, False])))
+    out["files"] = _annex_table(cat, annex, tables)  # numbered in reading order: after the parameters
     rows = []
     for e in experiments.values():
         status = (Markup('<span class="badge badge-failed">{}</span>').format(cat.text("appendix.failed"))
@@ -995,8 +997,7 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
             ch.sections = [(sid, f"A.{i}", title) for i, (sid, title) in enumerate(parts, start=1)]
         chapters.append(ch)
         if ckey == "appendix":
-            ch.extra_tables = _appendix_tables(cat, model_views, experiments, versions, tables)
-            ch.extra_tables["files"] = _annex_table(cat, annex_list, tables)
+            ch.extra_tables = _appendix_tables(cat, model_views, experiments, versions, tables, annex_list)
         if ckey == "conclusions":
             from labsuite.report.conclusions import build_conclusions
 

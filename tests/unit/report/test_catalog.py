@@ -116,3 +116,23 @@ def test_choice_spec_has_an_optional_text_for_none_and_nested_fields():
     assert cat.text("k", {"t": 1.2345}) == "settling time 1.23 s"
     assert cat.text("k", {"t": 0.0}) == "settling time 0 s"
     assert cat.text("k", {"t": None}) == "settling time not reached"
+
+
+@pytest.mark.parametrize(("n", "text"), [(0, "0 modos no controlables"), (1, "1 modo no controlable"),
+                                         (2, "2 modos no controlables"), (1.0, "1 modo no controlable"),
+                                         (None, "— modos no controlables")])
+def test_plural_spec_agrees_with_the_count(n, text):
+    from labsuite.report.catalog import MessageFormatter
+
+    assert MessageFormatter().format("{n:#modo no controlable|modos no controlables}", n=n) == text
+
+
+def test_no_catalog_message_leaves_the_plural_to_the_reader():
+    """"modo(s)", "experimento(s)": every count in a message agrees with its noun ({n:#one|many})."""
+    import re
+
+    from labsuite.report.catalog import load_catalog
+
+    for lang in ("es", "en"):
+        bad = [k for k, v in load_catalog(lang).messages.items() if re.search(r"\}\s+\w+\((e?s)\)", v)]
+        assert not bad, (lang, bad)

@@ -52,8 +52,8 @@ def test_figures_and_tables_are_numbered_in_reading_order(doc):
 
 
 def test_chapters_follow_the_guide(doc):
-    assert [c.key for c in doc.chapters] == ["concepts", "model", "simulation", "rig", "paper", "appendix"]
-    assert [c.number for c in doc.chapters] == ["1", "2", "3", "4", "5", "A"]
+    assert [c.key for c in doc.chapters] == ["concepts", "model", "simulation", "rig", "paper", "conclusions", "appendix"]
+    assert [c.number for c in doc.chapters] == ["1", "2", "3", "4", "5", "6", "A"]
     sim = doc.chapters[2]
     assert [e.number for e in sim.experiments] == ["3.1", "3.2"]
 
@@ -168,7 +168,7 @@ def test_a_general_concepts_experiment_is_distributed_to_the_concepts(catalog_wi
     def block(c, nxt):
         return html_text.split(f'id="concept-{c}"')[1].split(f'id="concept-{nxt}"')[0]
 
-    assert "2 unobservable mode(s)" in block("detectable", "kalman_decomposition")
+    assert "2 unobservable modes" in block("detectable", "kalman_decomposition")
     margins = block("lqr_margins", "ltr")
     assert "Table 1." in margins and "Figure 1." in margins
     assert "q = 1e+06 was refused" in html_text.split('id="concept-ltr"')[1]
@@ -204,18 +204,22 @@ def test_only_key_like_at_strings_are_message_keys(catalog_with_test_keys):
     assert not cat.missing
 
 
-def test_latex_columns_are_hidden_and_long_strings_shown_as_code(catalog_with_test_keys):
+def test_latex_columns_are_typeset_and_their_raw_siblings_hidden(catalog_with_test_keys):
     from labsuite.experiments.results import ExperimentResult, Table
 
-    long_expr = "((m_tr*sq(L_t))+(m_ts*sq(L_t)))+(m_t*sq(L_t/2))/12"
-    t = Table(key="e", caption_key="test.tab.sweep", columns=("name", "expression", "latex", "value"),
-              rows=(("I_yy", long_expr, r"\\frac{a}{b}", 0.06142),), units=("", "", "", "kg.m2"))
+    raw = "((m_tr*sq(L_t))+(m_ts*sq(L_t)))+(m_t*sq(L_t/2))/12"
+    t = Table(key="e", caption_key="test.tab.sweep", columns=("name", "expression", "latex", "value", "note"),
+              rows=(("I_yy", raw, r"\frac{m_{tr} L_t^2}{12}", 0.06142, "x" * 50),), units=("", "", "", "kg.m2", ""))
     res = ExperimentResult(name="x", title_key="test.title.lqr", section="guide-3.2.4", tables=(t,))
     doc = build_document({"x": res}, lang="en", catalog=catalog_with_test_keys("en"), generated_utc="x")
     tv = next(tb for tb in doc.tables if tb.key == "e")
-    assert [str(h) for h in tv.header] == ["name", "expression", 'value <span class="unit">[kg.m2]</span>']
-    assert str(tv.rows[0][1]) == f'<span class="expr">{long_expr}</span>'
-    assert tv.numeric == [False, False, True]
+    # the LaTeX column takes the raw column's place and header; the CasADi text is not shown
+    assert [str(h) for h in tv.header] == ["name", "expression", 'value <span class="unit">[kg.m2]</span>', "note"]
+    cell = str(tv.rows[0][1])
+    assert cell.startswith('<span class="math">') and 'class="m-frac"' in cell and "\\" not in cell
+    assert "sq(" not in "".join(str(c) for c in tv.rows[0])
+    assert str(tv.rows[0][3]) == f'<span class="expr">{"x" * 50}</span>'  # long prose stays code
+    assert tv.numeric == [False, False, True, False] and tv.math == [False, True, False, False]
 
 
 def test_column_widths_follow_the_content():
@@ -233,12 +237,12 @@ def test_verbatim_english_labels_are_translated_through_text_entries(catalog_wit
 
     descr = "elevation (pitch) angle, positive lifts the main rotor"
     t = Table(key="e", caption_key="test.tab.sweep", columns=("name", "description", "latex at the point"),
-              rows=(("phi", descr, r"\\phi"), ("psi", "not in the catalog", "x")))
+              rows=(("phi", descr, r"\phi"), ("psi", "not in the catalog", "x")))
     res = ExperimentResult(name="x", title_key="test.title.lqr", section="guide-3.2.4", tables=(t,))
     es = catalog_with_test_keys("es")
     tv = next(tb for tb in build_document({"x": res}, lang="es", catalog=es, generated_utc="x").tables
               if tb.key == "e")
-    assert [str(h) for h in tv.header] == [es.messages["text.name"], es.messages["text.description"]]
+    assert [str(h) for h in tv.header][:2] == [es.messages["text.name"], es.messages["text.description"]]
     assert str(tv.rows[0][1]) == es.messages[f"text.{descr}"]  # translated prose is plain text, not code
     assert str(tv.rows[1][1]) == "not in the catalog"  # no entry: the label itself
     en = catalog_with_test_keys("en")
