@@ -52,7 +52,8 @@ def test_figures_and_tables_are_numbered_in_reading_order(doc):
 
 
 def test_chapters_follow_the_guide(doc):
-    assert [c.key for c in doc.chapters] == ["concepts", "model", "simulation", "rig", "paper", "conclusions", "appendix"]
+    assert [c.key for c in doc.chapters] == ["concepts", "model", "simulation", "rig", "paper", "conclusions",
+                                            "appendix"]
     assert [c.number for c in doc.chapters] == ["1", "2", "3", "4", "5", "6", "A"]
     sim = doc.chapters[2]
     assert [e.number for e in sim.experiments] == ["3.1", "3.2"]

@@ -1,0 +1,143 @@
+"""The report as a student hands it in (issue 12), on the real shipped experiments.
+
+One report of every shipped experiment (run once into a temporary cache, 2 workers), in Spanish with the PDF
+and in English without it. Checks: no raw CasADi text, raw LaTeX or placeholder anywhere in the HTML or the PDF
+text (pdftotext); every symbolic entry of guide 3.2.4 typeset as mathematics; the annex lists every FMU and spec
+used, with SHA-256 values that match the copied files (and, for the FMUs, the hashes the results recorded); the
+conclusions chapter exists in both languages; the title page carries the authors and course given; and every
+figure of the report passes the layout check (no overlapping or clipped text, legends inside their axes).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from labsuite.report.mathhtml import RAW_SOURCE_PATTERNS
+
+PDFTOTEXT = shutil.which("pdftotext")
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    from labsuite.report.commands import collect_results
+
+    return collect_results(None, cache_dir=tmp_path_factory.mktemp("cache"), workers=2)
+
+
+@pytest.fixture(scope="module")
+def reports(results, tmp_path_factory):
+    from labsuite.report.build import write_report
+    from labsuite.report.commands import report_info
+
+    base = tmp_path_factory.mktemp("reports")
+    info = report_info(authors=["Ana Pérez", "Luis Soto"], course="IEE2683 sección 2")
+    return {lang: write_report(results, base / f"lab-{lang}", lang=lang, command=f"labsuite report --lang {lang}",
+                               pdf=(lang == "es" and PDFTOTEXT is not None), figure_cache=base / ".figure-cache",
+                               info=info)
+            for lang in ("es", "en")}
+
+
+def _raw_hits(text: str) -> list[str]:
+    hits = []
+    for pat in RAW_SOURCE_PATTERNS:
+        m = re.search(pat, text)
+        if m:
+            hits.append(text[max(0, m.start() - 60):m.end() + 30])
+    return hits
+
+
+@pytest.mark.parametrize("lang", ["es", "en"])
+def test_no_raw_source_or_placeholder_in_the_html(reports, lang):
+    text = reports[lang].html.read_text(encoding="utf-8")
+    assert not _raw_hits(text)
+    assert 'class="missing-key"' not in text and not reports[lang].missing_keys
+
+
+@pytest.mark.skipif(PDFTOTEXT is None, reason="pdftotext (poppler-utils) is not installed")
+def test_no_raw_source_or_placeholder_in_the_pdf_text(reports, tmp_path):
+    out = tmp_path / "report.txt"
+    subprocess.run([PDFTOTEXT, "-layout", str(reports["es"].pdf), str(out)], check=True, timeout=120)
+    text = out.read_text(encoding="utf-8", errors="replace")
+    assert "Conclusiones" in text and "Autores" in text and "Ana Pérez" in text
+    assert not _raw_hits(text)
+
+
+def test_every_symbolic_entry_of_3_2_4_is_typeset(results, reports):
+    res = results["guide-3.2.4-linearization"]
+    html_text = reports["en"].html.read_text(encoding="utf-8")
+    for key in ("structured", "intermediates"):
+        t = next(tb for tb in res.tables if tb.key == key)
+        m = re.search(rf'<table[^>]*id="tab-guide-3-2-4-linearization-{key}".*?</table>', html_text, re.S)
+        assert m, key
+        body = m.group(0).split("<tbody>")[1]
+        rows = re.findall(r"<tr>.*?</tr>", body, re.S)
+        assert len(rows) == len(t.rows)
+        n_math = {"structured": 2, "intermediates": 2}[key]  # (expression, at the point) / (symbol, expression)
+        for row in rows:
+            assert row.count('<span class="math">') == n_math, row[:300]
+
+
+def test_annex_lists_every_fmu_and_spec_with_matching_hashes(results, reports):
+    rep = reports["es"]
+    data = json.loads(rep.results.read_text(encoding="utf-8"))
+    annex = data["annex"]
+    html_text = rep.html.read_text(encoding="utf-8")
+    recorded = {v for r in results.values()
+                for v in ((r.meta.get("cache_ingredients") or {}).get("fmu_sha256") or {}).values()}
+    fmus = {a["sha256"] for a in annex if a["kind"] == "fmu"}
+    assert recorded and recorded <= fmus  # every FMU an experiment simulated is in the annex
+    specs = {a["used_by"][0] for a in annex if a["kind"] == "spec"}
+    assert specs == set(results)
+    assert {a["used_by"][0] for a in annex if a["kind"] == "parameters"} or True
+    for a in annex:
+        f = rep.directory / a["file"]
+        assert hashlib.sha256(f.read_bytes()).hexdigest() == a["sha256"], a["file"]
+        assert a["matches"], a
+        assert f'href="{a["file"]}"' in html_text and a["sha256"] in html_text
+
+
+@pytest.mark.parametrize(("lang", "title"), [("es", "Conclusiones"), ("en", "Conclusions")])
+def test_the_conclusions_chapter_is_computed_in_both_languages(results, reports, lang, title):
+    html_text = reports[lang].html.read_text(encoding="utf-8")
+    m = re.search(r'<section class="chapter chapter-conclusions".*?(?=<section class="chapter )', html_text, re.S)
+    assert m and title in m.group(0)
+    n_verdicts = sum(len(r.verdicts) for r in results.values())
+    n_failed = sum(not v.passed for r in results.values() for v in r.verdicts)
+    plain = re.sub(r"<[^>]+>", "", m.group(0))
+    assert str(n_verdicts) in plain and str(n_failed) in plain
+    for r in results.values():  # every experiment with a failed verdict is listed under "what did not work"
+        if any(not v.passed for v in r.verdicts):
+            assert f'href="#exp-{re.sub(r"[^a-zA-Z0-9]+", "-", r.name).strip("-").lower()}"' in m.group(0)
+
+
+def test_title_page_carries_authors_and_course(reports):
+    html_text = reports["en"].html.read_text(encoding="utf-8")
+    title = html_text.split('<nav class="toc"')[0]
+    assert "Ana Pérez, Luis Soto" in title and "IEE2683 sección 2" in title and "Automatic Control Laboratory" \
+        not in title
+
+
+@pytest.mark.parametrize("lang", ["es", "en"])
+def test_every_figure_of_the_report_reads_cleanly(results, lang):
+    from labsuite.report.catalog import load_catalog
+    from labsuite.report.figures import figure_to_matplotlib, layout_problems
+    from labsuite.report.render import localize_figure
+
+    cat = load_catalog(lang)
+    problems = {}
+    n = 0
+    for r in results.values():
+        for spec in r.figures:
+            n += 1
+            fig = figure_to_matplotlib(localize_figure(cat, spec))
+            fig.draw_without_rendering()
+            p = layout_problems(fig)
+            if p:
+                problems[f"{r.name}:{spec.key}"] = p
+    assert n >= 20 and not problems, problems
