@@ -149,6 +149,19 @@ def test_paper_numbers(results):
     np.testing.assert_allclose(m["min_mu.mu_paper_gamma"], PAPER_RESULTS["mu"], rtol=0.02)
     assert m["min_mu.feasible"] and m["feasibility.feasible"] and m["paper_gains.lmi_certified"]
     assert m["paper_gains.spectral_abscissa_1_s"] < 0
+    # one gamma in the chapter: mu and T of the chapter come from gamma_used (= the applied sup ||eta_hat||)
+    assert m["gamma_used"] == m["gamma_applied"] == m["gamma_bound"]
+    np.testing.assert_allclose(m["mu"], m["min_mu.mu"], rtol=1e-12)
+    np.testing.assert_allclose(m["T_s"], m["min_mu.T_s"], rtol=1e-12)
+    # K1 = 0 is a property of LMI (14) (symmetric in Y1): the solver returns Y1 = 0 for both designs, and mu
+    # then does not depend on h (the smoke map has 2 x 2 points), so no best h is named
+    assert m["min_mu.Y1_max_abs"] < 1e-9 and m["feasibility.Y1_max_abs"] < 1e-9
+    assert m["map.mu_independent_of_h"] and not m["map.unique_best"]
+    assert "map.best_h_s" not in m
+    lmi_keys = {f.key for f in results["paper-4.2-lmi"].findings}
+    assert "lmi.map_no_unique_best" in lmi_keys and "lmi.map_best" not in lmi_keys
+    # T of (17) with ||phi||_h: above c1 (so T > 0), and what the paper's 31.11 s would need is reported
+    assert m["phi_norm"] > m["min_mu.c1"] and m["T_s"] > 0 and 0 < m["T_paper.mu_margin_needed"] < m["mu_margin"]
     s = results["paper-4.3-simulation"].numbers
     for g in ("designed", "paper"):
         for c in ("nominal", "sweep"):
@@ -316,6 +329,15 @@ def test_qualitative_words_only_with_a_verdict_that_backs_them(results, lang):
     assert not bad, "\n".join(bad)
 
 
+def test_every_failed_verdict_is_discussed(results):
+    # a criterion that fails is named by a finding of its experiment, which gives the diagnosis and next step
+    bad = []
+    for name, res in results.items():
+        named = {v.key for f in res.findings for v in _named_verdicts(res, f)}
+        bad += [f"{name}: {v.key}" for v in res.verdicts if not v.passed and v.key not in named]
+    assert not bad, "failed verdicts no finding discusses:\n" + "\n".join(bad)
+
+
 def _shown_values(res) -> list[float]:
     vals = []
 
@@ -391,3 +413,22 @@ def test_open_loop_swing_centre_and_cut_short_runs(results):
             assert n[f"{key}.completes"] is False and n[f"{key}.stop_value"] > n[f"{key}.stop_bound"]
     short = [v.key for v in o.verdicts if v.criterion == "completes" and not v.passed]
     assert len(short) == sum(f.key == "openloop.cut_short" for f in o.findings)
+
+
+def test_rank_statements_name_their_test_and_agree_with_the_numbers(results):
+    # guide 3.2.5 and 3.1: each rank statement says which test it comes from; the raw Kalman rank (with its
+    # SVD tolerance) and the scaled PBH count are both shown and the verdicts stabilizable/detectable follow PBH
+    for name, prefix in (("guide-3.2.5-structure", "op"), ("guide-3.1-concepts", "design_op")):
+        res = results[name]
+        n = res.numbers
+        tests = {f.params["test"]: f.params for f in res.findings if f.key == "structure.rank_tests"}
+        assert set(tests) == {"ctrb", "obsv"}
+        for test, word in (("ctrb", "uncontrollable"), ("obsv", "unobservable")):
+            p = tests[test]
+            assert p["kalman_rank"] == n[f"{prefix}.kalman_{test}_rank"]
+            assert p["kalman_tol"] == n[f"{prefix}.{test}.kalman_tol"]
+            assert p["n_fail"] == n[f"{prefix}.n_{word}_modes"]
+            assert p["pbh_full"] is n[f"{prefix}.{test}.pbh_full"] is (p["n_fail"] == 0)
+            assert p["kalman_rank_full"] is n[f"{prefix}.{test}.kalman_rank_full"]
+        assert n[f"{prefix}.stabilizable"] and n[f"{prefix}.stabilizable_value"] == 0
+        assert n[f"{prefix}.detectable"] and n[f"{prefix}.detectable_value"] == 0
