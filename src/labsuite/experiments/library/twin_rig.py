@@ -87,6 +87,23 @@ def rig_parameters(ctx: Context, model) -> dict[str, float]:
     return out
 
 
+def discuss_failures(ctx: Context) -> None:
+    """One finding per criterion that some case fails and no other finding discusses: the cases, and the
+    diagnosis and next step of that criterion (catalog ``rig.failure_diagnosis.<criterion>``)."""
+    named = set()
+    for f in ctx.findings:
+        named |= set(f.params.get("verdicts") or ())
+        if isinstance(f.params.get("verdict"), str):
+            named.add(f.params["verdict"])
+    by_crit: dict[str, list[str]] = {}
+    for v in ctx.verdicts:
+        if not v.passed and v.key not in named:
+            by_crit.setdefault(v.criterion, []).append(v.key)
+    for crit, keys in by_crit.items():
+        cases = [k[:-len(crit) - 1] if k.endswith("." + crit) else k for k in keys]
+        ctx.finding("rig.criterion_failed", criterion=crit, verdicts=keys, cases=cases, n=len(keys))
+
+
 def label_partly_virtual(ctx: Context) -> None:
     """With a measured log, the other designs of the item still run on the virtual rig: say so."""
     ctx.finding("rig.partly_virtual", mismatch=dict(ctx.params["rig_mismatch"]), c_react=ctx.params["rig_c_react"],
@@ -361,6 +378,7 @@ def rig_step(ctx: Context) -> None:
                     nominal=float(model.parameter_values["K_phi"]))
         ctx.figure("steps", "fig.rig.steps", [panel([line(t, phi, "φ measured")], "t [s]", "φ [rad]"),
                                              panel([line(t, v, "v_φ")], "t [s]", "v_φ [V]")], virtual=False)
+    discuss_failures(ctx)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -860,6 +878,7 @@ def rig_kalman(ctx: Context) -> None:
                         + ([line(tt, rig.state("dphi"), "dφ true", "--")] if virtual else []),
                         "t [s]", "dφ/dt [rad/s]"))
     ctx.figure("estimate", "fig.rig.kalman", panels, ncols=len(panels), virtual=virtual)
+    discuss_failures(ctx)
 
 
 @kind("twin.rig_observers", plant="twin-rotor", uses_fmu=True, cost=3.0, criteria=RIG_CRITERIA,
@@ -923,6 +942,7 @@ def rig_observers(ctx: Context) -> None:
     if truth is not None:
         lines_.append(line(truth.t_s, truth.state("dphi"), "true (virtual rig)", "--"))
     ctx.figure("dphi", "fig.rig.observers", [panel(lines_, "t [s]", "dφ/dt [rad/s]")], virtual=virtual)
+    discuss_failures(ctx)
 
 
 def _loop_row(label, m, tag, ctx) -> tuple:
@@ -967,8 +987,9 @@ def rig_lqg(ctx: Context) -> None:
     u_eq = np.array([m_int[f"mean_{c}_V"] for c in lm.control_names])
     dg = bias_diagnosis(ctx, d0, u_eq=u_eq, ss_plain={"phi": m_plain["ss_error_phi_rad"],
                                                        "theta": m_plain["ss_error_theta_rad"]}, virtual=True)
-    ctx.finding("rig.lqg_plain_vs_integral", verdicts=["plain.regulates", "integral.regulates"],
-                plain_regulates=bool(ctx.numbers["plain.regulates"]),
+    # the plain loop's settling fails with its regulation (it settles, if at all, off the set-point)
+    ctx.finding("rig.lqg_plain_vs_integral", verdicts=["plain.regulates", "integral.regulates", "plain.fast"],
+                plain_regulates=bool(ctx.numbers["plain.regulates"]), plain_fast=bool(ctx.numbers["plain.fast"]),
                 integral_regulates=bool(ctx.numbers["integral.regulates"]),
                 plain_ss_phi_rad=m_plain["ss_error_phi_rad"], plain_ss_theta_rad=m_plain["ss_error_theta_rad"],
                 int_ss_phi_rad=m_int["ss_error_phi_rad"], int_ss_theta_rad=m_int["ss_error_theta_rad"],
@@ -1045,6 +1066,7 @@ def rig_lqg(ctx: Context) -> None:
                                                                                 "θ_ref"))),
         panel([line(demo.t_s, demo.control("v_phi"), "v_φ"), line(demo.t_s, demo.control("v_theta"), "v_θ")],
               "t [s]", "v [V]")], ncols=2, virtual=True)
+    discuss_failures(ctx)
 
 
 @kind("twin.rig_qr", plant="twin-rotor", uses_fmu=True, cost=2.0, criteria=RIG_CRITERIA,
@@ -1085,6 +1107,7 @@ def rig_qr(ctx: Context) -> None:
               "φ [rad]"),
         panel([line(tr.t_s, tr.control("v_phi"), f"Q/R × {f:g}") for f, tr in zip(fs, trajs, strict=True)], "t [s]",
               "v_φ [V]")], ncols=2, virtual=True)
+    discuss_failures(ctx)
 
 
 def step_metrics(t_s, y, r, *, t0: float, t1: float, r_before: float, band: float, smooth_s: float,
@@ -1199,6 +1222,7 @@ def rig_reference(ctx: Context) -> None:
                line(sim.t_s, sim.state("theta"), "θ simulation", "--"),
                line(rig_plain.t_s, rig_plain.y[:, 1], "θ rig, LQG without integral", ":")], "t [s]", "θ [rad]"),
     ], ncols=2, virtual=True)
+    discuss_failures(ctx)
 
 
 @kind("twin.rig_effects", plant="twin-rotor", uses_fmu=True, cost=5.0, criteria=RIG_CRITERIA,
@@ -1271,6 +1295,40 @@ def rig_effects(ctx: Context) -> None:
         panel([line(np.arange(len(rows)), [r[4] for r in rows], "max|Δu|")], "case", "[V]", kind="bar",
               categories=tuple(r[0] for r in rows)),
     ], ncols=2, virtual=True)
+    discuss_failures(ctx)
+
+
+def reaction_from_log(ctx: Context) -> None:
+    """The reaction torque seen in a measured log: at the end of a regulated run (integral action, so the
+    rig holds the set-point with its own equilibrium voltages) the tail voltage the rig needs differs from
+    the model's; the ``c_react`` that makes the model's equilibrium tail voltage equal to the measured mean
+    is the estimate (other parameters nominal: a K_theta mismatch is absorbed into it)."""
+    from scipy.optimize import brentq
+
+    P = ctx.params
+    data = load_rig_log(P["csv_path"])
+    t = data["t_s"]
+    k = t >= t[-1] - float(P["ss_window_fraction"]) * (t[-1] - t[0]) - 1e-12
+    phi_m = float(np.mean(data["phi_rad"][k]))
+    v_theta_m = float(np.mean(data["v_theta_V"][k]))
+    model_on = ctx.plant(variant=rig_variant(ctx.spec))
+    ci = list(model_on.control_indices)
+    names = [model_on.inputs[i].name for i in ci]
+
+    def v_theta_of(c: float) -> float:
+        op = model_on.operating_point(model_on.p_vector({"c_react": c}), phi0_rad=phi_m)
+        return float(np.asarray(op.u0, float)[ci][names.index("v_theta")])
+
+    v0 = v_theta_of(0.0)
+    ctx.number("measured.phi_end_rad", phi_m)
+    ctx.number("measured.v_theta_end_V", v_theta_m)
+    ctx.number("model.v_theta_no_reaction_V", v0)
+    try:
+        c_est = float(brentq(lambda c: v_theta_of(c) - v_theta_m, -5.0, 5.0, xtol=1e-10))
+    except ValueError:
+        c_est = float("nan")
+    ctx.number("measured.c_react_estimate", c_est)
+    ctx.finding("rig.reaction_from_log", phi_rad=phi_m, v_theta_V=v_theta_m, v_theta_model_V=v0, c_react=c_est)
 
 
 @kind("twin.rig_reaction", plant="twin-rotor", uses_fmu=True, cost=2.0,
@@ -1281,8 +1339,10 @@ def rig_reaction(ctx: Context) -> None:
     option that adds it and its effect (open loop and under LQG)."""
     from labsuite.models.twin_rotor import DECISIONS
 
-    label_virtual(ctx)
     P = ctx.params
+    label_virtual(ctx, not P["csv_path"])
+    if P["csv_path"]:
+        reaction_from_log(ctx)
     dec = {d.key: d for d in DECISIONS}["reaction_torque"]
     ctx.table("expression", "tab.rig.reaction_expression", ("option", "expression", "source"),
               [("reaction_torque = on", "tau_react = -c_react G_phi i_phi cos(phi)", dec.equations)])
@@ -1323,6 +1383,7 @@ def rig_reaction(ctx: Context) -> None:
         panel([line(cl_off.t_s, cl_off.state("theta"), "θ without"), line(cl_on.t_s, cl_on.state("theta"), "θ with",
                                                                           "--")], "t [s]", "θ [rad]", title="LQG"),
     ], ncols=2)
+    discuss_failures(ctx)
 
 
 # ---------------------------------------------------------------------------------------------------------
