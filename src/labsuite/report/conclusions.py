@@ -41,7 +41,7 @@ class Conclusions:
 
 
 def build_conclusions(results: Mapping[str, ExperimentResult], views: Mapping[str, Any], *,
-                      chapter_of_view: Mapping[str, str], criteria_rows) -> Conclusions:
+                      chapter_of_view: Mapping[str, str], verdict_cells) -> Conclusions:
     """Compute the conclusions from ``results`` (the views give titles, anchors and translated findings).
 
     Parameters
@@ -52,8 +52,8 @@ def build_conclusions(results: Mapping[str, ExperimentResult], views: Mapping[st
         Experiment name -> :class:`~labsuite.report.render.ExperimentView`.
     chapter_of_view : mapping
         Experiment name -> chapter key.
-    criteria_rows : callable
-        ``criteria_rows(result) -> rows`` (one per verdict, in order), the criteria table's formatter.
+    verdict_cells : callable
+        ``verdict_cells(verdict) -> [key, criterion, value, requirement]`` (formatted cells).
     """
     names = [n for n in views if n in results]
     verdicts = [v for n in names for v in results[n].verdicts]
@@ -64,8 +64,7 @@ def build_conclusions(results: Mapping[str, ExperimentResult], views: Mapping[st
         if r.status != "ok":
             out.failed_experiments.append(ev)
         if r.verdicts:
-            rows = criteria_rows(r)
-            bad = [row for row, v in zip(rows, r.verdicts, strict=True) if not v.passed]
+            bad = [verdict_cells(v) for v in r.verdicts if not v.passed]
             if bad:
                 out.did_not.append((ev, bad))
             elif r.status == "ok":

@@ -61,6 +61,9 @@ _DELIMS = {"(": "(", ")": ")", "[": "[", "]": "]", "|": "|", "\\{": "{", "\\}": 
            "\\langle": "⟨", "\\rangle": "⟩"}
 _BINARY = {"+": "+", "-": "−", "=": "=", "<": "<", ">": ">"}
 
+#: Space around binary operators and relations: a four-per-em space, which is a line-break opportunity.
+_OP_SPACE = "\u2005"
+
 _TOKEN = re.compile(r"\\[A-Za-z]+|\\.|[{}^_&]|\s+|[0-9]+(?:\.[0-9]+)?|.", re.S)
 
 
@@ -170,16 +173,17 @@ class _Parser:
         if t == "{":
             out = self.seq(until="}")
             self.take()
-            return f'<span class="m-grp">{out}</span>'
+            return out
         if t in ("^", "_"):
             raise self.error(f"script {t!r} without a base")
         if t == "&" or t == "\\\\":
             raise self.error(f"{t!r} outside a matrix")
         if t[0].isdigit():
-            return f'<span class="m-n">{t}</span>'
+            return t  # upright by default (only <var> is italic)
         if t in _BINARY:
-            sym = _BINARY[t]
-            return f'<span class="m-op">{sym}</span>' if t in "+-" else f'<span class="m-rel">{sym}</span>'
+            # plain text between breakable spaces (U+2005): few boxes for the layout engine, and long
+            # expressions wrap at their operators
+            return f"{_OP_SPACE}{_BINARY[t]}{_OP_SPACE}"
         if t in "()[]|,;:!/'.*":
             return {"'": "′", "*": "∗"}.get(t, html.escape(t))
         if t.isalpha() and len(t) == 1:
@@ -195,9 +199,9 @@ class _Parser:
             g = _GREEK[name]
             return f"<var>{g}</var>" if name[0].islower() else g
         if name in _FUNCS:
-            return f'<span class="m-fn">{name}</span>'
+            return f"{name}\u2009"
         if name in _OPS:
-            return f'<span class="m-rel">{_OPS[name]}</span>'
+            return f"{_OP_SPACE}{_OPS[name]}{_OP_SPACE}"
         if name in _SYMBOLS:
             return _SYMBOLS[name]
         if name == "mathcal":
@@ -219,7 +223,7 @@ class _Parser:
         if name in ("mathbf", "boldsymbol", "bm"):
             return f'<b class="m-bf">{self.group()}</b>'
         if name in ("mathrm", "operatorname"):
-            return f'<span class="m-fn">{html.escape(self.raw_group())}</span>'
+            return f"{html.escape(self.raw_group())}\u2009"
         if name == "text":
             return f'<span class="m-text">{html.escape(self.raw_group())}</span>'
         if name == "left":
@@ -273,7 +277,8 @@ class _Parser:
 
 @lru_cache(maxsize=4096)
 def _render(tex: str) -> str:
-    return _Parser(tex).seq()
+    # adjacent italic letters share one <var> (I_{yz}: <sub><var>yz</var></sub>): fewer boxes to lay out
+    return _Parser(tex).seq().replace("</var><var>", "")
 
 
 def math_html(tex: str, *, display: bool = False, label: str | None = None) -> Markup:

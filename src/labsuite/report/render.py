@@ -444,6 +444,18 @@ def section_label(cat: Catalog, section: str) -> str:
     return out
 
 
+#: Characters of table text (0.85 em DejaVu) across the A4 text width: the budget of :func:`column_widths`.
+TABLE_CHARS = 95.0
+
+_SUPERSCRIPTS = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
+
+
+def pretty_unit(unit: str) -> str:
+    """A unit as printed: ``kg.m^2`` -> ``kg·m²``, ``1/s^2`` -> ``1/s²`` (the data keep the ASCII form)."""
+    out = re.sub(r"\^\(?(-?\d+)\)?", lambda m_: m_.group(1).translate(_SUPERSCRIPTS), unit)
+    return re.sub(r"(?<=[A-Za-zΩ°²³⁴])\.(?=[A-Za-zΩ])", "·", out)
+
+
 def column_widths(header: Sequence[Any], rows: Sequence[Sequence[Any]],
                   numeric: Sequence[bool] = (), math: Sequence[bool] = ()) -> list[float]:
     """Column widths in % of the table, from the length of the text each column holds.
@@ -481,6 +493,15 @@ def column_widths(header: Sequence[Any], rows: Sequence[Sequence[Any]],
         cell_word = 0 if is_math else min(18, max((longest_word(r[j]) for r in rows if j < len(r)), default=0))
         w = min(hi, max(lo, cells, 1.35 * head, 1.05 * cell_word))
         weights.append(max(w, 1.35 * word) + 3.0)
+    # Typeset mathematics wraps, the other columns should not: the mathematics gets what the page width
+    # (~95 characters of table text) leaves after the other columns, at least 12 characters per column.
+    is_math = [j < len(math) and math[j] for j in range(n)]
+    if any(is_math):
+        rest = sum(w for w, m_ in zip(weights, is_math, strict=True) if not m_)
+        want = sum(w for w, m_ in zip(weights, is_math, strict=True) if m_)
+        room = max(TABLE_CHARS - rest, 15.0 * sum(is_math))
+        if want > room:
+            weights = [max(15.0, w * room / want) if m_ else w for w, m_ in zip(weights, is_math, strict=True)]
     total = sum(weights)
     return [round(100.0 * w / total, 2) for w in weights]
 
@@ -523,9 +544,10 @@ def _table_view(cat: Catalog, t: Table, *, id_: str, number: int,
         text = cat.html(label[1:]) if _KEY_REF.match(label) else Markup(html.escape(_phrase(cat, label)))
         unit = t.units[i] if i < len(t.units) else ""
         if unit:
-            text = Markup("{} <span class=\"unit\">[{}]</span>").format(text, unit)
+            text = Markup("{} <span class=\"unit\">[{}]</span>").format(text, pretty_unit(unit))
         header.append(text)
     structured = (refs or {}).get("structured")
+    unit_cols = {i for i, c in enumerate(cols) if c == "unit"}
     rows, numeric = [], [True] * len(shown)
     for r in t.rows:
         cells = []
@@ -542,6 +564,8 @@ def _table_view(cat: Catalog, t: Table, *, id_: str, number: int,
                     cells.append(cat.html("table.not_printed"))
             elif i in math_cols and isinstance(v, str):
                 cells.append(_math_cell(v))
+            elif i in unit_cols and isinstance(v, str):
+                cells.append(Markup('<span class="unit-cell">{}</span>').format(pretty_unit(v)))
             elif isinstance(v, str) and _KEY_REF.match(v):
                 cells.append(cat.html(v[1:]))
             elif isinstance(v, str) and v in _CELL_WORDS:
@@ -569,6 +593,14 @@ _OP_SIGNS = {"<": "<", "<=": "≤", ">": ">", ">=": "≥"}
 
 #: Passing verdicts of one criterion (same requirement) are shown as one row when there are at least this many.
 CRITERIA_GROUP_MIN = 4
+
+
+def verdict_cells(cat: Catalog, v: Any) -> list[Markup]:
+    """One verdict as ``[key, criterion, measured value, requirement]`` (the conclusions' list of failures)."""
+    unit = f" {v.unit}" if v.unit and v.unit != "1" else ""
+    return [Markup("<code>{}</code>").format(v.key), Markup("<code>{}</code>").format(v.criterion),
+            Markup("{}{}").format(format_number(v.value), unit),
+            Markup("{} {}{}").format(_OP_SIGNS.get(v.op, v.op), format_number(v.threshold), unit)]
 
 
 def criteria_rows(cat: Catalog, result: ExperimentResult) -> list[list[Markup]]:
@@ -1038,7 +1070,7 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
 
             conclusions = build_conclusions(results, experiments, chapter_of_view={
                 n: chapter_of(results[n].section) for n in experiments},
-                criteria_rows=lambda res: criteria_rows(cat, res))
+                verdict_cells=lambda v: verdict_cells(cat, v))
             ch.sections = [(f"concl-{k}", f"{number}.{i}", cat.html(f"conclusions.{k}.title"))
                            for i, k in enumerate(("summary", "worked", "did_not", "choices", "rig_vs_model"),
                                                  start=1)]

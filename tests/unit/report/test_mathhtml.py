@@ -18,8 +18,8 @@ def text_of(markup) -> str:
 @pytest.mark.parametrize(("tex", "has"), [
     (r"\frac{a}{b}", ['class="m-frac"', '<span class="m-num"><var>a</var></span>']),
     (r"x_{1}^{2}", ['class="m-subsup"']),
-    (r"I_{yz}", ["<sub><var>y</var><var>z</var></sub>"]),
-    (r"\sin\left(\varphi\right)", ['<span class="m-fn">sin</span>', "φ"]),
+    (r"I_{yz}", ["<sub><var>yz</var></sub>"]),
+    (r"\sin\left(\varphi\right)", ["sin\u2009", "φ"]),
     (r"\dot\theta", ['class="m-accent">˙<']),
     (r"\begin{bmatrix} 1 & 0 \\ 0 & 1 \end{bmatrix}", ['class="m-mat"', 'class="m-row"']),
     (r"a - b \le c", ["−", "≤"]),

@@ -215,7 +215,7 @@ def test_latex_columns_are_typeset_and_their_raw_siblings_hidden(catalog_with_te
     doc = build_document({"x": res}, lang="en", catalog=catalog_with_test_keys("en"), generated_utc="x")
     tv = next(tb for tb in doc.tables if tb.key == "e")
     # the LaTeX column takes the raw column's place and header; the CasADi text is not shown
-    assert [str(h) for h in tv.header] == ["name", "expression", 'value <span class="unit">[kg.m2]</span>', "note"]
+    assert [str(h) for h in tv.header] == ["name", "expression", 'value <span class="unit">[kg·m2]</span>', "note"]
     cell = str(tv.rows[0][1])
     assert cell.startswith('<span class="math">') and 'class="m-frac"' in cell and "\\" not in cell
     assert "sq(" not in "".join(str(c) for c in tv.rows[0])
