@@ -199,7 +199,7 @@ class _Parser:
             g = _GREEK[name]
             return f"<var>{g}</var>" if name[0].islower() else g
         if name in _FUNCS:
-            return f"{name}\u2009"
+            return f"{name}\u202f"  # narrow no-break space: "sin (φ)" never splits
         if name in _OPS:
             return f"{_OP_SPACE}{_OPS[name]}{_OP_SPACE}"
         if name in _SYMBOLS:
@@ -219,11 +219,12 @@ class _Parser:
         if name in _ACCENTS:
             arg = self.group()
             # a positioned accent (combining characters are missing from the fonts for some letters, e.g. θ̇)
-            return f'<span class="m-acc">{arg}<span class="m-accent">{_ACCENTS[name]}</span></span>'
+            return (f'<span class="m-acc"><span class="m-accent">{_ACCENTS[name]}</span>'
+                    f'<span class="m-base">{arg}</span></span>')
         if name in ("mathbf", "boldsymbol", "bm"):
             return f'<b class="m-bf">{self.group()}</b>'
         if name in ("mathrm", "operatorname"):
-            return f"{html.escape(self.raw_group())}\u2009"
+            return f"{html.escape(self.raw_group())}\u202f"
         if name == "text":
             return f'<span class="m-text">{html.escape(self.raw_group())}</span>'
         if name == "left":

@@ -491,15 +491,18 @@ def column_widths(header: Sequence[Any], rows: Sequence[Sequence[Any]],
         lo, hi = (12.0, 60.0) if is_math else (5.0, 36.0)
         # a text cell never breaks inside a word either (identifiers such as w_theta): its longest word
         cell_word = 0 if is_math else min(18, max((longest_word(r[j]) for r in rows if j < len(r)), default=0))
-        w = min(hi, max(lo, cells, 1.35 * head, 1.05 * cell_word))
+        w = min(hi, max(lo, cells, 1.35 * head, 1.2 * cell_word))
         weights.append(max(w, 1.35 * word) + 3.0)
     # Typeset mathematics wraps, the other columns should not: the mathematics gets what the page width
     # (~95 characters of table text) leaves after the other columns, at least 12 characters per column.
     is_math = [j < len(math) and math[j] for j in range(n)]
     if any(is_math):
+        # prose wraps too: in a table of mathematics it is held to 22 characters
+        weights = [w if m_ or (j < len(numeric) and numeric[j]) else min(w, 22.0)
+                   for j, (w, m_) in enumerate(zip(weights, is_math, strict=True))]
         rest = sum(w for w, m_ in zip(weights, is_math, strict=True) if not m_)
         want = sum(w for w, m_ in zip(weights, is_math, strict=True) if m_)
-        room = max(TABLE_CHARS - rest, 15.0 * sum(is_math))
+        room = max(TABLE_CHARS + 3.0 * n - rest, 15.0 * sum(is_math))  # + the padding of every column
         if want > room:
             weights = [max(15.0, w * room / want) if m_ else w for w, m_ in zip(weights, is_math, strict=True)]
     total = sum(weights)
