@@ -116,6 +116,22 @@ def fmu_fingerprints(spec: ExperimentSpec) -> dict[str, str]:
     return out
 
 
+def fmu_files(spec: ExperimentSpec) -> dict[str, Path]:
+    """Label -> path of the FMU(s) an FMU-simulating experiment uses: the files :func:`fmu_fingerprints` hashes
+    (the report copies them into its annex). An FMU that cannot be built is left out."""
+    from labsuite.experiments.library._sim import fmu_variants_for
+    from labsuite.fmu import ensure_fmu
+    from labsuite.models.registry import get_plant
+
+    out = {}
+    for label, variant in fmu_variants_for(spec).items():
+        try:
+            out[label] = Path(ensure_fmu(get_plant(spec.plant, variant=variant), fmi_version=2))
+        except Exception:  # noqa: BLE001 - fmu_fingerprints records the error; the annex lists what exists
+            continue
+    return out
+
+
 def resolve_upstream(spec: ExperimentSpec, *, cache_dir: str | Path | None = None, use_cache: bool = True,
                      known: dict[str, ExperimentResult] | None = None) -> dict[str, Any]:
     """The values of the earlier results ``spec.uses`` lists (``{"<experiment>:<key>": value}``).

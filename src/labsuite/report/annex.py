@@ -104,23 +104,16 @@ def annex_files(results: Mapping[str, ExperimentResult]) -> list[AnnexFile]:
         if spec is None:
             continue
         try:
-            from labsuite.experiments.library._sim import fmu_variants_for
-            from labsuite.fmu import ensure_fmu
-            from labsuite.models.registry import get_plant
+            from labsuite.experiments.runner import fmu_files
 
-            variants = fmu_variants_for(spec)
+            paths = fmu_files(spec)
         except Exception as exc:  # noqa: BLE001 - the FMU layer is optional for the report
             log.warning("annex: FMUs of %s not located: %s", r.name, exc)
             continue
-        for label, variant in variants.items():
+        for label, path in paths.items():
             if label not in recorded:
                 continue
-            try:
-                path = Path(ensure_fmu(get_plant(spec.plant, variant=variant), fmi_version=2)).resolve()
-            except Exception as exc:  # noqa: BLE001
-                log.warning("annex: FMU %s of %s not available: %s", label, r.name, exc)
-                continue
-            entry = fmus.setdefault(path, {"label": label, "used_by": [], "recorded": str(recorded[label])})
+            entry = fmus.setdefault(path.resolve(), {"label": label, "used_by": [], "recorded": str(recorded[label])})
             entry["used_by"].append(r.name)
     out: list[AnnexFile] = []
     for path, e in sorted(fmus.items(), key=lambda kv: (kv[1]["label"], kv[0].name)):
