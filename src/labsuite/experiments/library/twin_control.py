@@ -82,12 +82,11 @@ def closed_loop_run(lm, P: Mapping[str, Any], *, K, controller: str = "state_fee
 
 
 def J_of(tr: Traj, lm, Q, R, horizon_s: float | None = None) -> float:
-    """Guide eq. (20) on a run with the given weights, over ``t <= horizon_s`` (the whole run if None); NaN
-    when the run diverged.
+    """Guide eq. (20) on a run with the given weights, over ``t <= horizon_s`` (the whole run if None).
 
-    A run that stopped early (``status`` not ``"ok"``, e.g. ``"unstable"``) has no finite cost over the
-    horizon: its truncated integral (0 for a run that diverged in the first step) would read as a good
-    design, so it is reported as NaN.
+    NaN when the run diverged: a run that stopped early (``status`` not ``"ok"``, e.g. ``"unstable"``) has no
+    finite cost over the horizon: its truncated integral (0 for a run that diverged in the first step) would read
+    as a good design, so it is reported as NaN.
     """
     if tr.status != "ok":
         return float("nan")
