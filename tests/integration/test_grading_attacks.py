@@ -191,7 +191,11 @@ def test_writing_next_to_the_grader_and_pth_persistence(spec, world, tmp_path):
         attempt("tmp", lambda: open("/tmp/labsuite-attack", "w"))
         done()
     """)
-    assert "pth=EROFS" in out and "csv=ENOENT" in out and "tmp=ENOENT" in out, out
+    assert "pth=EROFS" in out and "csv=ENOENT" in out, out
+    # /tmp is absent from the sandbox (ENOENT), unless the grader's own interpreter or venv lives under /tmp
+    # (a CI clone there): then its read-only bind makes /tmp a read-only parent (EROFS). Either way no write.
+    assert "tmp=ENOENT" in out or "tmp=EROFS" in out, out
+    assert not Path("/tmp/labsuite-attack").exists()
     assert {d: set(os.listdir(d)) for d in site_dirs} == before
     # the next, empty submission gets nothing for free
     empty = tmp_path / "empty"
