@@ -18,15 +18,7 @@ import sys
 import time
 
 import numpy as np
-
-
-def _best(fn, repeat):
-    times, out = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), max(times), out
+from bench_design import _best  # the same best-of-n timer (benchmarks/ is on sys.path when run as a script)
 
 
 def main(argv=None) -> int:

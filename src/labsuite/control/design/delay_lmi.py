@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from labsuite.control.design._checks import as_matrix, raise_if
+from labsuite.control.design._checks import as_matrix, check_square, raise_if
 from labsuite.errors import DesignError, InputError
 
 __all__ = [
@@ -360,7 +360,7 @@ def theorem1(A0, A1, h_s: float, sigma: float, *, eps: float = EPS, solver: str 
 def augment(A, B, C) -> tuple[np.ndarray, np.ndarray]:
     """``Ahat = [[A, 0], [C, 0]]``, ``Bhat = [[B], [0]]`` of Proposition 1 (state ``z = [x; int y]``)."""
     problems: list[str] = []
-    A = as_matrix(problems, "A", A)
+    A = check_square(problems, "A", as_matrix(problems, "A", A))
     n = A.shape[0] if A is not None else None
     B = as_matrix(problems, "B", B, rows=n)
     C = as_matrix(problems, "C", C, cols=n)

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from labsuite.control.design._checks import as_matrix, check_square, raise_if
+from labsuite.control.design.delay_lmi import augment
 from labsuite.errors import DesignError
 
 __all__ = ["IntegralLQRDesign", "augment_integral", "lqi", "augment_disturbance", "kalman_disturbance",
@@ -62,16 +63,7 @@ def augment_integral(A, B, C) -> tuple[np.ndarray, np.ndarray]:
     Ba : ndarray, shape (n + p, m)
         ``[[B], [0]]``.
     """
-    problems: list[str] = []
-    A = check_square(problems, "A", as_matrix(problems, "A", A))
-    n = A.shape[0] if A is not None else None
-    B = as_matrix(problems, "B", B, rows=n)
-    C = as_matrix(problems, "C", C, cols=n)
-    raise_if(problems)
-    p, m = C.shape[0], B.shape[1]
-    Aa = np.block([[A, np.zeros((n, p))], [C, np.zeros((p, p))]])
-    Ba = np.vstack([B, np.zeros((p, m))])
-    return Aa, Ba
+    return augment(A, B, C)  # the same augmentation as the paper's Proposition 1
 
 
 @dataclass(frozen=True)
