@@ -3,8 +3,10 @@
 Used for refactors that must not change any number (issue 15: the loops built from recipes): every
 ``numbers``, ``tables`` and ``verdicts`` entry of each ``<experiment>/result.json`` is compared, floats to
 ``--rtol`` (default 1e-12, round-off) with an absolute floor ``--atol`` (default 1e-15), everything else
-exactly; wall-clock measurements (``--ignore``, default the keys ``elapsed_s`` and ``prop1_time_s``) are
-skipped. Run: ``python benchmarks/compare_results.py BEFORE_DIR AFTER_DIR``; exit status 1 on a difference.
+exactly; wall-clock measurements are skipped: the keys of ``--ignore`` (default ``elapsed_s`` and
+``prop1_time_s``) and the verdicts on the wall-clock criteria of ``--ignore-criteria`` (default ``map_time`` and
+``prop1_time``, the time budgets of twin-delay-pi: the verdict and its numbers ``<key>``, ``<key>_value``).
+Run: ``python benchmarks/compare_results.py BEFORE_DIR AFTER_DIR``; exit status 1 on a difference.
 """
 
 from __future__ import annotations
@@ -48,7 +50,10 @@ def main(argv=None) -> int:
     ap.add_argument("--rtol", type=float, default=1e-12)
     ap.add_argument("--atol", type=float, default=1e-15)
     ap.add_argument("--ignore", default="elapsed_s,prop1_time_s", help="comma-separated keys (wall-clock times)")
+    ap.add_argument("--ignore-criteria", default="map_time,prop1_time",
+                    help="comma-separated criteria whose verdicts judge wall-clock times")
     args = ap.parse_args(argv)
+    criteria = {c for c in args.ignore_criteria.split(",") if c}
     global IGNORE
     IGNORE = tuple(k for k in args.ignore.split(",") if k)
     names = sorted({p.parent.name for p in args.before.glob("*/result.json")}
@@ -61,6 +66,12 @@ def main(argv=None) -> int:
             bad += 1
             continue
         a, b = json.loads(fa.read_text()), json.loads(fb.read_text())
+        for doc in (a, b):  # the wall-clock verdicts: not compared
+            timed = {v.get("key") for v in doc.get("verdicts") or [] if v.get("criterion") in criteria}
+            doc["verdicts"] = [v for v in doc.get("verdicts") or [] if v.get("key") not in timed]
+            for k in timed:
+                for key in (k, f"{k}_value"):
+                    (doc.get("numbers") or {}).pop(key, None)
         out: list[str] = []
         for key in ("status", "numbers", "tables", "verdicts"):
             _diff(a.get(key), b.get(key), key, args.rtol, args.atol, out)

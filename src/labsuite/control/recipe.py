@@ -63,7 +63,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -74,30 +74,50 @@ from labsuite.control.blocks.loops import CONTROLLERS, default_weights, encoder_
 from labsuite.errors import InputError, suggest
 
 __all__ = ["RECIPE_VERSION", "CONTROLLERS", "ESTIMATORS", "LoopRecipe", "Loop", "build_loop_simulation",
-           "load_recipe", "is_recipe_file", "recipe_from_dict", "rerun", "SECTIONS"]
+           "load_recipe", "is_recipe_file", "recipe_from_dict", "rerun", "SECTIONS", "OBSERVER_MODELS", "W_KIND",
+           "V_KIND"]
 
 #: Format version written as ``[loop] recipe = 1``.
 RECIPE_VERSION = 1
-#: Estimators: ``kalman`` (the Kalman filter), ``true-state`` (the plant FMU's states, an ideal sensor).
-ESTIMATORS = ("kalman", "true-state")
+#: Noise convention of every loop (the continuous Kalman design's): the process noise ``W`` is an intensity
+#: (PSD), drawn every sample time as per-sample variance ``W / Ts``; the measurement noise ``V`` is the
+#: per-sample variance (the sensor's precision, as the guide describes ``V``).
+W_KIND = "psd"
+V_KIND = "variance"
+#: Estimators: ``kalman`` (the controller reads the Kalman filter's estimate), ``true-state`` (the plant FMU's
+#: states, an ideal sensor), ``kalman-monitor`` (the controller reads the true states, or nothing in open loop,
+#: and a Kalman filter runs alongside on the measurements: its estimate is recorded, guide 3.2.8).
+ESTIMATORS = ("kalman", "true-state", "kalman-monitor")
 
 #: TOML section -> ((TOML key, field name), ...).
 SECTIONS: dict[str, tuple[tuple[str, str], ...]] = {
     "plant": (("name", "plant"), ("variant", "variant"), ("parameters", "parameters"), ("fmu", "plant_fmu"),
               ("fmi_version", "fmi_version"), ("interface", "interface"), ("initial_state", "initial_state"),
-              ("start_values", "start_values"), ("operating_point", "operating_point")),
+              ("start_values", "start_values"), ("operating_point", "operating_point"),
+              ("true_parameters", "true_parameters")),
     "controller": (("kind", "controller"), ("Q", "Q"), ("R", "R"), ("Qi", "Qi"), ("aw_time_s", "aw_time_s"),
                    ("K0", "K0"), ("K1", "K1"), ("delay_s", "delay_s"), ("fmu", "controller_fmu"),
                    ("estimator", "estimator"), ("kalman_mode", "kalman_mode"), ("xhat0", "xhat0"),
-                   ("saturate", "saturate"), ("sample_time_s", "sample_time_s")),
+                   ("saturate", "saturate"), ("sample_time_s", "sample_time_s"), ("K", "K"), ("Ki", "Ki"),
+                   ("ref_weight", "ref_weight"), ("x_op", "x_op"), ("u_op", "u_op"), ("u_steps", "u_steps")),
+    "estimator": (("model", "observer"), ("L", "L"), ("A", "observer_A"), ("B", "observer_B"),
+                  ("C", "observer_C"), ("D", "observer_D"), ("extra_states", "extra_states"),
+                  ("extra_units", "extra_units"), ("K_extra", "K_extra"), ("Wd", "Wd")),
     "noise": (("process", "process_noise"), ("measurement", "measurement_noise"), ("W", "W"), ("V", "V"),
-              ("seed", "seed"), ("quantize", "quantize")),
+              ("seed", "seed"), ("quantize", "quantize"), ("quant_rad", "quant_rad")),
     "disturbances": (("steps", "disturbances"), ("sweep", "sweep")),
     "run": (("dt_s", "dt_s"), ("t_final_s", "t_final_s"), ("engine", "engine"),
             ("divergence_bounds", "divergence_bounds")),
 }
-_MATRICES = ("Q", "R", "Qi", "W", "V", "K0", "K1")
-_NAME_MAPS = ("parameters", "initial_state", "start_values", "operating_point", "xhat0", "divergence_bounds")
+#: Weights and intensities: a list (the diagonal) or a square matrix.
+_MATRICES = ("Q", "R", "Qi", "W", "V", "K0", "K1", "Wd")
+#: Given gains and observer matrices: full matrices (rows x columns), sizes checked against the plant.
+_GAINS = ("K", "Ki", "L", "observer_A", "observer_B", "observer_C", "observer_D", "K_extra")
+_NAME_MAPS = ("parameters", "initial_state", "start_values", "operating_point", "xhat0", "divergence_bounds",
+              "true_parameters", "x_op", "u_op")
+#: How the estimator's A, B, C, D derive: the plant linearized at the controller's operating point, that
+#: model augmented with constant input-disturbance states (``d_<control>``, guide 3.3.2 / 3.3.4), or given.
+OBSERVER_MODELS = ("linearization", "input-disturbance", "matrices")
 
 
 def _freeze(value):
@@ -213,6 +233,43 @@ class LoopRecipe:
         Step loop.
     divergence_bounds : mapping, optional
         Per-signal bounds (default 2 rad on every plant angle output).
+    true_parameters : mapping of str to float
+        The simulated plant's parameter values where they differ from the model's (a parameter mismatch:
+        set on the plant FMU as start values; the designs, the operating point and the estimator keep the
+        model of ``parameters``).
+    K : matrix, optional
+        Given state-feedback gain (controls x states, model order) instead of the LQR design: ``lqr``/``lqg``
+        ``u = u_op - K (x - x_op)``; ``lqi`` its state gain ``Kx``; ``open-loop`` a feedback term ("hold")
+        ``-K (x - x_op)`` on the true states added to the open-loop controls (then saturated with ``saturate``).
+    Ki : matrix, optional
+        ``lqi``: given integral gain (controls x outputs), with ``K``.
+    ref_weight : float
+        ``lqi``: set-point weight of the proportional path in [0, 1] (see ``IntegralStateFeedback``).
+    x_op, u_op : mapping of str to float, optional
+        The controller's operating point, absolute, every state (controls) by name; default the operating
+        point of ``operating_point``. The estimator and the open-loop controls (``u_op``) use it too.
+    u_steps : mapping of str to steps
+        ``open-loop``: control steps ``{"v_phi": ((0.5, 5.0),)}`` (absolute; ``u_op`` before the first).
+    L : matrix, optional
+        Given observer gain of the continuous Kalman filter (states [+ extra states] x outputs) instead of
+        its design from W, V.
+    observer : {"linearization", "input-disturbance", "matrices"}
+        The estimator's model: the plant linearized at the controller's operating point, that model with
+        constant input-disturbance states ``d_<control>`` (in the controls' units; the controller adds
+        ``-K_extra d_hat``, default the identity, which cancels the estimated disturbance), or the given
+        ``observer_A`` ... ``observer_D`` (deviation coordinates; with ``extra_states``).
+    observer_A, observer_B, observer_C, observer_D : matrix, optional
+        ``observer = "matrices"``: the estimator's linear model.
+    extra_states, extra_units : sequence of str
+        Names and units of the estimator's states beyond the plant's (recorded as ``kalman.<name>_hat``).
+    K_extra : matrix, optional
+        ``lqr``/``lqg``: the controller's gain on the extra estimated states (controls x extra states).
+    Wd : sequence, optional
+        ``observer = "input-disturbance"`` without ``L``: intensity of the disturbance states' random walk
+        (default the identity).
+    quant_rad : float, optional
+        Quantization step of every encoder angle in rad (with ``quantize``; default the plant's encoders,
+        :func:`~labsuite.control.blocks.loops.encoder_resolutions`).
     """
 
     plant: str = "twin-rotor"
@@ -251,6 +308,24 @@ class LoopRecipe:
     t_final_s: float = 10.0
     engine: str = "auto"
     divergence_bounds: Mapping[str, float] | None = None
+    true_parameters: Mapping[str, float] = field(default_factory=dict)
+    K: Any = None
+    Ki: Any = None
+    ref_weight: float = 1.0
+    x_op: Mapping[str, float] | None = None
+    u_op: Mapping[str, float] | None = None
+    u_steps: Mapping[str, Any] = field(default_factory=dict)
+    L: Any = None
+    observer: str = "linearization"
+    observer_A: Any = None
+    observer_B: Any = None
+    observer_C: Any = None
+    observer_D: Any = None
+    extra_states: tuple[str, ...] = ()
+    extra_units: tuple[str, ...] = ()
+    K_extra: Any = None
+    Wd: Any = None
+    quant_rad: float | None = None
 
     def __post_init__(self):
         problems: list[str] = []
@@ -273,8 +348,12 @@ class LoopRecipe:
             problems.append(f"engine = {self.engine!r}: expected auto, python or c")
         if self.estimator is not None and self.estimator not in ESTIMATORS:
             problems.append(f"estimator = {self.estimator!r}: expected one of {', '.join(ESTIMATORS)}")
-        if self.estimator == "kalman" and self.controller not in ("lqr", "lqg", "lqi"):
-            problems.append(f"estimator = 'kalman' is for the lqr, lqg and lqi controllers, not '{self.controller}'")
+        if self.estimator in ("kalman", "true-state") and self.controller not in ("lqr", "lqg", "lqi"):
+            problems.append(f"estimator = '{self.estimator}' is for the lqr, lqg and lqi controllers, not "
+                            f"'{self.controller}'")
+        if self.estimator == "kalman-monitor" and self.controller not in ("lqr", "lqg", "lqi", "open-loop"):
+            problems.append(f"estimator = 'kalman-monitor' is for the lqr, lqg, lqi and open-loop controllers, not "
+                            f"'{self.controller}'")
         for name in ("plant_fmu", "controller_fmu"):
             v = getattr(self, name)
             if v is not None and (not isinstance(v, str) or not v.endswith(".fmu")):
@@ -291,13 +370,13 @@ class LoopRecipe:
         for name in ("dt_s", "t_final_s"):
             if not _is_number(getattr(self, name)) or not getattr(self, name) > 0:
                 problems.append(f"{name} = {getattr(self, name)!r}: expected a finite time > 0 s")
-        for name in ("sample_time_s", "delay_s", "aw_time_s"):
+        for name in ("sample_time_s", "delay_s", "aw_time_s", "quant_rad"):
             v = getattr(self, name)
             if v is not None and (not _is_number(v) or not v > 0):
                 problems.append(f"{name} = {v!r}: expected a finite time > 0 s (or leave it out)")
         for name in _NAME_MAPS:
             v = getattr(self, name)
-            if v is None and name == "divergence_bounds":
+            if v is None and name in ("divergence_bounds", "x_op", "u_op"):
                 continue
             if not isinstance(v, Mapping) or not all(_is_number(x) for x in v.values()):
                 problems.append(f"{name} = {v!r}: expected a table of name = finite number")
@@ -311,7 +390,18 @@ class LoopRecipe:
                 a = None
             if a is None or a.ndim not in (1, 2) or a.size == 0 or not np.all(np.isfinite(a)):
                 problems.append(f"{name} = {v!r}: expected a list of finite numbers (diagonal) or a matrix")
-        for name in ("references", "disturbances"):
+        for name in _GAINS:
+            v = getattr(self, name)
+            if v is None:
+                continue
+            try:
+                a = np.asarray(v, dtype=float)
+            except (TypeError, ValueError):
+                a = None
+            if a is None or a.ndim != 2 or a.size == 0 or not np.all(np.isfinite(a)):
+                problems.append(f"{name} = {v!r}: expected a matrix (a list of rows) of finite numbers")
+        self._check_given(problems)
+        for name in ("references", "disturbances", "u_steps"):
             v = getattr(self, name)
             if not isinstance(v, Mapping):
                 problems.append(f"{name} = {v!r}: expected a table signal = [[t_s, value], ...]")
@@ -326,10 +416,84 @@ class LoopRecipe:
         if problems:
             raise InputError(problems)
 
+    def _check_given(self, problems: list[str]) -> None:
+        """Field-level checks of the given gains, observer, operating point and open-loop steps (the sizes
+        are checked against the plant in :func:`build_loop_simulation`)."""
+        c = self.controller
+        if self.K is not None and c not in ("lqr", "lqg", "lqi", "open-loop"):
+            problems.append(f"K is the gain of the lqr, lqg, lqi (Kx) and open-loop (hold) controllers, not '{c}'")
+        if self.K is not None and c in ("lqr", "lqg", "lqi"):
+            problems += [f"{w}: not used when the gain K is given (give either K or the weights Q, R)"
+                         for w in ("Q", "R") if getattr(self, w) is not None]
+        if self.Ki is not None and c != "lqi":
+            problems.append(f"Ki is the integral gain of the lqi controller, not '{c}'")
+        if c == "lqi" and (self.K is None) != (self.Ki is None):
+            problems.append("K, Ki: the lqi controller takes both given gains (Kx as K, and Ki) or neither "
+                            "(designed from Q, R, Qi)")
+        if self.Ki is not None and self.Qi is not None:
+            problems.append("Qi: not used when the gain Ki is given")
+        if not _is_number(self.ref_weight) or not 0.0 <= self.ref_weight <= 1.0:
+            problems.append(f"ref_weight = {self.ref_weight!r}: expected a number in [0, 1]")
+        elif self.ref_weight != 1.0 and c != "lqi":
+            problems.append(f"ref_weight is the set-point weight of the lqi controller, not '{c}'")
+        if self.u_steps and c != "open-loop":
+            problems.append(f"u_steps are the control steps of the open-loop controller, not '{c}'")
+        if self.observer not in OBSERVER_MODELS:
+            problems.append(f"observer = {self.observer!r}: unknown{suggest(str(self.observer), OBSERVER_MODELS)}; "
+                            f"expected one of {', '.join(OBSERVER_MODELS)}")
+        all_mats = ("observer_A", "observer_B", "observer_C", "observer_D")
+        mats = [n for n in all_mats if getattr(self, n) is not None]
+        est = self.estimator_used if c in CONTROLLERS else None
+        uses_kalman = est in ("kalman", "kalman-monitor")
+        if self.observer == "matrices":
+            if len(mats) != 4:
+                problems.append("observer = 'matrices' needs observer_A, observer_B, observer_C and observer_D "
+                                f"(missing {', '.join(n for n in all_mats if n not in mats)})")
+            if self.L is None:
+                problems.append("observer = 'matrices' needs the observer gain L")
+        elif mats:
+            problems.append(f"{', '.join(mats)}: given matrices need observer = 'matrices' (not '{self.observer}')")
+        given_obs = self.L is not None or mats or self.observer != "linearization" or self.extra_states
+        if given_obs and not uses_kalman:
+            problems.append(f"L, observer: the Kalman filter runs with estimator = 'kalman' or 'kalman-monitor' "
+                            f"(controller '{c}' has estimator {est!r})")
+        if self.L is not None and self.kalman_mode != "continuous":
+            problems.append("L: a given observer gain runs in kalman_mode = 'continuous' (the discrete filter "
+                            "computes its gain from W and V)")
+        if self.Wd is not None and (self.observer != "input-disturbance" or self.L is not None):
+            problems.append("Wd: the disturbance-state intensity designs the input-disturbance filter "
+                            "(observer = 'input-disturbance' without L)")
+        if self.observer == "input-disturbance" and self.kalman_mode != "continuous":
+            problems.append("observer = 'input-disturbance' runs in kalman_mode = 'continuous'")
+        for name in ("extra_states", "extra_units"):
+            v = getattr(self, name)
+            if not isinstance(v, tuple) or not all(isinstance(x, str) and x for x in v):
+                problems.append(f"{name} = {v!r}: expected a list of names")
+        if self.extra_states and self.observer == "linearization":
+            problems.append("extra_states: the estimator of observer = 'linearization' has only the plant's states "
+                            "(use 'input-disturbance' or 'matrices')")
+        if self.observer == "matrices" and len(self.extra_units) != len(self.extra_states):
+            problems.append(f"extra_units = {list(self.extra_units)!r}: expected one unit for each of extra_states "
+                            f"{list(self.extra_states)!r}")
+        elif self.observer == "input-disturbance" and self.extra_units and len(self.extra_units) != len(
+                self.extra_states):
+            problems.append(f"extra_units = {list(self.extra_units)!r}: expected one unit for each of extra_states")
+        if self.K_extra is not None and (c not in ("lqr", "lqg") or est != "kalman"):
+            problems.append("K_extra: the gain on the extra estimated states is for the lqr/lqg controllers on the "
+                            "estimate (estimator = 'kalman')")
+        if (self.observer == "matrices" and self.extra_states and c in ("lqr", "lqg") and est == "kalman"
+                and self.K_extra is None):
+            problems.append("K_extra: the controller on an estimate with extra_states needs their gain K_extra")
+        if self.quant_rad is not None and self.quantize is not True:
+            problems.append(f"quant_rad = {self.quant_rad!r}: the quantization step needs quantize = true")
+
     # -- derived ----------------------------------------------------------------------------------------------------
     @property
     def estimator_used(self) -> str | None:
-        """The estimator in the loop: the given one, else ``kalman`` for lqg/lqi, ``true-state`` for lqr."""
+        """The estimator in the loop: the given one, else ``kalman`` for lqg/lqi, ``true-state`` for lqr (open
+        loop: ``kalman-monitor`` when given, else none)."""
+        if self.controller == "open-loop":
+            return self.estimator if self.estimator == "kalman-monitor" else None
         if self.controller not in ("lqr", "lqg", "lqi"):
             return None
         if self.estimator is not None:
@@ -500,6 +664,13 @@ class Loop:
         The plant model (names, units, operating point).
     fmu_path : Path
         The plant FMU.
+    signals : mapping of str to str
+        What the result records, by role: ``x.<state>`` (the plant's states), ``u.<control>`` (the controls
+        applied to the plant, after saturation), ``y.<output>`` (the measurements as the controller sees them:
+        after noise and encoder), ``xhat.<state>`` (the estimates, extra states included), ``int.<output>``
+        (the integral states of lqi / delayed PI), ``d.<disturbance>`` (the disturbance applied) -> the
+        result's signal name (``"plant.phi"``, ``"u_sat.v_phi"``, ``"encoder.phi"``, ...). Also in
+        ``SimResult.metadata["signals"]``.
     """
 
     simulation: Any
@@ -507,6 +678,7 @@ class Loop:
     designs: Mapping[str, Any]
     model: Any
     fmu_path: Path
+    signals: Mapping[str, str] = field(default_factory=dict)
 
     @property
     def controller(self) -> str:
@@ -549,6 +721,30 @@ def _matrix(value, default: np.ndarray, n: int, name: str, problems: list[str]) 
     return a
 
 
+def _given(value, shape: tuple[int, int], name: str, what: str, problems: list[str]) -> np.ndarray | None:
+    """A given gain or observer matrix of the expected shape (None when not given)."""
+    if value is None:
+        return None
+    a = np.asarray(value, dtype=float)
+    if a.shape != shape:
+        problems.append(f"{name}: expected a {shape[0]}x{shape[1]} matrix ({what}), got shape {a.shape}")
+        return None
+    return a
+
+
+def _named_vector(values: Mapping[str, float] | None, names: Sequence[str], default: np.ndarray, field_name: str,
+                  what: str, problems: list[str]) -> np.ndarray:
+    """``x_op`` / ``u_op``: every name given (absolute values), in the model's order."""
+    if values is None:
+        return np.asarray(default, float).copy()
+    unknown = [k for k in values if k not in names]
+    missing = [k for k in names if k not in values]
+    problems += [f"{field_name}: unknown {what} '{k}'{suggest(k, names)}" for k in unknown]
+    if missing:
+        problems.append(f"{field_name}: expected every {what} by name; missing {', '.join(missing)}")
+    return np.array([float(values.get(k, d)) for k, d in zip(names, default, strict=True)])
+
+
 def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None, controller_block=None) -> Loop:
     """Build the closed loop a recipe describes (the one place where labsuite's loops are assembled).
 
@@ -570,8 +766,8 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
     Raises
     ------
     InputError
-        Names that the plant does not have (states, outputs, disturbance inputs), wrong matrix sizes, a
-        plant FMU without the model's variables; every problem listed, naming the field.
+        Names that the plant does not have (states, outputs, controls, disturbance inputs, parameters),
+        wrong matrix sizes, a plant FMU without the model's variables; every problem listed, naming the field.
     """
     from labsuite.control.blocks import (
         DelayedPI,
@@ -581,6 +777,7 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
         MeasurementNoise,
         Quantizer,
         Reference,
+        Saturation,
         StateFeedback,
         Sum,
         WhiteNoise,
@@ -599,11 +796,19 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
         raise InputError(f"model '{model.name}' is not the recipe's plant '{r.plant}'")
     problems: list[str] = []
     states, outs = model.state_names, model.output_names
+    sunits = [v.unit for v in model.states]
+    ounits = [v.unit for v in model.outputs]
+    ci = list(model.control_indices)
+    controls = [model.inputs[i] for i in ci]
+    cnames = [c.name for c in controls]
+    cunits = [c.unit for c in controls]
     dist = [model.inputs[i] for i in model.disturbance_indices]
     for fname, valid, what in (("initial_state", states, "state"), ("xhat0", states, "state"),
                                ("disturbances", [d.name for d in dist], "disturbance input"),
                                ("references", outs if r.controller == "lqi" else states,
-                                "output" if r.controller == "lqi" else "state")):
+                                "output" if r.controller == "lqi" else "state"),
+                               ("u_steps", cnames, "control"),
+                               ("true_parameters", model.parameter_names, "parameter")):
         for key in getattr(r, fname):
             if key not in valid:
                 problems.append(f"{fname}: unknown {what} '{key}' of {model.name}{suggest(key, valid)}; expected one "
@@ -615,15 +820,42 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
         problems.append("controller = 'block' needs the user's block: build_loop_simulation(recipe, "
                         "controller_block=...)")
     weights = default_weights(model)
-    n, m, p, nd = len(states), len(model.control_indices), len(outs), len(dist)
+    n, m, p, nd = len(states), len(ci), len(outs), len(dist)
     Q = _matrix(r.Q, weights["Q"], n, "Q", problems)
     R = _matrix(r.R, weights["R"], m, "R", problems)
     W = _matrix(r.W, weights["W"], nd, "W", problems)
     V = _matrix(r.V, weights["V"], p, "V", problems)
     Qi = _matrix(r.Qi, np.eye(p), p, "Qi", problems)
+    Wd = _matrix(r.Wd, np.eye(m), m, "Wd", problems)
+    K_given = _given(r.K, (m, n), "K", "controls x states", problems)
+    Ki_given = _given(r.Ki, (m, p), "Ki", "controls x outputs", problems)
+    est = r.estimator_used
+    extra: tuple[str, ...] = tuple(r.extra_states)
+    extra_units: tuple[str, ...] = tuple(r.extra_units)
+    if r.observer == "input-disturbance":
+        extra = extra or tuple(f"d_{c}" for c in cnames)
+        extra_units = extra_units or tuple(cunits)
+        if len(extra) != m:
+            problems.append(f"extra_states: the input-disturbance estimator has one state per control ({m}), got "
+                            f"{len(extra)}")
+    clash = [e for e in extra if e in states]
+    if clash:
+        problems.append(f"extra_states: {clash} are already states of {model.name}")
+    ne = len(extra)
+    L_given = _given(r.L, (n + ne, p), "L", "estimator states x outputs", problems)
+    obs_given = None
+    if r.observer == "matrices":
+        shapes = {"observer_A": (n + ne, n + ne), "observer_B": (n + ne, m), "observer_C": (p, n + ne),
+                  "observer_D": (p, m)}
+        obs_given = {k[-1]: _given(getattr(r, k), sh, k, "estimator model", problems) for k, sh in shapes.items()}
+    K_extra = _given(r.K_extra, (m, ne), "K_extra", "controls x extra states", problems)
+    if K_extra is None and ne and r.observer == "input-disturbance" and est == "kalman" \
+            and r.controller in ("lqr", "lqg"):
+        K_extra = np.eye(m)  # u = u_op - K dxhat - d_hat: the estimated input disturbance is cancelled
     if problems:
         raise InputError(problems)
 
+    # operating point: the design point of operating_point (or the default), the controller's x_op / u_op
     op_kwargs = dict(r.operating_point)
     twin_pi = None
     if r.controller == "delayed-pi" and r.K0 is None and model.name == "twin-rotor":
@@ -637,12 +869,24 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
         op = model.operating_point(**op_kwargs) if op_kwargs else model.default_operating_point()
     except TypeError as exc:
         raise InputError(f"operating_point = {op_kwargs!r}: {exc}") from None
+    x_op = _named_vector(r.x_op, states, op.x0, "x_op", "state", problems)
+    u_op = _named_vector(r.u_op, cnames, np.asarray(op.u0, float)[ci], "u_op", "control", problems)
+    if problems:
+        raise InputError(problems)
+    u_all = np.zeros(len(model.inputs))
+    u_all[ci] = u_op
+    if r.x_op is not None or r.u_op is not None:
+        from labsuite.models.base import OperatingPoint
+
+        op = OperatingPoint(x_op, u_all, "given")
     dt_s = float(r.dt_s)
     sample_time_s = r.sample_time_s
     if r.controller == "delayed-pi" and sample_time_s is None:
         ratio = 0.01 / dt_s
         sample_time_s = 0.01 if abs(ratio - round(ratio)) < 1e-9 and ratio >= 1 else dt_s
     Ts = float(dt_s if sample_time_s is None else sample_time_s)
+
+    # the plant FMU
     if r.plant_fmu is not None:
         fmu_path = Path(r.plant_fmu)
     else:
@@ -650,6 +894,7 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
 
         fmu_path = ensure_fmu(model, fmi_version=r.fmi_version)
     start = {k: float(v) for k, v in r.start_values.items()}
+    start.update({k: float(v) for k, v in r.true_parameters.items()})
     start.update({k: float(v) for k, v in r.initial_state.items()})
     plant = FMUBlock(fmu_path, name="plant", start_values=start, interface=r.interface)
     missing = [v for v in (*states, *model.input_names) if v not in {s.name for s in (*plant.outputs, *plant.inputs)}]
@@ -659,14 +904,42 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
     blocks: list[Any] = [plant]
     wires: list[str] = []
     designs: dict[str, Any] = {}
-    ci = list(model.control_indices)
-    controls = [model.inputs[i] for i in ci]
-    lin = linearize(model, op)
+    signals: dict[str, str] = {f"x.{s}": f"plant.{s}" for s in states}
+    lin_cache: list[Any] = []
 
-    # disturbances: process noise, the sweep and step disturbances into the FMU's disturbance inputs
+    def lin():
+        if not lin_cache:
+            lin_cache.append(linearize(model, op))
+        return lin_cache[0]
+
+    # measurement chain: plant -> noise (V, per-sample variance) -> encoder; the measurements are recorded
+    # whether or not the controller reads them
+    y_src = {o: f"plant.{o}" for o in outs}
+    if r.measurement_noise:
+        blocks.append(MeasurementNoise(list(zip(outs, ounits, strict=True)), V, sample_time_s=Ts, kind=V_KIND,
+                                       name="meas"))
+        wires += [f"plant.{o} -> meas.{o}" for o in outs]
+        y_src = {o: f"meas.{o}" for o in outs}
+    x_src = {s: f"plant.{s}" for s in states}  # what the delayed PI law reads of the states
+    if r.quantize:
+        res = encoder_resolutions(model)
+        if r.quant_rad is not None:
+            res = {k: float(r.quant_rad) for k in res}
+        angles = [o for o in outs if o in res]
+        if r.controller == "delayed-pi":  # the law reads every encoder angle quantized
+            angles += [s for s in states if s in res and s not in angles]
+        units = dict(zip(states, sunits, strict=True)) | dict(zip(outs, ounits, strict=True))
+        blocks.append(Quantizer({a: (units[a], res[a]) for a in angles}, name="encoder"))
+        wires += [f"{y_src[a] if a in y_src else 'plant.' + a} -> encoder.{a}" for a in angles]
+        y_src.update({o: f"encoder.{o}" for o in outs if o in angles})
+        if r.controller == "delayed-pi":
+            x_src.update({s: f"encoder.{s}" for s in states if s in angles})
+    signals |= {f"y.{o}": y_src[o] for o in outs}
+
+    # disturbances: process noise (W, PSD), the sweep and step disturbances into the FMU's disturbance inputs
     sources: list[tuple[str, list[str]]] = []
     if r.process_noise and dist:
-        blocks.append(WhiteNoise([(d.name, d.unit) for d in dist], W, sample_time_s=Ts, kind="psd", name="pnoise"))
+        blocks.append(WhiteNoise([(d.name, d.unit) for d in dist], W, sample_time_s=Ts, kind=W_KIND, name="pnoise"))
         sources.append(("pnoise", [d.name for d in dist]))
     if r.sweep is not None and dist:
         kw = dict(r.sweep)
@@ -697,50 +970,79 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
                 zero = f"zero_{d.name}"
                 blocks.append(Reference({d.name: (d.unit, [(-np.inf, 0.0)])}, name=zero))
                 wires += [f"{zero}.{d.name} -> dist.{d.name}_{j}" for j in range(len(feeding) + 1, k_terms + 1)]
+    for d in dist:
+        feeding = [s for s, sig in sources if d.name in sig]
+        if feeding:
+            signals[f"d.{d.name}"] = f"{feeding[0]}.{d.name}" if len(feeding) == 1 else f"dist.{d.name}"
+    limits = model.input_limits if r.saturate else None
 
-    # measurement chain
-    meas = "plant"
-    measured = r.controller in ("lqg", "delayed-pi", "lqi", "fmu", "block") or r.estimator_used == "kalman"
-    if r.measurement_noise and measured:
-        blocks.append(MeasurementNoise([(o.name, o.unit) for o in model.outputs], V, sample_time_s=Ts, name="meas"))
-        wires += [f"plant.{o} -> meas.{o}" for o in outs]
-        meas = "meas"
-    if r.quantize and measured:
-        res = encoder_resolutions(model)
-        blocks.append(Quantizer({o.name: (o.unit, res[o.name]) for o in model.outputs}, name="encoder"))
-        wires += [f"{meas}.{o} -> encoder.{o}" for o in outs]
-        meas = "encoder"
-
-    ctrl = None  # name of the controller block
+    ctrl = None  # name of a state-feedback controller block that reads the states (true or estimated)
+    u_src: dict[str, str] = {}
+    ref_block: tuple[dict, list[str]] | None = None
     if r.controller == "open-loop":
-        blocks.append(Reference({c.name: (c.unit, [(-np.inf, float(op.u0[i]))]) for c, i in zip(controls, ci,
-                                                                                             strict=True)},
-                                name="u0"))
-        wires += [f"u0.{c.name} -> plant.{c.name}" for c in controls]
+        table = {c: (u, [(-np.inf, float(u_op[j])), *[(float(t), float(v)) for t, v in r.u_steps.get(c, ())]])
+                 for j, (c, u) in enumerate(zip(cnames, cunits, strict=True))}
+        blocks.append(Reference(table, name="u0"))
+        u_src = {c: f"u0.{c}" for c in cnames}
+        sig = list(zip(cnames, cunits, strict=True))
+        if K_given is not None:  # open-loop steps plus a feedback term (e.g. a yaw hold during step tests)
+            blocks.append(StateFeedback(K_given, state_names=states, state_units=sunits, control_names=cnames,
+                                        control_units=cunits, x0=x_op, u0=np.zeros(m), name="hold",
+                                        sample_time_s=Ts))
+            wires += [f"plant.{s} -> hold.{s}" for s in states]
+            blocks.append(Sum(sig, n_terms=2, name="u_sum"))
+            wires += [f"u0.{c} -> u_sum.{c}_1" for c in cnames] + [f"hold.{c} -> u_sum.{c}_2" for c in cnames]
+            u_src = {c: f"u_sum.{c}" for c in cnames}
+            designs["hold"] = {"K": K_given.tolist()}
+        if limits:
+            lim = {c: (u, *limits[c]) for c, u in sig if c in limits}
+            blocks.append(Saturation(lim, name="u_sat"))
+            wires += [f"{u_src[c]} -> u_sat.{c}" for c in lim]
+            u_src.update({c: f"u_sat.{c}" for c in lim})
     elif r.controller in ("lqr", "lqg"):
-        design = lqr(lin.A, lin.B, Q, R)
-        designs["lqr"] = design
+        if K_given is None:
+            design = lqr(lin().A, lin().B, Q, R)
+            designs["lqr"] = design
+            K = design.K
+        else:
+            K = K_given
+            designs["lqr"] = {"K": K.tolist()}
         refs = dict(r.references)
-        blocks.append(StateFeedback.from_model(model, design.K, op, name="lqr", sample_time_s=Ts, saturate=r.saturate,
-                                               reference_states=tuple(refs)))
+        if ne and est == "kalman":
+            blocks.append(StateFeedback(np.hstack([K, K_extra]), state_names=(*states, *extra),
+                                        state_units=(*sunits, *extra_units), control_names=cnames,
+                                        control_units=cunits, x0=np.r_[x_op, np.zeros(ne)], u0=u_op, name="lqr",
+                                        sample_time_s=Ts, limits=limits, reference_states=tuple(refs)))
+        else:
+            blocks.append(StateFeedback(K, state_names=states, state_units=sunits, control_names=cnames,
+                                        control_units=cunits, x0=x_op, u0=u_op, name="lqr", sample_time_s=Ts,
+                                        limits=limits, reference_states=tuple(refs)))
         if refs:
-            units = {v.name: v.unit for v in model.states}
-            blocks.append(Reference({f"{k}_ref": (units[k], list(v)) for k, v in refs.items()}, name="ref"))
-            wires += [f"ref.{k}_ref -> lqr.ref_{k}" for k in refs]
+            units = dict(zip(states, sunits, strict=True))
+            ref_block = ({f"{k}_ref": (units[k], list(v)) for k, v in refs.items()},
+                         [f"ref.{k}_ref -> lqr.ref_{k}" for k in refs])
         ctrl = "lqr"
     elif r.controller == "lqi":
-        design = lqi(lin.A, lin.B, lin.C, Q, R, Qi, state_names=states)
-        designs["lqi"] = design
+        if K_given is None:
+            design = lqi(lin().A, lin().B, lin().C, Q, R, Qi, state_names=states)
+            designs["lqi"] = design
+            Kx, Ki = design.Kx, design.Ki
+        else:
+            Kx, Ki = K_given, Ki_given
+            designs["lqi"] = {"Kx": Kx.tolist(), "Ki": Ki.tolist()}
         refs = dict(r.references)
-        blocks.append(IntegralStateFeedback.from_model(model, design.Kx, design.Ki, op, sample_time_s=Ts, name="lqi",
-                                                       saturate=r.saturate, aw_time_s=r.aw_time_s,
-                                                       references=bool(refs)))
-        wires += [f"{meas}.{o} -> lqi.y_{o}" for o in outs]
+        blocks.append(IntegralStateFeedback(Kx, Ki, state_names=states, state_units=sunits, output_names=outs,
+                                            output_units=ounits, control_names=cnames, control_units=cunits,
+                                            x0=x_op, u0=u_op, sample_time_s=Ts, limits=limits,
+                                            aw_time_s=r.aw_time_s, references=bool(refs),
+                                            ref_weight=float(r.ref_weight), name="lqi"))
+        wires += [f"{y_src[o]} -> lqi.y_{o}" for o in outs]
+        signals |= {f"int.{o}": f"lqi.int_{o}" for o in outs}
         if refs:
-            units = {v.name: v.unit for v in model.outputs}
-            blocks.append(Reference({f"{k}_ref": (units[k], list(r.references.get(k, [(-np.inf, float(y0)) ])))
-                                     for k, y0 in zip(outs, model.eval_h(op.x0, op.u0), strict=True)}, name="ref"))
-            wires += [f"ref.{k}_ref -> lqi.ref_{k}" for k in outs]
+            y0 = model.eval_h(op.x0, op.u0)
+            ref_block = ({f"{k}_ref": (u, list(r.references.get(k, [(-np.inf, float(yv))])))
+                          for k, u, yv in zip(outs, ounits, y0, strict=True)},
+                         [f"ref.{k}_ref -> lqi.ref_{k}" for k in outs])
         ctrl = "lqi"
     elif r.controller == "delayed-pi":
         K0, K1 = r.K0, r.K1
@@ -752,11 +1054,15 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
 
             K0, K1 = PAPER_K0, PAPER_K1
         h = 0.01 if r.delay_s is None else float(r.delay_s)
-        blocks.append(DelayedPI.from_model(model, K0, K1, op, delay_s=h, sample_time_s=Ts, saturate=r.saturate))
+        blocks.append(DelayedPI(K0, K1, delay_s=h, sample_time_s=Ts, state_names=states, state_units=sunits,
+                                output_names=outs, output_units=ounits, control_names=cnames, control_units=cunits,
+                                x0=x_op, u0=u_op, limits=limits, name="delayed_pi"))
         designs["delayed_pi"] = {"K0": np.asarray(K0).tolist(), "K1": np.asarray(K1).tolist(), "delay_s": h}
-        wires += [f"plant.{s} -> delayed_pi.{s}" for s in states]
-        wires += [f"{meas}.{o} -> delayed_pi.y_{o}" for o in outs]
-        wires += [f"delayed_pi.{c.name} -> plant.{c.name}" for c in controls]
+        wires += [f"{x_src[s]} -> delayed_pi.{s}" for s in states]
+        wires += [f"{y_src[o]} -> delayed_pi.y_{o}" for o in outs]
+        wires += [f"delayed_pi.{c} -> plant.{c}" for c in cnames]
+        u_src = {c: f"delayed_pi.{c}" for c in cnames}
+        signals |= {f"int.{o}": f"delayed_pi.int_{o}" for o in outs}
     else:  # a controller FMU or a user block: wired by name
         blk = (FMUBlock(Path(r.controller_fmu), name="controller") if r.controller == "fmu" else controller_block)
         ctrl_name = blk.name
@@ -764,36 +1070,73 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
         for s in blk.inputs:
             if s.name in outs or (s.name.startswith("y_") and s.name[2:] in outs):
                 o = s.name if s.name in outs else s.name[2:]
-                wires.append(f"{meas}.{o} -> {ctrl_name}.{s.name}")
+                wires.append(f"{y_src[o]} -> {ctrl_name}.{s.name}")
             elif s.name in states:
                 wires.append(f"plant.{s.name} -> {ctrl_name}.{s.name}")
             else:
                 problems.append(f"controller {ctrl_name}: input '{s.name}' is neither a plant output (or y_<output>) "
                                 f"nor a plant state of {model.name}")
         provided = {s.name for s in blk.outputs}
-        problems += [f"controller {ctrl_name}: no output '{c.name}' (the plant's control)" for c in controls
-                     if c.name not in provided]
+        problems += [f"controller {ctrl_name}: no output '{c}' (the plant's control)" for c in cnames
+                     if c not in provided]
         if problems:
             raise InputError(problems)
         blocks.append(blk)
-        wires += [f"{ctrl_name}.{c.name} -> plant.{c.name}" for c in controls]
-
+        wires += [f"{ctrl_name}.{c} -> plant.{c}" for c in cnames]
+        u_src = {c: f"{ctrl_name}.{c}" for c in cnames}
+    if r.controller == "open-loop":
+        wires += [f"{u_src[c]} -> plant.{c}" for c in cnames]
     if ctrl is not None:
-        wires += [f"{ctrl}.{c.name} -> plant.{c.name}" for c in controls]
-        if r.estimator_used == "true-state":
+        u_src = {c: f"{ctrl}.{c}" for c in cnames}
+        wires += [f"{ctrl}.{c} -> plant.{c}" for c in cnames]
+        if est in ("true-state", "kalman-monitor"):
             wires += [f"plant.{s} -> {ctrl}.{s}" for s in states]
+    signals |= {f"u.{c}": u_src[c] for c in cnames}
+    if ref_block is not None:
+        blocks.append(Reference(ref_block[0], name="ref"))
+        wires += ref_block[1]
+    if est in ("kalman", "kalman-monitor"):
+        xh0 = x_op.copy()
+        for k, v in r.xhat0.items():
+            xh0[states.index(k)] = float(v)
+        y0 = model.eval_h(x_op, u_all)
+        names_e, units_e = (*states, *extra), (*sunits, *extra_units)
+        x0_e = np.r_[x_op, np.zeros(ne)]
+        if r.observer == "matrices":
+            A_o, B_o, C_o, D_o = (obs_given[k] for k in "ABCD")
+        elif r.observer == "input-disturbance":
+            from labsuite.control.design import augment_disturbance
+
+            A_o, B_o, C_o = augment_disturbance(lin().A, lin().B, lin().C)
+            D_o = np.zeros((p, m))
         else:
-            kd = kalman(lin.A, lin.C, lin.G, W, V, H=lin.H)
-            designs["kalman"] = kd
-            x_init = op.x0.copy()
-            for k, v in r.xhat0.items():
-                x_init[states.index(k)] = float(v)
-            blocks.append(KalmanFilter.from_model(model, lin, op, sample_time_s=Ts, L=kd.L, W=W, V=V, xhat0=x_init,
-                                                  mode=r.kalman_mode, name="kalman"))
-            wires += [f"{meas}.{o} -> kalman.y_{o}" for o in outs]
-            wires += [f"{ctrl}.{c.name} -> kalman.u_{c.name}" for c in controls]
-            wires += [f"kalman.{s}_hat -> {ctrl}.{s}" for s in states]
+            A_o, B_o, C_o, D_o = lin().A, lin().B, lin().C, lin().D
+        L = L_given
+        if L is not None:
+            designs["kalman"] = {"L": L.tolist()}
+        elif r.observer == "input-disturbance":
+            from labsuite.control.design import kalman_disturbance
+
+            designs["kalman"] = kalman_disturbance(lin().A, lin().B, lin().C, lin().G, W, V, Wd)
+            L = designs["kalman"].L
+        else:  # the steady-state design (the discrete mode computes its own gain from W and V at run time)
+            designs["kalman"] = kalman(lin().A, lin().C, lin().G, W, V, H=lin().H)
+            L = designs["kalman"].L
+        blocks.append(KalmanFilter(A_o, B_o, C_o, D_o, x0=x0_e, u0=u_op, y0=y0, state_names=names_e,
+                                   state_units=units_e, control_names=cnames, control_units=cunits,
+                                   output_names=outs, output_units=ounits, sample_time_s=Ts, L=L,
+                                   G=lin().G if r.kalman_mode == "discrete" else None,
+                                   W=W if r.kalman_mode == "discrete" else None,
+                                   V=V if r.kalman_mode == "discrete" else None,
+                                   xhat0=np.r_[xh0, np.zeros(ne)], mode=r.kalman_mode, name="kalman"))
+        wires += [f"{u_src[c]} -> kalman.u_{c}" for c in cnames]
+        wires += [f"{y_src[o]} -> kalman.y_{o}" for o in outs]
+        signals |= {f"xhat.{s}": f"kalman.{s}_hat" for s in names_e}
+        if est == "kalman" and ctrl is not None:
+            fed = names_e if (ctrl == "lqr" and ne) else states
+            wires += [f"kalman.{s}_hat -> {ctrl}.{s}" for s in fed]
     bounds = ({f"plant.{o.name}": 2.0 for o in model.outputs if o.unit == "rad"} if r.divergence_bounds is None
               else dict(r.divergence_bounds))
-    sim = Simulation(blocks, wires, dt_s=dt_s, divergence_bounds=bounds, metadata={"recipe": r.to_dict()})
-    return Loop(sim, r, designs, model, Path(fmu_path))
+    sim = Simulation(blocks, wires, dt_s=dt_s, divergence_bounds=bounds,
+                     metadata={"recipe": r.to_dict(), "signals": dict(signals)})
+    return Loop(sim, r, designs, model, Path(fmu_path), signals)

@@ -51,7 +51,7 @@ def record_noise_convention(ctx, ctrl_dt_s: float) -> None:
     The simulations draw the process noise ``W`` as an intensity (per-sample variance ``W / Ts``) and the
     measurement noise ``V`` as a per-sample variance, as ``labsuite.control.blocks`` does.
     """
-    from labsuite.experiments.library._cosim_adapter import V_KIND, W_KIND
+    from labsuite.control.recipe import V_KIND, W_KIND
 
     ctx.number("noise.W_convention", W_KIND)
     ctx.number("noise.V_convention", V_KIND)

@@ -1,10 +1,11 @@
-"""Simulation adapter: experiment scenarios -> the co-simulation layer (plant FMU + control blocks).
+"""Experiment scenarios -> loop recipes: the experiments' runs on the plant FMU, and the linear responses.
 
-Experiments describe a run as a frozen :class:`TwinRun` / :class:`HeliRun` and get back a
-:class:`Traj` (time, true states, applied controls, measurements, estimates) addressed by the
-model's names. The runs themselves are built from ``labsuite.cosim`` (fixed-step master, FMU block)
-and ``labsuite.control.blocks`` (LQR/Kalman/LQG/delayed PI, noise, quantizer, saturation,
-frequency-sweep disturbance), imported directly (no dynamic imports of labsuite's own modules).
+Experiments describe a run as a frozen :class:`TwinRun` / :class:`HeliRun` (the scenario in the experiment's
+terms: absolute vectors in the model's order, the designed gains and observer) and get back a :class:`Traj`
+(time, true states, applied controls, measurements, estimates) addressed by the model's names. Every run is
+a :class:`labsuite.control.recipe.LoopRecipe` (:func:`twin_recipe`, :func:`heli_recipe`) built by
+:func:`labsuite.control.recipe.build_loop_simulation`, the one place where labsuite's loops are assembled;
+the signals are read from the result by role (``Loop.signals``), never by block name or column.
 
 Linear-model responses (guide §3.2 item 6) are computed here exactly (zero-order-hold matrix
 exponential), they are not a co-simulation.
@@ -20,10 +21,13 @@ import numpy as np
 import scipy.linalg as sla
 
 __all__ = ["TwinRun", "HeliRun", "Traj", "simulate_linear", "fmu_variants_for", "run_twin", "run_heli",
-           "RIG_VARIANT"]
+           "twin_recipe", "heli_recipe", "run_recipe", "RIG_VARIANT", "TWIN_BOUNDS", "HELI_BOUNDS"]
 
 #: Model variant of the virtual rig (guide §3.3): the unmodelled reaction torque is on.
 RIG_VARIANT = {"reaction_torque": "on"}
+#: Divergence bounds of the experiments' runs (the physical range: the beam over the top, runaway rates).
+TWIN_BOUNDS = {"plant.phi": 3.0, "plant.dphi": 100.0, "plant.dtheta": 100.0}
+HELI_BOUNDS = {"plant.eps": 10.0, "plant.phi": 10.0, "plant.psi": 100.0}
 
 
 @dataclass(frozen=True)
@@ -244,18 +248,155 @@ def fmu_variants_for(spec) -> dict[str, Any]:
     return out
 
 
-def run_twin(model, run: TwinRun) -> Traj:
-    """Run a Twin Rotor scenario on the plant FMU through ``labsuite.cosim``."""
-    from labsuite.experiments.library._cosim_adapter import run_twin_cosim
+def _overrides(model) -> dict[str, float]:
+    """The model's parameter values that differ from the nominal ones (a spec's ``parameters``)."""
+    return {q.name: float(model.parameter_values[q.name]) for q in model.parameters
+            if float(model.parameter_values[q.name]) != float(q.value)}
 
-    return run_twin_cosim(model, run)
+
+def _by_name(names, values) -> dict[str, float] | None:
+    return None if values is None else {k: float(v) for k, v in zip(names, values, strict=True)}
+
+
+def _steps_of(name: str, initial: float | None, steps) -> list[tuple[float, float]]:
+    pts = [] if initial is None else [(-float("inf"), float(initial))]
+    return pts + [(float(t), float(vals[name])) for t, vals in steps if name in vals]
+
+
+def twin_recipe(model, run: TwinRun):
+    """The loop recipe of a Twin Rotor scenario (see :class:`TwinRun`).
+
+    ``"open"`` is the recipe's ``open-loop`` (with ``K``: the hold term), ``"state_feedback"`` ``lqr`` on the
+    true state (``lqi`` with ``Ki``), ``"lqg"`` the same on the estimate; an observer with ``"open"`` or
+    ``"state_feedback"`` runs alongside (``estimator = "kalman-monitor"``). The observer's matrices are given
+    (they come from the design's linearization, which need not be the plant's: the virtual rig).
+    """
+    from labsuite.control.recipe import LoopRecipe
+
+    states, outs = model.state_names, model.output_names
+    cnames = [model.inputs[i].name for i in model.control_indices]
+    if run.controller not in ("open", "state_feedback", "lqg"):
+        from labsuite.errors import InputError
+
+        raise InputError(f"TwinRun: controller = {run.controller!r}: expected 'open', 'state_feedback' or 'lqg'")
+    if run.controller == "lqg" and run.observer is None:
+        from labsuite.errors import InputError
+
+        raise InputError("TwinRun: controller 'lqg' needs an observer")
+    kw: dict[str, Any] = {}
+    x_op = None if run.x_op is None else np.asarray(run.x_op, float)
+    if run.controller == "open":
+        kind = "open-loop"
+        kw["u_steps"] = {c: _steps_of(c, None, run.u_steps) for c in cnames
+                         if any(c in vals for _, vals in run.u_steps)}
+        if run.K is not None:
+            kw["K"] = np.asarray(run.K, float)
+        estimator = "kalman-monitor" if run.observer is not None else None
+    else:
+        kind = "lqi" if run.Ki is not None else ("lqg" if run.controller == "lqg" else "lqr")
+        kw["K"] = np.asarray(run.K, float)
+        estimator = ("kalman" if run.controller == "lqg" else
+                     "kalman-monitor" if run.observer is not None else "true-state")
+        if run.Ki is not None:
+            kw |= {"Ki": np.asarray(run.Ki, float), "ref_weight": float(run.ref_weight)}
+            if run.ref_steps:
+                kw["references"] = {o: _steps_of(o, x_op[states.index(o)], run.ref_steps) for o in outs}
+        elif run.ref_steps:
+            refs = sorted({k for _, vals in run.ref_steps for k in vals})
+            kw["references"] = {k: _steps_of(k, x_op[states.index(k)], run.ref_steps) for k in refs}
+    if run.observer is not None:
+        ob = run.observer
+        kw |= {"observer": "matrices", "L": np.asarray(ob["L"], float),
+               **{f"observer_{k}": np.asarray(ob[k], float) for k in "ABCD"},
+               "extra_states": tuple(ob.get("extra_states", ())), "extra_units": tuple(ob.get("extra_units", ()))}
+        if ob.get("extra_states") and kind in ("lqr", "lqg") and estimator == "kalman":
+            kw["K_extra"] = np.asarray(ob["K_extra"], float)
+        if run.xhat_init is not None:
+            kw["xhat0"] = _by_name(states, run.xhat_init)
+    return LoopRecipe(plant=model.name, variant=dict(model.variant), parameters=_overrides(model),
+                      true_parameters=dict(run.parameters), initial_state=_by_name(states, run.x_init),
+                      controller=kind, estimator=estimator, x_op=_by_name(states, run.x_op),
+                      u_op=_by_name(cnames, run.u_op), aw_time_s=run.aw_time_s, saturate=bool(run.saturate),
+                      sample_time_s=float(run.ctrl_dt_s), process_noise=run.W is not None,
+                      measurement_noise=run.V is not None, W=None if run.W is None else np.asarray(run.W, float),
+                      V=None if run.V is None else np.asarray(run.V, float), quantize=bool(run.quant_rad),
+                      quant_rad=float(run.quant_rad) if run.quant_rad else None, seed=int(run.seed),
+                      dt_s=float(run.dt_s), t_final_s=float(run.t_final_s), divergence_bounds=TWIN_BOUNDS, **kw)
+
+
+def heli_recipe(model, run: HeliRun):
+    """The loop recipe of a helicopter scenario (see :class:`HeliRun`): the delayed PI law with the given
+    gains at ``x = 0``, ``u = u_trim``, sampled at the master step, angles from the encoders with ``quant``."""
+    from labsuite.control.recipe import LoopRecipe
+
+    states = model.state_names
+    cnames = [model.inputs[i].name for i in model.control_indices]
+    sweep = None
+    if run.sweep is not None:
+        sw = run.sweep
+        sweep = {"amplitude": float(sw["G"]), "intervals": [[float(v) for v in iv] for iv in sw["intervals_s"]],
+                 "T_rec_s": float(sw["T_rec_s"]), "omega_min_rad_s": float(sw["omega_min_rad_s"]),
+                 "omega_max_rad_s": float(sw["omega_max_rad_s"]), "q1": float(sw["q1"]), "q2": float(sw["q2"])}
+    return LoopRecipe(plant=model.name, variant=dict(model.variant), parameters=_overrides(model),
+                      initial_state=_by_name(states, run.x_init), controller="delayed-pi",
+                      K0=np.asarray(run.K0, float), K1=np.asarray(run.K1, float), delay_s=float(run.h_s),
+                      x_op=dict.fromkeys(states, 0.0), u_op=_by_name(cnames, run.u_trim),
+                      saturate=bool(run.saturate), sample_time_s=float(run.dt_s), process_noise=False,
+                      measurement_noise=False, quantize=bool(run.quant), sweep=sweep, seed=int(run.seed),
+                      dt_s=float(run.dt_s), t_final_s=float(run.t_final_s), divergence_bounds=HELI_BOUNDS)
+
+
+def run_recipe(model, recipe, *, engine_in_meta: bool = True) -> Traj:
+    """Build and run a recipe (``model`` is its plant) and read the :class:`Traj` by the loop's signal roles.
+
+    A run that fails with a non-finite value keeps its partial result (more than two samples) as the trajectory.
+    """
+    from labsuite.control.recipe import build_loop_simulation
+    from labsuite.errors import SimulationError
+
+    loop = build_loop_simulation(recipe, model=model)
+    try:
+        res = loop.run()
+    except SimulationError as exc:
+        if exc.partial is None or len(exc.partial.time_s) <= 2:
+            raise
+        res = exc.partial
+    sig = loop.signals
+    states, outs = model.state_names, model.output_names
+    cnames = tuple(model.inputs[i].name for i in model.control_indices)
+    x = np.column_stack([res[sig[f"x.{s}"]] for s in states])
+    u = np.column_stack([res[sig[f"u.{c}"]] for c in cnames])
+    y = np.column_stack([res[sig[f"y.{o}"]] for o in outs])
+    has_est = f"xhat.{states[0]}" in sig
+    xhat = np.column_stack([res[sig[f"xhat.{s}"]] for s in states]) if has_est else None
+    extra: dict[str, np.ndarray] = {}
+    if has_est:
+        extra |= {f"{s}_hat": np.asarray(res[sig[f"xhat.{s}"]]) for s in _extra_states(sig, states)}
+    extra |= {f"int_{o}": np.asarray(res[sig[f"int.{o}"]]) for o in outs if f"int.{o}" in sig}
+    if recipe.sweep is not None:
+        extra |= {k[2:]: np.asarray(res[v]) for k, v in sig.items() if k.startswith("d.")}
+    plant = loop.simulation.blocks["plant"]
+    meta = {"fmu_sha256": plant.sha256, "fmu": plant.path.name, "dt_s": recipe.dt_s, "status": res.status,
+            "message": res.message, "seed": recipe.seed}
+    if engine_in_meta:
+        meta["engine"] = res.metadata.get("engine")
+    return Traj(t_s=np.asarray(res.time_s), x=x, u=u, y=y, xhat=xhat, state_names=states, control_names=cnames,
+                output_names=tuple(outs), status=res.status, meta=meta, extra=extra)
+
+
+def _extra_states(signals, states) -> list[str]:
+    """The estimator's states beyond the plant's, from a loop's signal roles."""
+    return [k[5:] for k in signals if k.startswith("xhat.") and k[5:] not in states]
+
+
+def run_twin(model, run: TwinRun) -> Traj:
+    """Run a Twin Rotor scenario on the plant FMU (its :func:`twin_recipe`)."""
+    return run_recipe(model, twin_recipe(model, run))
 
 
 def run_heli(model, run: HeliRun) -> Traj:
-    """Run a helicopter scenario on the plant FMU through ``labsuite.cosim``."""
-    from labsuite.experiments.library._cosim_adapter import run_heli_cosim
-
-    return run_heli_cosim(model, run)
+    """Run a helicopter scenario on the plant FMU (its :func:`heli_recipe`)."""
+    return run_recipe(model, heli_recipe(model, run), engine_in_meta=False)
 
 
 def steps_to_array(t_s: np.ndarray, names: Sequence[str], base: np.ndarray,

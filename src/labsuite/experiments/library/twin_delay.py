@@ -107,38 +107,32 @@ def _run(args) -> dict[str, Any]:
     variant, controller, kw, t_final_s, seed = args
     model = get_plant("twin-rotor", variant=dict(variant))
     fmu = ensure_fmu(model, fmi_version=2)
-    if controller == "open-step":
-        return _open_step(model, fmu, kw, t_final_s)
-    recipe = LoopRecipe(plant="twin-rotor", variant=dict(variant), plant_fmu=str(fmu), controller=controller,
-                        process_noise=False, measurement_noise=False, t_final_s=t_final_s, seed=seed, **kw)
-    res = build_loop_simulation(recipe, model=model).run()
-    ctrl = "delayed_pi" if controller == "delayed-pi" else "lqr"
+    if controller == "open-step":  # voltage steps at 0.5 s from the operating point, no noise, no saturation
+        op = model.operating_point(phi0_rad=float(kw["phi0_rad"]))
+        cnames = [model.inputs[i].name for i in model.control_indices]
+        u0 = {c: float(op.u0[i]) for c, i in zip(cnames, model.control_indices, strict=True)}
+        recipe = LoopRecipe(plant="twin-rotor", variant=dict(variant), plant_fmu=str(fmu), controller="open-loop",
+                            operating_point={"phi0_rad": float(kw["phi0_rad"])},
+                            initial_state=dict(zip(model.state_names, op.x0.tolist(), strict=True)),
+                            u_steps={c: [(0.5, u0[c] + float(kw["dv"].get(c, 0.0)))] for c in cnames},
+                            saturate=False, process_noise=False, measurement_noise=False, dt_s=float(kw["dt_s"]),
+                            t_final_s=t_final_s, seed=0, divergence_bounds={})
+    else:
+        recipe = LoopRecipe(plant="twin-rotor", variant=dict(variant), plant_fmu=str(fmu), controller=controller,
+                            process_noise=False, measurement_noise=False, t_final_s=t_final_s, seed=seed, **kw)
+    loop = build_loop_simulation(recipe, model=model)
+    res = loop.run()
+    sig = loop.signals
     out = {"t_s": np.asarray(res.time_s), "status": res.status, "states": model.state_names,
-           "x": np.column_stack([res[f"plant.{s}"] for s in model.state_names]),
-           "u": np.column_stack([res[f"{ctrl}.{c}"] for c in ("v_theta", "v_phi")])}
+           "x": np.column_stack([res[sig[f"x.{s}"]] for s in model.state_names])}
+    if controller == "open-step":
+        return out
+    out["u"] = np.column_stack([res[sig[f"u.{c}"]] for c in ("v_theta", "v_phi")])
     if controller == "delayed-pi":
-        out["int"] = np.column_stack([res[f"delayed_pi.int_{o}"] for o in model.output_names])
+        out["int"] = np.column_stack([res[sig[f"int.{o}"]] for o in model.output_names])
     if kw.get("sweep") is not None:
-        out["tau"] = np.column_stack([res[f"sweep.{d}"] for d in ("tau_d_phi", "tau_d_theta")])
+        out["tau"] = np.column_stack([res[sig[f"d.{d}"]] for d in ("tau_d_phi", "tau_d_theta")])
     return out
-
-
-def _open_step(model, fmu, kw, t_final_s):
-    from labsuite.control.blocks.sources import Reference
-    from labsuite.cosim import FMUBlock, Simulation
-
-    op = model.operating_point(phi0_rad=float(kw["phi0_rad"]))
-    start = dict(zip(model.state_names, op.x0.tolist(), strict=True))
-    table = {}
-    for i in model.control_indices:
-        c = model.inputs[i]
-        u0 = float(op.u0[i])
-        table[c.name] = (c.unit, [(-np.inf, u0), (0.5, u0 + float(kw["dv"].get(c.name, 0.0)))])
-    blocks = [FMUBlock(fmu, name="plant", start_values=start), Reference(table, name="u")]
-    wires = [f"u.{c} -> plant.{c}" for c in table]
-    res = Simulation(blocks, wires, dt_s=float(kw["dt_s"])).run(t_final_s=t_final_s, seed=0)
-    return {"t_s": np.asarray(res.time_s), "status": res.status, "states": model.state_names,
-            "x": np.column_stack([res[f"plant.{s}"] for s in model.state_names])}
 
 
 def _col(run: Mapping[str, Any], name: str) -> np.ndarray:
