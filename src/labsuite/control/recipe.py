@@ -389,7 +389,7 @@ class LoopRecipe:
             except (TypeError, ValueError):
                 a = None
             if a is None or a.ndim not in (1, 2) or a.size == 0 or not np.all(np.isfinite(a)):
-                problems.append(f"{name} = {v!r}: expected a list of finite numbers (diagonal) or a matrix")
+                problems.append(f"{name} = {_thaw(v)!r}: expected a list of finite numbers (diagonal) or a matrix")
         for name in _GAINS:
             v = getattr(self, name)
             if v is None:
@@ -399,7 +399,7 @@ class LoopRecipe:
             except (TypeError, ValueError):
                 a = None
             if a is None or a.ndim != 2 or a.size == 0 or not np.all(np.isfinite(a)):
-                problems.append(f"{name} = {v!r}: expected a matrix (a list of rows) of finite numbers")
+                problems.append(f"{name} = {_thaw(v)!r}: expected a matrix (a list of rows) of finite numbers")
         self._check_given(problems)
         for name in ("references", "disturbances", "u_steps"):
             v = getattr(self, name)
@@ -468,7 +468,7 @@ class LoopRecipe:
         for name in ("extra_states", "extra_units"):
             v = getattr(self, name)
             if not isinstance(v, tuple) or not all(isinstance(x, str) and x for x in v):
-                problems.append(f"{name} = {v!r}: expected a list of names")
+                problems.append(f"{name} = {_thaw(v)!r}: expected a list of names")
         if self.extra_states and self.observer == "linearization":
             problems.append("extra_states: the estimator of observer = 'linearization' has only the plant's states "
                             "(use 'input-disturbance' or 'matrices')")

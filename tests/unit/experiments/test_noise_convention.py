@@ -1,40 +1,17 @@
 """The experiments simulate noise with the convention of labsuite.control.blocks: W a PSD (per-sample
-variance W / Ts), V a per-sample variance; checked on the blocks the adapter builds, and on the samples."""
+variance W / Ts), V a per-sample variance; checked on the blocks of an experiment's loop recipe, and on the samples."""
 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
-from labsuite.experiments.library import _cosim_adapter as ad
-from labsuite.experiments.library._sim import TwinRun
+from labsuite.control.recipe import V_KIND, W_KIND, build_loop_simulation
+from labsuite.experiments.library._sim import TwinRun, twin_recipe
 from labsuite.models import get_plant
 
 
-class _Stop(Exception):
-    pass
-
-
-@pytest.fixture
-def captured(monkeypatch):
-    got = {}
-
-    class FakePlant:
-        sha256 = "0" * 64
-
-    def fake_plant_block(model, run_parameters, x_init):
-        return FakePlant()
-
-    def fake_simulate(blocks, wires, **kw):
-        got["blocks"] = {getattr(b, "name", ""): b for b in blocks}
-        raise _Stop
-
-    monkeypatch.setattr(ad, "_plant_block", fake_plant_block)
-    monkeypatch.setattr(ad, "_simulate", fake_simulate)
-    return got
-
-
-def test_adapter_draws_W_as_psd_and_V_as_variance(captured):
+def test_experiment_runs_draw_W_as_psd_and_V_as_variance():
+    """The blocks an experiment's run gets (its loop recipe, built but not run)."""
     model = get_plant("twin-rotor")
     op = model.operating_point(phi0_rad=0.2)
     W = np.diag([1.3e-6, 1.7e-6])
@@ -42,10 +19,9 @@ def test_adapter_draws_W_as_psd_and_V_as_variance(captured):
     ts = 0.002
     run = TwinRun(t_final_s=1.0, dt_s=ts, x_init=tuple(op.x0), controller="state_feedback",
                   K=np.zeros((2, 8)), x_op=tuple(op.x0), u_op=tuple(op.u0[:2]), ctrl_dt_s=ts, W=W, V=V)
-    with pytest.raises(_Stop):
-        ad.run_twin_cosim(model, run)
-    proc, meas = captured["blocks"]["proc_noise"], captured["blocks"]["meas_noise"]
-    assert (proc.kind, meas.kind) == ("psd", "variance") == (ad.W_KIND, ad.V_KIND)
+    blocks = build_loop_simulation(twin_recipe(model, run), model=model).simulation.blocks
+    proc, meas = blocks["pnoise"], blocks["meas"]
+    assert (proc.kind, meas.kind) == ("psd", "variance") == (W_KIND, V_KIND)
     # W / Ts and V exactly (one division): rtol 1e-15
     np.testing.assert_allclose(proc.sample_covariance, W / ts, rtol=1e-15)
     np.testing.assert_allclose(meas.sample_covariance, V, rtol=1e-15)
