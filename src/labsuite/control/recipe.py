@@ -1,10 +1,13 @@
 """The loop recipe: one declarative, validated description of a closed loop, and the one function that builds it.
 
-A :class:`LoopRecipe` says which plant (registry name, variant, parameters, or a plant FMU), which
-controller (open loop, LQR, LQG, the paper's delayed PI, the integral-action LQG ``lqi``, a controller
-FMU, or a user block) with its design inputs, which estimator, which noise (W, V, seed), references,
+A :class:`LoopRecipe` says which plant (registry name, variant, parameters, a parameter mismatch, or a plant
+FMU), which controller (open loop with control steps and an optional hold term, LQR, LQG, the paper's delayed
+PI, the integral-action LQG ``lqi``, a controller FMU, or a user block) with its design inputs or its given
+gains, which estimator (designed, or a given gain on the plant's linearization, on the model with constant
+input-disturbance states, or on given matrices), which operating point, which noise (W, V, seed), references,
 disturbances (steps and the paper's frequency sweep), saturation, quantization, and the master step and
-sample times. :func:`build_loop_simulation` turns it into a wired :class:`~labsuite.cosim.Simulation`;
+sample times. ``labsuite simulate``, every experiment (``experiments/library/_sim.py``) and the benchmarks
+build their loops from recipes. :func:`build_loop_simulation` turns it into a wired :class:`~labsuite.cosim.Simulation`;
 every result of that simulation records the recipe (``SimResult.recipe``), so :func:`rerun` repeats it
 exactly. Recipes are TOML files (:func:`load_recipe`, :meth:`LoopRecipe.save`)::
 
@@ -20,6 +23,9 @@ exactly. Recipes are TOML files (:func:`load_recipe`, :meth:`LoopRecipe.save`)::
     interface = "auto"                          # auto | cs | me
     initial_state = { phi = 0.3 }               # absolute, state units
     start_values = {}                           # extra FMU start values
+    true_parameters = { K_phi = 0.0136 }        # the simulated plant's values (a mismatch; the design keeps
+                                                # parameters): FMU start values
+    operating_point = { phi0_rad = 0.2 }        # model.operating_point keywords (the design point)
 
     [loop.controller]
     kind = "lqg"                                # open-loop | lqr | lqg | delayed-pi | lqi | fmu
@@ -27,6 +33,17 @@ exactly. Recipes are TOML files (:func:`load_recipe`, :meth:`LoopRecipe.save`)::
     R = [1.0, 1.0]
     sample_time_s = 0.001                       # default: the master step (delayed PI: 0.01 s)
     saturate = true
+    estimator = "kalman"                        # kalman | true-state | kalman-monitor
+    K = [[...], [...]]                          # optional given gain (lqi: Kx, with Ki; open-loop: hold term)
+    x_op = { phi = 0.2, ... }                   # optional: every state by name (default the operating point)
+    u_op = { v_theta = 0.0, v_phi = 5.1 }       # optional: every control by name
+    u_steps = { v_phi = [[0.5, 5.0]] }          # open-loop: control steps (absolute)
+
+    [loop.estimator]
+    model = "linearization"                     # linearization | input-disturbance | matrices
+    L = [[...], ...]                            # optional given gain (default: designed from W, V)
+    extra_states = ["d_v_theta", "d_v_phi"]     # matrices: A, B, C, D given, with their extra states, units and
+    K_extra = [[1.0, 0.0], [0.0, 1.0]]          # the controller's gain on them
 
     [loop.noise]
     process = true                              # W on the disturbance inputs (PSD)
@@ -35,6 +52,7 @@ exactly. Recipes are TOML files (:func:`load_recipe`, :meth:`LoopRecipe.save`)::
     V = [8.6e-4, 3.0e-4]
     seed = 0
     quantize = false
+    quant_rad = 0.0015                          # optional step of every encoder angle (rad)
 
     [loop.references]                           # lqr/lqg: states; lqi: outputs
     phi = [[0.0, 0.0], [5.0, 0.1]]              # [t_s, value] steps
@@ -55,8 +73,13 @@ Wiring of the LQG loop (names as recorded in the result)::
     plant.<outputs> -> meas.<outputs>                 measurement noise (V, per-sample variance)
     meas.<outputs> [-> encoder.<outputs>] -> kalman.y_<outputs>
     lqr.<controls> -> kalman.u_<controls>             (held value from the previous sample)
-    kalman.<state>_hat -> lqr.<state>
+    kalman.<state>_hat -> lqr.<state>                 (and the extra states, with K_extra)
     lqr.<controls> -> plant.<controls>                (saturated at model.input_limits)
+
+The blocks are added in a fixed order (each discrete block's noise generator is spawned from the seed in that
+order): plant, meas, encoder, pnoise, sweep, dsteps / dist, the controller (open loop: ``u0``, ``hold``,
+``u_sum``, ``u_sat``), ref, kalman. :attr:`Loop.signals` names what a result records by role (``x.<state>``,
+``u.<control>``, ``y.<output>``, ``xhat.<state>``, ``int.<output>``, ``d.<disturbance>``).
 """
 
 from __future__ import annotations
@@ -721,6 +744,24 @@ def _matrix(value, default: np.ndarray, n: int, name: str, problems: list[str]) 
     return a
 
 
+#: The plant FMU of each model this process has built a loop of (``ensure_fmu`` hashes the model each call).
+_FMU_PATHS: dict[tuple[str, str, str, int], Path] = {}
+
+
+def _labsuite_fmu(model, fmi_version: int) -> Path:
+    """labsuite's FMU of ``model`` (:func:`labsuite.fmu.ensure_fmu`, looked up once per process)."""
+    import json
+
+    key = (model.name, json.dumps(dict(model.variant), sort_keys=True),
+           json.dumps({k: float(v) for k, v in model.parameter_values.items()}, sort_keys=True), int(fmi_version))
+    path = _FMU_PATHS.get(key)
+    if path is None or not path.is_file():
+        from labsuite.fmu import ensure_fmu
+
+        path = _FMU_PATHS[key] = Path(ensure_fmu(model, fmi_version=fmi_version))
+    return path
+
+
 def _given(value, shape: tuple[int, int], name: str, what: str, problems: list[str]) -> np.ndarray | None:
     """A given gain or observer matrix of the expected shape (None when not given)."""
     if value is None:
@@ -887,12 +928,7 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
     Ts = float(dt_s if sample_time_s is None else sample_time_s)
 
     # the plant FMU
-    if r.plant_fmu is not None:
-        fmu_path = Path(r.plant_fmu)
-    else:
-        from labsuite.fmu import ensure_fmu
-
-        fmu_path = ensure_fmu(model, fmi_version=r.fmi_version)
+    fmu_path = Path(r.plant_fmu) if r.plant_fmu is not None else _labsuite_fmu(model, r.fmi_version)
     start = {k: float(v) for k, v in r.start_values.items()}
     start.update({k: float(v) for k, v in r.true_parameters.items()})
     start.update({k: float(v) for k, v in r.initial_state.items()})
