@@ -137,3 +137,41 @@ def test_quantization_step_and_the_delayed_pi_reads_the_encoder_angles():
     assert loop.signals["y.eps"] == "encoder.eps" and loop.signals["int.eps"] == "delayed_pi.int_eps"
     assert all(v in res.names for v in loop.signals.values())
     assert res.metadata["signals"] == dict(loop.signals)
+
+
+def test_an_experiment_run_is_a_recipe_that_reruns_exactly(tmp_path):
+    """A virtual-rig run (reaction torque on, parameter mismatch, noise, encoder, the input-disturbance filter of
+    the nominal design as matrices): its recipe survives TOML and ``rerun`` repeats the result bit for bit; on
+    the nominal model the same observer is named by reference (``derived_observer``) and builds the same loop."""
+    from labsuite.control.design import kalman_disturbance, linearize, lqr
+    from labsuite.control.recipe import load_recipe, rerun
+    from labsuite.experiments.library._sim import RIG_VARIANT, TwinRun, run_twin, twin_recipe
+
+    lm = linearize(TWIN, {"phi0_rad": 0.2})
+    W, V = np.diag([1.3e-6, 1.7e-6]), np.diag([8.6e-4, 3.0e-4])
+    K = lqr(lm.A, lm.B, np.diag(Q), np.eye(2)).K
+    kd = kalman_disturbance(lm.A, lm.B, lm.C, lm.G, W, V, np.eye(2))
+    dob = {"A": kd.A, "B": kd.B, "C": kd.C, "D": np.zeros((2, 2)), "L": kd.L, "extra_states": ("d_v_theta", "d_v_phi"),
+           "extra_units": ("V", "V"), "K_extra": np.eye(2)}
+    u_op = tuple(lm.u0[list(TWIN.control_indices)])
+    run = TwinRun(t_final_s=0.5, dt_s=0.002, x_init=tuple(lm.x0 + 0.05 * np.eye(8)[0]), controller="lqg", K=K,
+                  x_op=tuple(lm.x0), u_op=u_op, observer=dob, ctrl_dt_s=0.002, W=W, V=V, quant_rad=2 * np.pi / 4096,
+                  saturate=True, parameters={"K_phi": 1.08 * TWIN.parameter_values["K_phi"], "c_react": 1.0}, seed=9)
+    rig = get_plant("twin-rotor", variant=RIG_VARIANT)
+    recipe = twin_recipe(rig, run)
+    assert recipe.observer == "matrices"  # the rig is not the design's model
+    assert load_recipe(recipe.save(tmp_path / "rig.toml")) == recipe
+    res = build_loop_simulation(recipe, model=rig).run()
+    again = rerun(res)
+    _same(res, again, res.names)
+    nominal = twin_recipe(TWIN, run)
+    assert nominal.observer == "input-disturbance" and nominal.observer_A is None
+    forced = nominal.with_run(observer="matrices", **{f"observer_{k}": dob[k] for k in "ABCD"},
+                              extra_states=dob["extra_states"], extra_units=("V", "V"), K_extra=np.eye(2))
+    a = build_loop_simulation(nominal, model=TWIN).run()
+    b = build_loop_simulation(forced, model=TWIN).run()
+    _same(a, b, a.names)
+    tr = run_twin(TWIN, run)  # the experiments' Traj, read by role
+    np.testing.assert_array_equal(tr.x[:, 0], a["plant.phi"])
+    np.testing.assert_array_equal(tr.y[:, 0], a["encoder.phi"])
+    np.testing.assert_array_equal(tr.extra["d_v_phi_hat"], a["kalman.d_v_phi_hat"])

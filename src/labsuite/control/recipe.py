@@ -98,7 +98,7 @@ from labsuite.errors import InputError, suggest
 
 __all__ = ["RECIPE_VERSION", "CONTROLLERS", "ESTIMATORS", "LoopRecipe", "Loop", "build_loop_simulation",
            "load_recipe", "is_recipe_file", "recipe_from_dict", "rerun", "SECTIONS", "OBSERVER_MODELS", "W_KIND",
-           "V_KIND"]
+           "V_KIND", "derived_observer"]
 
 #: Format version written as ``[loop] recipe = 1``.
 RECIPE_VERSION = 1
@@ -786,6 +786,62 @@ def _named_vector(values: Mapping[str, float] | None, names: Sequence[str], defa
     return np.array([float(values.get(k, d)) for k, d in zip(names, default, strict=True)])
 
 
+def _controller_op(r: LoopRecipe, model, op_kwargs: Mapping[str, float]):
+    """``(op, x_op, u_op, u_all)``: the design point (``operating_point`` keywords, or the default) and the
+    controller's operating point (``x_op``, ``u_op`` when given; then ``op`` is that point, with zero
+    disturbance inputs)."""
+    states = model.state_names
+    ci = list(model.control_indices)
+    cnames = [model.inputs[i].name for i in ci]
+    try:
+        op = model.operating_point(**op_kwargs) if op_kwargs else model.default_operating_point()
+    except TypeError as exc:
+        raise InputError(f"operating_point = {dict(op_kwargs)!r}: {exc}") from None
+    problems: list[str] = []
+    x_op = _named_vector(r.x_op, states, op.x0, "x_op", "state", problems)
+    u_op = _named_vector(r.u_op, cnames, np.asarray(op.u0, float)[ci], "u_op", "control", problems)
+    if problems:
+        raise InputError(problems)
+    u_all = np.zeros(len(model.inputs))
+    u_all[ci] = u_op
+    if r.x_op is not None or r.u_op is not None:
+        from labsuite.models.base import OperatingPoint
+
+        op = OperatingPoint(x_op, u_all, "given")
+    return op, x_op, u_op, u_all
+
+
+def derived_observer(recipe: LoopRecipe, model) -> LoopRecipe:
+    """The recipe with its given estimator matrices (``observer = "matrices"``) replaced by the declarative
+    form they are: ``"linearization"`` (no extra states) or ``"input-disturbance"`` (the extra states
+    ``d_<control>`` in the controls' units, ``K_extra`` the identity or not needed), when the given
+    ``observer_A`` ... ``observer_D`` are exactly (bit for bit) what the recipe derives from ``model`` at its
+    operating point; otherwise the recipe unchanged. The loop it builds is the same (the same matrices)."""
+    r = recipe
+    if r.observer != "matrices" or r.controller == "delayed-pi":
+        return r
+    from labsuite.control.design import augment_disturbance, linearize
+
+    op, *_ = _controller_op(r, model, dict(r.operating_point))
+    lin = linearize(model, op)
+    given = [np.asarray(getattr(r, f"observer_{k}"), float) for k in "ABCD"]
+    ci = list(model.control_indices)
+    m, p = len(ci), len(model.output_names)
+    cnames = tuple(model.inputs[i].name for i in ci)
+    cunits = tuple(model.inputs[i].unit for i in ci)
+    if not r.extra_states:
+        derived, changes = (lin.A, lin.B, lin.C, lin.D), {"observer": "linearization"}
+    elif (r.extra_states == tuple(f"d_{c}" for c in cnames) and r.extra_units == cunits
+          and (r.K_extra is None or np.array_equal(np.asarray(r.K_extra, float), np.eye(m)))):
+        derived = (*augment_disturbance(lin.A, lin.B, lin.C), np.zeros((p, m)))
+        changes = {"observer": "input-disturbance", "extra_states": (), "extra_units": (), "K_extra": None}
+    else:
+        return r
+    if not all(a.shape == b.shape and np.array_equal(a, b) for a, b in zip(given, derived, strict=True)):
+        return r
+    return replace(r, observer_A=None, observer_B=None, observer_C=None, observer_D=None, **changes)
+
+
 def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None, controller_block=None) -> Loop:
     """Build the closed loop a recipe describes (the one place where labsuite's loops are assembled).
 
@@ -906,20 +962,7 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
         twin_pi = design_twin_delayed_pi(phi0_rad=phi0, h_s=H_S if r.delay_s is None else float(r.delay_s),
                                          variant=dict(model.variant), parameters=dict(model.parameter_values))
         op_kwargs = {"phi0_rad": phi0, **op_kwargs}
-    try:
-        op = model.operating_point(**op_kwargs) if op_kwargs else model.default_operating_point()
-    except TypeError as exc:
-        raise InputError(f"operating_point = {op_kwargs!r}: {exc}") from None
-    x_op = _named_vector(r.x_op, states, op.x0, "x_op", "state", problems)
-    u_op = _named_vector(r.u_op, cnames, np.asarray(op.u0, float)[ci], "u_op", "control", problems)
-    if problems:
-        raise InputError(problems)
-    u_all = np.zeros(len(model.inputs))
-    u_all[ci] = u_op
-    if r.x_op is not None or r.u_op is not None:
-        from labsuite.models.base import OperatingPoint
-
-        op = OperatingPoint(x_op, u_all, "given")
+    op, x_op, u_op, u_all = _controller_op(r, model, op_kwargs)
     dt_s = float(r.dt_s)
     sample_time_s = r.sample_time_s
     if r.controller == "delayed-pi" and sample_time_s is None:

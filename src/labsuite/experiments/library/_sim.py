@@ -268,10 +268,11 @@ def twin_recipe(model, run: TwinRun):
 
     ``"open"`` is the recipe's ``open-loop`` (with ``K``: the hold term), ``"state_feedback"`` ``lqr`` on the
     true state (``lqi`` with ``Ki``), ``"lqg"`` the same on the estimate; an observer with ``"open"`` or
-    ``"state_feedback"`` runs alongside (``estimator = "kalman-monitor"``). The observer's matrices are given
-    (they come from the design's linearization, which need not be the plant's: the virtual rig).
+    ``"state_feedback"`` runs alongside (``estimator = "kalman-monitor"``). The observer is named by how it derives
+    from the run's model (``"linearization"``, ``"input-disturbance"``) when its matrices are exactly those, and
+    given as matrices otherwise (the design's model need not be the plant's: the virtual rig).
     """
-    from labsuite.control.recipe import LoopRecipe
+    from labsuite.control.recipe import LoopRecipe, derived_observer
 
     states, outs = model.state_names, model.output_names
     cnames = [model.inputs[i].name for i in model.control_indices]
@@ -313,7 +314,7 @@ def twin_recipe(model, run: TwinRun):
             kw["K_extra"] = np.asarray(ob["K_extra"], float)
         if run.xhat_init is not None:
             kw["xhat0"] = _by_name(states, run.xhat_init)
-    return LoopRecipe(plant=model.name, variant=dict(model.variant), parameters=_overrides(model),
+    recipe = LoopRecipe(plant=model.name, variant=dict(model.variant), parameters=_overrides(model),
                       true_parameters=dict(run.parameters), initial_state=_by_name(states, run.x_init),
                       controller=kind, estimator=estimator, x_op=_by_name(states, run.x_op),
                       u_op=_by_name(cnames, run.u_op), aw_time_s=run.aw_time_s, saturate=bool(run.saturate),
@@ -322,6 +323,7 @@ def twin_recipe(model, run: TwinRun):
                       V=None if run.V is None else np.asarray(run.V, float), quantize=bool(run.quant_rad),
                       quant_rad=float(run.quant_rad) if run.quant_rad else None, seed=int(run.seed),
                       dt_s=float(run.dt_s), t_final_s=float(run.t_final_s), divergence_bounds=TWIN_BOUNDS, **kw)
+    return derived_observer(recipe, model)  # the observer by reference when it is the run's model's
 
 
 def heli_recipe(model, run: HeliRun):
