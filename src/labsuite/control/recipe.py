@@ -225,8 +225,10 @@ class LoopRecipe:
     controller_fmu : str, optional
         ``fmu``: the controller FMU (inputs ``y_<output>`` or ``<output>`` and/or plant state names,
         outputs the plant's controls).
-    estimator : {"kalman", "true-state"}, optional
-        Default: ``kalman`` for ``lqg`` and ``lqi``, ``true-state`` for ``lqr``.
+    estimator : {"kalman", "true-state", "kalman-monitor"}, optional
+        What the controller reads: the Kalman estimate, the plant's true states, or the true states with a
+        Kalman filter running alongside (its estimate recorded; also for ``open-loop``). Default: ``kalman``
+        for ``lqg`` and ``lqi``, ``true-state`` for ``lqr``.
     kalman_mode : {"continuous", "discrete"}
         See :class:`~labsuite.control.blocks.KalmanFilter`.
     xhat0 : mapping of str to float
