@@ -48,9 +48,8 @@ def closed_loop_figure(task_id: str, traces: dict, ref) -> FigureSpec:
         top.append(Panel(lines=lines, xlabel="t [s]", ylabel="deviation", title=f"{task_id}: {label}"))
         controls = []
         if tr.u.size:
-            # the command issued at t_k is held until t_k+1: repeat the last one at the final sample time
-            u = np.vstack([tr.u, tr.u[-1:]])
-            controls = [Line(x=t_s[:len(u)], y=u[:, j], label=f"{c} [{units[c]}]",
+            # one command per sample (held until the next one; at the final time the held last one)
+            controls = [Line(x=t_s, y=tr.u[:, j], label=f"{c} [{units[c]}]",
                              style="step") for j, c in enumerate(tr.control_names)]
         limits = sorted({v for c in tr.control_names for v in m.input_limits.get(c, ())})
         bottom.append(Panel(lines=tuple(controls), xlabel="t [s]", ylabel="control",
