@@ -6,7 +6,9 @@ of the guide's assignment with ``grade_all(workers=--workers)`` and extrapolates
 submissions. Targets (issue 8): one submission <= 10 s; 100 submissions on 2 cores <= 10 min. It also
 measures the sandbox's own overhead (issue 13): ``--sessions`` controller sessions of a trivial controller
 (start, ``init``, 100 steps, teardown) in the bubblewrap sandbox and, in the same process, as a plain process
-(the ``--unsafe-no-isolation`` path), and reports the ratio. Run:
+(the ``--unsafe-no-isolation`` path), and reports the ratio; and (issue 15) the cost of building an episode from the
+loop recipe and running it on the master against the pre-recipe grader's direct fmpy ``FMU2Slave`` loop, both
+with the reference controller in this process (no sandbox), interleaved (``--episodes`` each). Run:
 ``python benchmarks/bench_grading.py [--class-size 6] [--workers 2] [--sessions 10]``; exits 1 when a target
 is missed.
 """
@@ -33,6 +35,7 @@ def main(argv=None) -> int:
     ap.add_argument("--class-size", type=int, default=6)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--sessions", type=int, default=10)
+    ap.add_argument("--episodes", type=int, default=5)
     ap.add_argument("--compare-pool", action="store_true",
                     help="also grade the class with one persistent process pool (the pre-issue-13 scheme)")
     args = ap.parse_args(argv)
@@ -45,6 +48,11 @@ def main(argv=None) -> int:
             print(f"controller session (start + init + 100 steps + teardown), median of {args.sessions}: sandbox "
                   f"{sandboxed * 1e3:.0f} ms, plain process {plain * 1e3:.0f} ms, ratio {sandboxed / plain:.2f}, "
                   f"overhead {(sandboxed - plain) * 1e3:.0f} ms per session")
+        for name in ("twin-rotor-lqg", "helicopter-delay"):
+            recipe_s, direct_s = _episode_overhead(name, args.episodes)
+            print(f"{name:18s} nominal episode, in-process controller, median of {args.episodes}: loop recipe + "
+                  f"master {recipe_s * 1e3:.0f} ms, direct FMU2Slave loop {direct_s * 1e3:.0f} ms, "
+                  f"ratio {recipe_s / direct_s:.2f}")
         for name in ("twin-rotor-lqg", "helicopter-delay"):
             spec = load_assignment(name)
             sub = write_reference_submission(spec, "bench01", SECRET, tmp / name / "bench01")
@@ -108,6 +116,94 @@ def _session_overhead(tmp: Path, n: int) -> tuple[float | None, float]:
         with mock.patch.object(sb, "isolation_status", lambda: sb.Isolation(False, "none", "benchmark")):
             plain.append(one(sb.SandboxLimits(unsafe_no_isolation=True)))
     return (statistics.median(boxed) if boxed else None), statistics.median(plain)
+
+
+class _InProcessSession:
+    """The controller-session protocol in this process (benchmark only: the reference controller, no sandbox)."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def init(self, info):
+        env: dict = {}
+        exec(compile(self.source, "controller.py", "exec"), env)  # noqa: S102 - labsuite's own reference controller
+        self.ctrl = env["Controller"](info)
+
+    def step(self, t_s, y):
+        return self.ctrl.step(t_s, y)
+
+
+def _direct_loop(spec, task, ref, info, source) -> None:
+    """The pre-recipe grader's nominal episode: fmpy's FMU2Slave stepped once per sample, controls clipped."""
+    import shutil
+
+    import numpy as np
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from labsuite.fmu import ensure_fmu
+
+    m = ref.model
+    dt = float(task.option("sample_time_s"))
+    path = ensure_fmu(spec.plant, fmi_version=2, variant=spec.variant)
+    md = read_model_description(str(path))
+    tmp = tempfile.mkdtemp()
+    extract(str(path), tmp)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=tmp, modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="plant")
+    x = ref["x0"] + ref["dx0"]
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.setReal([vr[p] for p in m.parameter_names], [float(v) for v in m.p_nominal])
+    fmu.setReal([vr[s] for s in m.state_names], [float(v) for v in x])
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    session = _InProcessSession(source)
+    session.init(info)
+    ci = list(m.control_indices)
+    controls = [m.input_names[i] for i in ci]
+    vr_u, vr_x = [vr[n] for n in m.input_names], [vr[s] for s in m.state_names]
+    try:
+        for k in range(int(round(float(task.option("t_final_s")) / dt))):
+            cmd = session.step(k * dt, {s: float(x[m.state_names.index(s)]) for s in task.option("measured")})
+            u = np.zeros(len(m.input_names))
+            u[ci] = [np.clip(cmd[c], *m.input_limits[c]) for c in controls]
+            fmu.setReal(vr_u, [float(v) for v in u])
+            fmu.doStep(currentCommunicationPoint=k * dt, communicationStepSize=dt)
+            x = np.array(fmu.getReal(vr_x))
+    finally:
+        fmu.terminate()
+        fmu.freeInstance()
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _episode_overhead(name: str, n: int) -> tuple[float, float]:
+    """Median wall time of one nominal episode from the loop recipe and of the direct FMU2Slave loop."""
+    import statistics
+
+    from labsuite.grading.closed_loop import run_closed_loop
+    from labsuite.grading.grade import controller_info
+    from labsuite.grading.reference import compute_reference
+    from labsuite.grading.solution import _controller_source
+    from labsuite.grading.spec import load_assignment
+    from labsuite.grading.variants import student_parameters
+
+    spec = load_assignment(name)
+    task = next(t for t in spec.tasks if t.kind == "closed_loop")
+    params = student_parameters(spec, "bench01", SECRET)
+    ref = compute_reference(spec, params)
+    info, source = controller_info(spec, task, params), _controller_source(spec, ref, task)
+    recipe, direct = [], []
+    for _ in range(n):  # interleaved, so that a change of the machine's load hits both alike
+        t0 = time.perf_counter()
+        tr = run_closed_loop(_InProcessSession(source), ref, spec, task, noisy=False, student_id="bench01", info=info)
+        recipe.append(time.perf_counter() - t0)
+        assert tr.failure is None, tr.failure
+        t0 = time.perf_counter()
+        _direct_loop(spec, task, ref, info, source)
+        direct.append(time.perf_counter() - t0)
+    return statistics.median(recipe), statistics.median(direct)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ def _trace(ref, n=50, dt=0.01):
     m = ref.model
     t = dt * np.arange(n + 1)
     dx = np.outer(np.exp(-t), ref["dx0"])
-    u = np.tile(ref["u0"], (n, 1)) + 0.1
+    u = np.tile(ref["u0"], (n + 1, 1)) + 0.1  # one command per sample (the last one held at t_final)
     return Trace(t, ref["x0"] + dx, u, m.state_names, tuple(m.input_names[i] for i in m.control_indices))
 
 
