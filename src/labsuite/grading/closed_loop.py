@@ -9,9 +9,10 @@ to the test's initial state as FMU start values, stepped by the master once per 
 :class:`SandboxedController`, a labsuite block that forwards each sample's measurements to the
 :class:`~labsuite.grading.sandbox.ControllerSession` (the bubblewrap sandbox) and returns its controls,
 clipped to the input limits (``saturate = true``: the amplifier) while the commanded values are recorded as
-``controller.<control>_cmd``. ``plant = "model"`` in a task integrates the same equations with the master's
-Radau IIA integrator through the FMU's model-exchange interface instead of the FMU's own solver
-(``interface = "me"``; the two agree to ~1e-6, see the tests).
+``controller.<control>_cmd``. ``plant = "model"`` in a task swaps only the plant of that loop for the CasADi
+model integrated by CVODES (:class:`CasadiPlant`, same names and wiring; the two agree to ~1e-6, see the tests):
+the recipe has no plant option other than an FMU, and the FMU's model-exchange interface integrated by the
+master (``interface = "me"``) is 5 to 20 times slower here, too slow for the session's wall-time budget.
 
 Two episodes start at the same initial deviation ``[design] x0_offset`` from the operating point: a nominal one
 without noise (cost J, settling time, overshoot) and a noisy one (the recipe's process noise on the
@@ -32,11 +33,11 @@ import numpy as np
 from labsuite.control.blocks import MeasurementNoise
 from labsuite.control.design import cost_J
 from labsuite.control.recipe import LoopRecipe, build_loop_simulation
-from labsuite.cosim import Block, Signal
-from labsuite.errors import GradingError, SimulationError
+from labsuite.cosim import Block, ContinuousBlock, Signal, Simulation
+from labsuite.errors import GradingError, InputError, SimulationError
 from labsuite.grading.sandbox import ControllerFailure, ControllerSession, SandboxLimits
 
-__all__ = ["Trace", "SandboxedController", "episode_recipe", "run_closed_loop", "grade_closed_loop"]
+__all__ = ["Trace", "SandboxedController", "CasadiPlant", "episode_recipe", "run_closed_loop", "grade_closed_loop"]
 
 #: A divergence bound that never triggers (the recipe's bounds must be finite numbers): signals the grader does
 #: not judge by size (rotor speeds, currents, the commanded controls: an out-of-range command costs the
@@ -169,6 +170,78 @@ class SandboxedController(Block):
                 "state_noise": self._noise.parameters() if self._noise is not None else None}
 
 
+class CasadiPlant(ContinuousBlock):
+    """The plant model integrated by CVODES over each master step with the inputs held (``plant = "model"``).
+
+    A stand-in for the recipe's plant FMU block with the same signals: its outputs are the FMU block's (plant
+    outputs and states, by name), its inputs the FMU's (controls and disturbances; an input the loop does not
+    drive is 0, as the disturbances of the nominal episode).
+
+    Parameters
+    ----------
+    model : PlantModel
+        The plant with the student's parameters (its ``p_nominal``).
+    x0 : ndarray
+        Initial state (absolute, model units).
+    like : FMUBlock
+        The recipe's plant block whose signals this block takes.
+    dt_s : float
+        Master step in s (the integrator's horizon).
+    name : str
+        Block name (the recipe's ``"plant"``).
+    """
+
+    def __init__(self, model, *, x0: np.ndarray, like, dt_s: float, name: str = "plant"):
+        import casadi as ca
+
+        self.name = name
+        self.inputs, self.outputs = tuple(like.inputs), tuple(like.outputs)
+        self._model, self._x0 = model, np.asarray(x0, dtype=float).copy()
+        self._F = ca.integrator("plant", "cvodes", {"x": model.x, "p": model.u,
+                                                    "ode": model.f(model.x, model.u, ca.DM(model.p_nominal))},
+                                0.0, float(dt_s), {"abstol": 1e-9, "reltol": 1e-8})
+        problems = [f"plant model {model.name} has no state or output '{s.name}'" for s in self.outputs
+                    if s.name not in model.state_names and s.name not in model.output_names]
+        problems += [f"plant model {model.name} has no input '{s.name}'" for s in self.inputs
+                     if s.name not in model.input_names]
+        if problems:
+            raise GradingError("; ".join(problems))
+
+    def open(self, *, t0_s: float, t_final_s: float, wired_inputs) -> None:
+        """Start at ``x0``; ``wired_inputs`` is the order of the input buffer."""
+        names = self._model.input_names
+        self._wired = np.array([names.index(n) for n in wired_inputs], dtype=np.intp)
+        self._x = self._x0.copy()
+        self._u_all = np.zeros(len(names))
+
+    def bind(self, u: np.ndarray, y: np.ndarray) -> None:
+        """The master's input buffer and this block's slice of the bus."""
+        self._u, self._y = u, y
+
+    def read_outputs(self, t_s: float) -> np.ndarray:
+        """Outputs (states and plant outputs, by name) at the current state."""
+        m = self._model
+        self._u_all[self._wired] = self._u
+        h = dict(zip(m.output_names, m.eval_h(self._x, self._u_all).tolist(), strict=True))
+        x = dict(zip(m.state_names, self._x.tolist(), strict=True))
+        self._y[:] = [x[s.name] if s.name in x else h[s.name] for s in self.outputs]
+        return self._y
+
+    def advance(self, t_s: float, dt_s: float) -> None:
+        """One CVODES integration over ``[t_s, t_s + dt_s]`` with the inputs held."""
+        self._u_all[self._wired] = self._u
+        try:
+            self._x = np.asarray(self._F(x0=self._x, p=self._u_all)["xf"], dtype=float).ravel()
+        except RuntimeError as exc:
+            raise SimulationError(f"CVODES failed on the plant model at t = {t_s:.6g} s: {exc}", time_s=t_s,
+                                  block=self.name) from None
+        self.read_outputs(t_s + dt_s)
+
+    def parameters(self) -> dict[str, Any]:
+        """The integrator (recorded in the result's metadata)."""
+        return {"integrator": "cvodes", "abstol": 1e-9, "reltol": 1e-8, "model": self._model.name}
+
+
 def _episode_seed(task, student_id: str) -> int:
     """The recipe's seed: the task's seed and the student (not the secret), as one 64-bit integer."""
     h = int.from_bytes(hashlib.sha256(student_id.encode()).digest()[:8], "little")
@@ -241,7 +314,7 @@ def episode_recipe(spec, task, ref, *, noisy: bool, student_id: str) -> LoopReci
     return LoopRecipe(
         plant=m.name, variant=spec.variant, parameters=dict(ref.parameters),
         plant_fmu=str(ensure_fmu(spec.plant, fmi_version=2, variant=spec.variant)), fmi_version=2,
-        interface="me" if task.option("plant", "fmu") == "model" else "cs",
+        interface="cs",
         initial_state={s: float(v) for s, v in zip(m.state_names, x0, strict=True)},
         start_values={k: float(v) for k, v in m.parameter_values.items()},
         operating_point=dict(spec.operating_point), controller="block", saturate=True,
@@ -295,16 +368,21 @@ def run_closed_loop(session: ControllerSession, ref, spec, task, *, noisy: bool,
     block = SandboxedController(session, measured=[(n, units[n]) for n in measured], controls=controls,
                                 sample_time_s=dt, t_final_s=recipe.t_final_s, info=info,
                                 input_limits=m.input_limits, saturate=recipe.saturate, state_noise=state_noise)
-    from labsuite.errors import InputError
-
     try:
         loop = build_loop_simulation(recipe, model=m, controller_block=block)
     except InputError as exc:
         raise GradingError(f"closed-loop task '{task.id}': the loop recipe does not build: {exc}") from None
+    sim = loop.simulation
+    if task.option("plant", "fmu") == "model":  # the same loop with the CasADi model as its plant
+        blocks = [CasadiPlant(m, x0=ref["x0"] + ref["dx0"], like=b, dt_s=dt) if b.name == "plant" else b
+                  for b in sim.blocks.values()]
+        sim = Simulation(blocks, sim.connections, dt_s=sim.dt_s, t0_s=sim.t0_s, divergence_bound=sim.divergence_bound,
+                         divergence_bounds=sim.divergence_bounds,
+                         metadata={**sim.metadata, "plant": "the CasADi model integrated by CVODES (plant = 'model')"})
     bounds = {k: v for k, v in recipe.divergence_bounds.items() if v < _NO_BOUND}
     failure = kind = None
     try:
-        res = loop.run()
+        res = sim.run(t_final_s=recipe.t_final_s, seed=recipe.seed, engine=recipe.engine)
         if res.status == "unstable":
             failure, kind = f"the closed loop diverged at t = {res.time_s[-1]:.3g} s", "diverged"
     except SimulationError as exc:

@@ -70,11 +70,10 @@ def _cvodes(model, x0, t_s, u_all, dt_s):
 
 
 @pytest.mark.parametrize("name", ["twin-rotor-lqg", "helicopter-delay"])
-@pytest.mark.parametrize("plant", ["fmu", "model"])
-def test_episode_plant_matches_cvodes_model(name, plant, secret):
-    """The recipe's plant (FMU co-simulation, or model exchange for plant = "model") is the student's plant: the
-    CasADi model with the student's parameters, integrated by CVODES with the applied inputs, agrees."""
-    spec, task, ref, info, src = _setup(name, secret, t_final_s=1.0, plant=plant)
+def test_episode_plant_matches_cvodes_model(name, secret):
+    """The recipe's plant FMU is the student's plant: the CasADi model with the student's parameters, integrated
+    by CVODES with the inputs the FMU received, agrees."""
+    spec, task, ref, info, src = _setup(name, secret, t_final_s=1.0)
     m = ref.model
     tr = run_closed_loop(InProcessSession(src), ref, spec, task, noisy=True, student_id="s004", info=info)
     assert tr.failure is None and tr.result.status == "ok"
@@ -84,9 +83,27 @@ def test_episode_plant_matches_cvodes_model(name, plant, secret):
                              for n in m.input_names])
     assert np.any(u_all[:, list(m.disturbance_indices)] != 0)  # the noisy episode drives the disturbance inputs
     xb = _cvodes(m, ref["x0"] + ref["dx0"], res.time_s, u_all, float(task.option("sample_time_s")))
-    # atol 1e-5 (1 + |x|): the FMU's Radau IIA (or the master's, model exchange) and CVODES both run at ~1e-8
-    # relative accuracy per step; 100 steps of a double integrator (helicopter) accumulate ~1e-6 absolute
+    # atol 1e-5 (1 + |x|): the FMU's Radau IIA and CVODES both run at ~1e-8 relative accuracy per step; 100
+    # steps of a double integrator (helicopter) accumulate ~1e-6 absolute
     np.testing.assert_allclose(tr.x, xb, rtol=0, atol=1e-5 * (1 + np.max(np.abs(xb))))
+
+
+@pytest.mark.parametrize("name", ["twin-rotor-lqg", "helicopter-delay"])
+def test_plant_model_option_is_the_same_loop_with_cvodes(name, secret):
+    """``plant = "model"``: the recipe's loop (same wiring, noise and seed) with the CasADi plant under CVODES."""
+    spec, task, ref, info, src = _setup(name, secret, t_final_s=1.0)
+    _, task_m, _, _, _ = _setup(name, secret, t_final_s=1.0, plant="model")
+    a = run_closed_loop(InProcessSession(src), ref, spec, task, noisy=True, student_id="s004", info=info)
+    b = run_closed_loop(InProcessSession(src), ref, spec, task_m, noisy=True, student_id="s004", info=info)
+    assert b.failure is None and b.result.metadata["blocks"]["plant"]["type"] == "CasadiPlant"
+    assert set(a.result.signals) == set(b.result.signals)
+    np.testing.assert_array_equal(a.result.time_s, b.result.time_s)
+    noise = [k for k in a.result.signals if k.startswith("pnoise.")]
+    assert noise
+    for key in noise:  # the same noise realization (same recipe seed and block order)
+        np.testing.assert_array_equal(a.result[key], b.result[key])
+    # atol 1e-5 (1 + |x|): two integrators at ~1e-8 per step in a stable closed loop (measured 4e-6 over 15 s)
+    np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-5 * (1 + np.max(np.abs(a.x))))
 
 
 def _direct_fmu2slave_loop(spec, task, ref, info, src):
