@@ -46,13 +46,15 @@ from labsuite.errors import InputError, suggest
 from labsuite.models.base import OperatingPoint, Parameter, PlantModel, Variable
 
 __all__ = ["CONTROLLER_KINDS", "CONTROLLER_RESOURCE", "ControllerDesign", "controller_design", "controller_model",
-           "export_controller", "read_controller_design"]
+           "delayed_pi_block", "export_controller", "export_delayed_pi", "read_controller_design"]
 
 #: Controller kinds that can be exported: ``lqr`` (state feedback on the plant's states, no internal state),
-#: ``lqg`` (LQR on the continuous Kalman estimate) and ``lqi`` (the integral-action LQG: LQR with integrators on
-#: the measured outputs, back-calculation anti-windup, on the Kalman estimate). The paper's delayed PI is a
-#: sampled law with a delay buffer (see docs/controller_fmu.md): not exported.
-CONTROLLER_KINDS = ("lqr", "lqg", "lqi")
+#: ``lqg`` (LQR on the continuous Kalman estimate), ``lqi`` (the integral-action LQG: LQR with integrators on
+#: the measured outputs, back-calculation anti-windup, on the Kalman estimate) and ``delayed-pi`` (the paper's
+#: sampled law (15) with its exact delay buffer, hand-written C, Co-Simulation only: :func:`export_delayed_pi`).
+CONTROLLER_KINDS = ("lqr", "lqg", "lqi", "delayed-pi")
+#: The kinds built from a CasADi model (ModelExchange + CoSimulation).
+_CASADI_KINDS = ("lqr", "lqg", "lqi")
 #: Where :func:`export_controller` stores the design inside the FMU.
 CONTROLLER_RESOURCE = "resources/labsuite-controller.json"
 
@@ -202,9 +204,10 @@ def controller_design(plant: PlantModel, *, kind: str = "lqg", Q=None, R=None, W
     from labsuite.control.design import kalman, linearize, lqr
 
     problems: list[str] = []
-    if kind not in CONTROLLER_KINDS:
-        problems.append(f"kind '{kind}' is unknown{suggest(kind, CONTROLLER_KINDS)}; expected one of "
-                        f"{', '.join(CONTROLLER_KINDS)}")
+    if kind not in _CASADI_KINDS:
+        problems.append(f"kind '{kind}' is unknown{suggest(kind, _CASADI_KINDS)}; expected one of "
+                        f"{', '.join(_CASADI_KINDS)}" + (" (delayed-pi: see export_delayed_pi)"
+                                                          if kind == "delayed-pi" else ""))
     n, m = len(plant.states), len(plant.control_indices)
     nd, p = len(plant.disturbance_indices), len(plant.outputs)
     defaults = default_weights(plant)
@@ -404,8 +407,10 @@ def controller_model(plant: PlantModel, *, kind: str = "lqg", Q=None, R=None, W=
 def export_controller(plant: PlantModel, *, fmi_version: int = 2, out_dir: str | Path, file_name: str | None = None,
                       kind: str = "lqg", Q=None, R=None, W=None, V=None, op: OperatingPoint | None = None,
                       measurement_prefix: str = "y_", xhat0: Mapping[str, float] | None = None,
-                      model_identifier: str | None = None, Qi=None, aw_time_s: float | None = 1.0) -> Path:
-    """Design the controller of ``plant`` and write it as an FMU (ModelExchange + CoSimulation).
+                      model_identifier: str | None = None, Qi=None, aw_time_s: float | None = 1.0,
+                      K0=None, K1=None, delay_s: float | None = None, sample_time_s: float | None = None) -> Path:
+    """Design the controller of ``plant`` and write it as an FMU (ModelExchange + CoSimulation; ``delayed-pi``:
+    CoSimulation, see :func:`export_delayed_pi`).
 
     Parameters
     ----------
@@ -419,6 +424,8 @@ def export_controller(plant: PlantModel, *, fmi_version: int = 2, out_dir: str |
         Default ``<plant>-<kind>-controller-fmi<v>.fmu``.
     kind, Q, R, W, V, op, measurement_prefix, xhat0, Qi, aw_time_s
         As for :func:`controller_model` and :func:`controller_design`.
+    K0, K1, delay_s, sample_time_s
+        ``delayed-pi``: as for :func:`delayed_pi_block` (the other design options do not apply to it).
     model_identifier : str, optional
         C identifier (default ``<plant>_<kind>_controller`` with ``_``).
 
@@ -437,6 +444,16 @@ def export_controller(plant: PlantModel, *, fmi_version: int = 2, out_dir: str |
     """
     from labsuite.fmu import build_fmu
 
+    if kind == "delayed-pi":
+        given = [k for k, v in (("Q", Q), ("R", R), ("W", W), ("V", V), ("Qi", Qi), ("xhat0", xhat0)) if v]
+        if given:
+            raise InputError(f"{', '.join(given)}: not options of the delayed-pi controller (its design inputs are "
+                             "K0, K1, delay_s and sample_time_s)")
+        block, info = delayed_pi_block(plant, K0=K0, K1=K1, delay_s=delay_s, sample_time_s=sample_time_s, op=op)
+        return export_delayed_pi(block, plant=plant, fmi_version=fmi_version, out_dir=out_dir, file_name=file_name,
+                                 model_identifier=model_identifier, info=info)
+    if any(v is not None for v in (K0, K1, delay_s, sample_time_s)):
+        raise InputError(f"K0, K1, delay_s, sample_time_s: options of the delayed-pi controller, not of '{kind}'")
     design = controller_design(plant, kind=kind, Q=Q, R=R, W=W, V=V, op=op, Qi=Qi, aw_time_s=aw_time_s)
     model = controller_model(plant, design=design, measurement_prefix=measurement_prefix, xhat0=xhat0)
     ident = model_identifier or model.name.replace("-", "_")
@@ -468,3 +485,183 @@ def read_controller_design(path: str | Path) -> dict | None:
             return json.loads(zf.read(CONTROLLER_RESOURCE))
     except (OSError, KeyError, zipfile.BadZipFile, ValueError):
         return None
+
+
+# -- the paper's delayed PI law (15): a sampled controller in hand-written C -------------------------------------------
+def delayed_pi_block(plant: PlantModel, *, K0=None, K1=None, delay_s: float | None = None,
+                     sample_time_s: float | None = None, op: OperatingPoint | None = None,
+                     dt_s: float = 1e-3) -> tuple:
+    """The :class:`~labsuite.control.blocks.DelayedPI` block labsuite simulates for ``plant``, with its defaults.
+
+    Built through :func:`labsuite.control.recipe.build_loop_simulation` (the one place where the law's defaults
+    live: the helicopter's printed gains, the Twin Rotor's delay-LMI design at phi0 = 0.2 rad with the loop's
+    operating point moved there, h = 0.01 s, T_s = 0.01 s when it is a multiple of the master step).
+
+    Parameters
+    ----------
+    plant : PlantModel
+        The plant (its name, variant and parameters make the recipe).
+    K0, K1 : array_like, optional
+        Gains ``(m, n + p)`` (default as the recipe).
+    delay_s, sample_time_s : float, optional
+        ``h`` and ``T_s`` in s (defaults as the recipe).
+    op : OperatingPoint, optional
+        Not supported (the recipe's operating point is used); must be None.
+    dt_s : float
+        Master step of the recipe in s (it sets the default sample time).
+
+    Returns
+    -------
+    tuple
+        ``(DelayedPI block, info dict)``; the info holds the gains' provenance (``designs`` of the loop).
+
+    Raises
+    ------
+    InputError
+        Bad gains or times (every problem listed).
+    """
+    from labsuite.control.recipe import LoopRecipe, build_loop_simulation
+
+    if op is not None:
+        raise InputError("op: the delayed-pi export takes the recipe's operating point (give the plant's)")
+    recipe = LoopRecipe(plant=plant.name, variant=dict(plant.variant) or None,
+                        parameters=dict(plant.parameter_values), controller="delayed-pi", K0=K0, K1=K1,
+                        delay_s=delay_s, sample_time_s=sample_time_s, dt_s=dt_s, process_noise=False,
+                        measurement_noise=False)
+    loop = build_loop_simulation(recipe, model=plant)
+    return loop.simulation.blocks["delayed_pi"], _delayed_pi_info(loop)
+
+
+def _delayed_pi_info(loop) -> dict:
+    info = {"gains_source": "given"}
+    td = loop.designs.get("twin_delay")
+    if td is not None:
+        info["gains_source"] = "labsuite.control.design.twin_delay.design_twin_delayed_pi"
+        for key in ("mu", "sigma_per_s", "h_s", "phi0_rad", "status"):
+            v = getattr(td, key, None)
+            if isinstance(v, int | float | str) and not isinstance(v, bool):
+                info[f"twin_delay_{key}"] = v
+    elif loop.recipe.K0 is None and loop.model.name == "helicopter-3dof":
+        info["gains_source"] = "labsuite.models.helicopter.PAPER_K0, PAPER_K1 (the paper's printed gains)"
+    return info
+
+
+def export_delayed_pi(block, *, plant: PlantModel, fmi_version: int = 2, out_dir: str | Path,
+                      file_name: str | None = None, model_identifier: str | None = None,
+                      info: Mapping | None = None) -> Path:
+    """Write a :class:`~labsuite.control.blocks.DelayedPI` block as a Co-Simulation FMU (hand-written C).
+
+    The FMU computes exactly the block's law at its sampling instants ``t0 + j T_s`` (``T_s`` the block's
+    sample time): ``z_j = [x_j - x0, I_j]``, ``u_j = sat(u0 + K0 z_j + K1 z_{j-d})`` with ``z_{j-d}`` from a
+    ring buffer of ``d + 1 = h / T_s + 1`` samples (the block's initial history), ``I_{j+1} = I_j + T_s (y_j - r)``,
+    ``u`` held in between. The controls at a sampling instant depend on the state inputs at that instant
+    (direct feedthrough, declared in the model structure); the sample is committed by the step starting there.
+
+    Variables: inputs ``<state>`` (the plant's states) and ``y_<output>`` (the measured outputs), as the block's;
+    outputs ``<control>`` (discrete, after saturation) and ``int_<output>`` (the integrals); tunable parameters
+    ``u0_<control>``, ``x0_<state>``, ``y_ref_<output>`` and ``<control>_min/_max`` (the limited controls);
+    fixed parameters ``delay_s`` and ``sample_time_s`` (their ratio must stay an integer). ``K0`` and ``K1`` are
+    constants in the C code. There is no Model Exchange interface (docs/controller_fmu.md says why).
+
+    Parameters
+    ----------
+    block : DelayedPI
+        The law (e.g. from :func:`delayed_pi_block`).
+    plant : PlantModel
+        The plant it controls (recorded in the design resource).
+    fmi_version : {2, 3}
+        FMI version.
+    out_dir : str or Path
+        Output folder (created).
+    file_name : str, optional
+        Default ``<plant>-delayed-pi-controller-fmi<v>.fmu``.
+    model_identifier : str, optional
+        Default ``<plant>_delayed_pi_controller`` with ``_``.
+    info : mapping, optional
+        Extra JSON-able entries for the design resource.
+
+    Returns
+    -------
+    Path
+        The FMU; ``resources/labsuite-controller.json`` holds the law (K0, K1, h, T_s, operating point,
+        reference, limits, names, units, plant parameters).
+
+    Raises
+    ------
+    InputError
+        Bad file name or identifier.
+    BuildError
+        Compilation failed.
+    """
+    from labsuite.fmu.sampled import SampledVariable, build_sampled_fmu, c_array
+
+    name = file_name or f"{plant.name}-delayed-pi-controller-fmi{fmi_version}.fmu"
+    if Path(name).name != name or not name.endswith(".fmu"):
+        raise InputError(f"file_name = {name!r}: expected a bare file name ending in .fmu")
+    ident = model_identifier or f"{plant.name}_delayed_pi_controller".replace("-", "_")
+    states = [s.name for s in block.inputs[:block._n]]
+    s_units = [s.unit for s in block.inputs[:block._n]]
+    meas = [s.name for s in block.inputs[block._n:]]
+    m_units = [s.unit for s in block.inputs[block._n:]]
+    outs = [o[2:] for o in meas]
+    controls = [s.name for s in block.outputs[:len(block.u0)]]
+    c_units = [s.unit for s in block.outputs[:len(block.u0)]]
+    ints = [s for s in block.outputs[len(block.u0):]]
+    limited = [i for i in range(len(controls)) if np.isfinite(block.lo[i]) or np.isfinite(block.hi[i])]
+    law = "sat(u0 + K0 z(t_j) + K1 z(t_j - h)), z = [x - x0, int (y - r) dt]"
+    vs = [SampledVariable(s, "input", u, f"plant state {s} (absolute), sampled at t0 + j Ts", 
+                          float(block.x0[i])) for i, (s, u) in enumerate(zip(states, s_units, strict=True))]
+    y_ref = [float(v) for v in block.y_ref]
+    vs += [SampledVariable(m, "input", u, f"measured plant output {o}, integrated as (y - r) Ts per sample",
+                           y_ref[i]) for i, (m, o, u) in enumerate(zip(meas, outs, m_units, strict=True))]
+    vs += [SampledVariable(c, "output", u, f"control {c} = {law}, held between samples", variability="discrete",
+                           depends_on=tuple(states)) for c, u in zip(controls, c_units, strict=True)]
+    vs += [SampledVariable(s.name, "output", s.unit, f"integral of {o} - r at the last sample",
+                           variability="discrete") for s, o in zip(ints, outs, strict=True)]
+    src = f"delayed PI of {plant.name}"
+    vs += [SampledVariable(f"u0_{c}", "parameter", u, f"operating-point control {c} ({src})", float(block.u0[i]),
+                           "tunable") for i, (c, u) in enumerate(zip(controls, c_units, strict=True))]
+    vs += [SampledVariable(f"x0_{s}", "parameter", u, f"operating-point state {s} ({src})", float(block.x0[i]),
+                           "tunable") for i, (s, u) in enumerate(zip(states, s_units, strict=True))]
+    vs += [SampledVariable(f"y_ref_{o}", "parameter", u, f"output reference r of the integral of {o}", y_ref[i],
+                           "tunable") for i, (o, u) in enumerate(zip(outs, m_units, strict=True))]
+    for i in limited:
+        vs += [SampledVariable(f"{controls[i]}_min", "parameter", c_units[i], f"lower saturation of {controls[i]}",
+                               float(block.lo[i]), "tunable"),
+               SampledVariable(f"{controls[i]}_max", "parameter", c_units[i], f"upper saturation of {controls[i]}",
+                               float(block.hi[i]), "tunable")]
+    vs += [SampledVariable("delay_s", "parameter", "s", "delay h of the law (an integer multiple of sample_time_s)",
+                           float(block.delay_s), "fixed"),
+           SampledVariable("sample_time_s", "parameter", "s", "sample time Ts of the law", float(block.sample_time_s),
+                           "fixed")]
+    vr = {v.name: k + 1 for k, v in enumerate(vs)}
+    n, p, m = len(states), len(outs), len(controls)
+    K = "{" + ", ".join("{" + ", ".join(repr(float(x)) for x in row) + "}" for row in block.K0) + "}"
+    K1 = "{" + ", ".join("{" + ", ".join(repr(float(x)) for x in row) + "}" for row in block.K1) + "}"
+    consts = (f"#define DP_N {n}\n#define DP_P {p}\n#define DP_M {m}\n"
+              f"#define DP_HISTORY_INITIAL {1 if block.history == 'initial' else 0}\n"
+              f"#define DP_VR_DELAY {vr['delay_s']}\n#define DP_VR_TS {vr['sample_time_s']}\n"
+              + c_array("int", "dp_vr_x", [vr[s] for s in states]) + c_array("int", "dp_vr_y", [vr[x] for x in meas])
+              + c_array("int", "dp_vr_u", [vr[c] for c in controls])
+              + c_array("int", "dp_vr_int", [vr[s.name] for s in ints])
+              + c_array("int", "dp_vr_u0", [vr[f"u0_{c}"] for c in controls])
+              + c_array("int", "dp_vr_x0", [vr[f"x0_{s}"] for s in states])
+              + c_array("int", "dp_vr_yref", [vr[f"y_ref_{o}"] for o in outs])
+              + c_array("int", "dp_vr_lo", [vr[f"{c}_min"] if i in limited else -1 for i, c in enumerate(controls)])
+              + c_array("int", "dp_vr_hi", [vr[f"{c}_max"] if i in limited else -1 for i, c in enumerate(controls)])
+              + f"static const double dp_K0[{m}][{n + p}] = {K};\nstatic const double dp_K1[{m}][{n + p}] = {K1};\n")
+    design = {"kind": "delayed-pi", "plant": plant.name, "law": law, **block.parameters(),
+              "sample_time_s": block.sample_time_s, "state_names": states, "state_units": s_units,
+              "output_names": outs, "output_units": m_units, "control_names": controls, "control_units": c_units,
+              "limits": {controls[i]: [float(block.lo[i]), float(block.hi[i])] for i in limited},
+              "measurement_prefix": "y_", "plant_parameters": dict(plant.parameter_values),
+              "plant_variant": dict(plant.variant), **dict(info or {})}
+    resource = {CONTROLLER_RESOURCE: (json.dumps(design, indent=2, sort_keys=True) + "\n").encode()}
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    return build_sampled_fmu(model_file="sampled_delayed_pi.c", variables=vs, constants_c=consts,
+                             model_name=f"{plant.name}-delayed-pi-controller",
+                             description=f"Delayed PI law (15) of {plant.name}: u = {law}, h = {block.delay_s:g} s, "
+                                         f"Ts = {block.sample_time_s:g} s (Co-Simulation; labsuite DelayedPI block)",
+                             model_identifier=ident, fmi_version=fmi_version, out_path=out / name,
+                             step_s=block.sample_time_s, resources=resource)
