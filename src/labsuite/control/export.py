@@ -445,7 +445,11 @@ def export_controller(plant: PlantModel, *, fmi_version: int = 2, out_dir: str |
     from labsuite.fmu import build_fmu
 
     if kind == "delayed-pi":
-        given = [k for k, v in (("Q", Q), ("R", R), ("W", W), ("V", V), ("Qi", Qi), ("xhat0", xhat0)) if v]
+        given = [k for k, v in (("Q", Q), ("R", R), ("W", W), ("V", V), ("Qi", Qi), ("xhat0", xhat0)) if v is not None
+                 and (not isinstance(v, Mapping) or v)]
+        if measurement_prefix != "y_":
+            given.append(f"measurement_prefix = {measurement_prefix!r} (the delayed PI's inputs are the states and "
+                         "y_<output>, as the DelayedPI block's)")
         if given:
             raise InputError(f"{', '.join(given)}: not options of the delayed-pi controller (its design inputs are "
                              "K0, K1, delay_s and sample_time_s)")

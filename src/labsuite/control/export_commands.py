@@ -1,4 +1,4 @@
-"""``labsuite export-controller PLANT --controller lqr|lqg|lqi [--fmi-version 2|3] [--out FILE] [--q-diag ...] ...``."""
+"""``labsuite export-controller PLANT --controller lqr|lqg|lqi|delayed-pi [--fmi-version 2|3] [--out FILE] ...``."""
 
 from __future__ import annotations
 
@@ -62,8 +62,8 @@ def register(sub) -> None:
     from labsuite.models.commands import add_plant_arguments
 
     p = sub.add_parser("export-controller",
-                       help="write a designed controller (LQR, LQG, integral-action LQG) of a plant as an FMI "
-                            "2.0/3.0 FMU (ME + CS)")
+                       help="write a designed controller (LQR, LQG, integral-action LQG: ME + CS; the paper's "
+                            "delayed PI: CS) of a plant as an FMI 2.0/3.0 FMU")
     add_plant_arguments(p)
     p.add_argument("--controller", default="lqg", choices=CONTROLLER_KINDS, help="controller kind")
     p.add_argument("--fmi-version", type=int, choices=(2, 3), default=2, help="FMI version")

@@ -84,13 +84,9 @@ def _left_out(r: LoopRecipe) -> list[str]:
         out.append("measurement noise (V)")
     if r.quantize:
         out.append("encoder quantization")
-    if r.references:
+    if r.references and r.controller != "delayed-pi":  # labsuite's delayed PI has no reference input
         out.append("references")
-    if r.disturbances:
-        out.append("step disturbances")
-    if r.sweep is not None:
-        out.append("frequency-sweep disturbance")
-    if r.kalman_mode == "discrete" or r.sample_time_s not in (None, r.dt_s):
+    if r.controller != "delayed-pi" and (r.kalman_mode == "discrete" or r.sample_time_s not in (None, r.dt_s)):
         out.append("sampled controller (the controller FMU is continuous-time)")
     return out
 
@@ -102,21 +98,20 @@ def loop_parts(recipe: LoopRecipe, work: Path, *, fmi_version: int = 2):
     -------
     tuple
         ``(model, plant_fmu, controller_fmu or None, connections [(from_el, from_var, to_el, to_var)],
-        start_values {element: {variable: value}}, left_out)``.
+        start_values {element: {variable: value}}, left_out, sources_fmu or None)``.
 
     Raises
     ------
     InputError
-        The controller cannot be an FMU (delayed PI, user block).
+        The controller cannot be an FMU (a user block).
     """
     from labsuite.control.export import export_controller
     from labsuite.models import get_plant
 
     r = recipe
-    if r.controller in ("delayed-pi", "block"):
-        raise InputError(f"controller = '{r.controller}': no controller FMU exists for it yet (the delayed PI is a "
-                         "sampled law with a delay buffer, a user block is Python); SSP and container export "
-                         "support open-loop, lqr, lqg, lqi and fmu")
+    if r.controller == "block":
+        raise InputError("controller = 'block': a user block is Python, it has no FMU; SSP and container export "
+                         "support open-loop, lqr, lqg, lqi, delayed-pi and fmu")
     model = get_plant(r.plant, variant=r.variant, parameters=dict(r.parameters) or None)
     if r.plant_fmu is not None:
         plant_fmu = Path(r.plant_fmu)
@@ -136,6 +131,17 @@ def loop_parts(recipe: LoopRecipe, work: Path, *, fmi_version: int = 2):
         start["plant"].update({c: float(op.u0[i]) for c, i in zip(controls, model.control_indices, strict=True)})
     elif r.controller == "fmu":
         ctrl = Path(r.controller_fmu)
+    elif r.controller == "delayed-pi":
+        from dataclasses import replace
+
+        from labsuite.control.export import _delayed_pi_info, export_delayed_pi
+        from labsuite.control.recipe import build_loop_simulation
+
+        # the block labsuite simulates for this recipe (gains, h, Ts, operating point, limits): exactly that law
+        loop = build_loop_simulation(replace(r, process_noise=False, measurement_noise=False, quantize=False,
+                                             disturbances={}, sweep=None), model=model)
+        ctrl = export_delayed_pi(loop.simulation.blocks["delayed_pi"], plant=model, fmi_version=fmi_version,
+                                 out_dir=work, file_name="controller.fmu", info=_delayed_pi_info(loop))
     else:
         kind = "lqg" if (r.controller == "lqr" and r.estimator_used == "kalman") else r.controller
         if r.controller == "lqg" and r.estimator_used == "true-state":
@@ -163,7 +169,107 @@ def loop_parts(recipe: LoopRecipe, work: Path, *, fmi_version: int = 2):
         if problems:
             raise InputError(problems)
         conns += [("controller", c, "plant", c) for c in controls]
-    return model, Path(plant_fmu), ctrl, conns, start, _left_out(r)
+    src = None
+    if r.disturbances or r.sweep is not None:
+        src = export_sources(r, model, work / "sources.fmu", fmi_version=fmi_version)
+        from fmpy import read_model_description
+
+        md = read_model_description(str(src), validate=False)
+        conns += [("sources", v.name, "plant", v.name) for v in md.modelVariables if v.causality == "output"]
+    return model, Path(plant_fmu), ctrl, conns, start, _left_out(r), src
+
+
+def export_sources(recipe: LoopRecipe, model, out: Path, *, fmi_version: int = 2) -> Path:
+    """The recipe's deterministic disturbance sources as one Co-Simulation FMU (hand-written C, no inputs).
+
+    One output per plant disturbance input that has a step table (``recipe.disturbances``) or the frequency
+    sweep (``recipe.sweep``): the step value (labsuite's :class:`~labsuite.control.blocks.Reference`) plus
+    ``G_j sin(theta(t - t0))`` inside the sweep's intervals (:class:`~labsuite.control.blocks.FrequencySweep`
+    with the recipe's options, its defaults the paper's), evaluated at each communication point as the blocks
+    are at each master step. The seeded noise is not in it (see docs/ssp.md).
+
+    Parameters
+    ----------
+    recipe : LoopRecipe
+        The loop.
+    model : PlantModel
+        Its plant (names and units of the disturbance inputs).
+    out : Path
+        The ``.fmu`` to write.
+    fmi_version : {2, 3}
+        FMI version.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    InputError
+        Unknown disturbance names or bad sweep options (as the loop builder reports them).
+    """
+    import numpy as np
+
+    from labsuite.control.blocks import FrequencySweep, Reference
+    from labsuite.fmu.sampled import SampledVariable, build_sampled_fmu, c_array, c_double
+
+    dist = [model.inputs[i] for i in model.disturbance_indices]
+    units = {d.name: d.unit for d in dist}
+    bad = [k for k in recipe.disturbances if k not in units]
+    if bad:
+        raise InputError([f"disturbances: unknown disturbance input '{k}' of {model.name}; expected one of "
+                          f"{', '.join(units)}" for k in bad])
+    sweep = None
+    if recipe.sweep is not None and dist:
+        kw = dict(recipe.sweep)
+        if "intervals" in kw:
+            kw["intervals"] = [tuple(float(x) for x in iv) for iv in kw["intervals"]]
+        try:
+            sweep = FrequencySweep([(d.name, d.unit) for d in dist], name="sweep", **kw)
+        except TypeError as exc:
+            raise InputError(f"sweep: {exc}") from None
+    steps = (Reference({k: (units[k], list(v)) for k, v in recipe.disturbances.items()}, name="dsteps")
+             if recipe.disturbances else None)
+    tables = {}
+    if steps is not None:
+        for sig, (ts, vs) in zip(steps.outputs, steps._tables, strict=True):
+            tables[sig.name] = (ts, vs)
+    names = [d.name for d in dist if d.name in tables or sweep is not None]
+    variables, off, tt, tv = [], [], [], []
+    for nm in names:
+        what = " + ".join(x for x, on in (("frequency sweep", sweep is not None), ("steps", nm in tables)) if on)
+        variables.append(SampledVariable(nm, "output", units[nm], f"disturbance {nm}: {what}"))
+        ts, vs = tables.get(nm, ((), ()))
+        off.append(len(tt))
+        tt += list(ts)
+        tv += list(vs)
+    sw = sweep.sweep if sweep is not None else {"T_rec_s": 1.0, "omega_min_rad_s": 0.0, "omega_max_rad_s": 1.0,
+                                                  "q1": 1.0, "q2": 0.0}
+    iv = sweep.intervals if sweep is not None else ()
+    amp = [float(sweep.G[[d.name for d in dist].index(nm)]) if sweep is not None else 0.0 for nm in names]
+    consts = (f"#define SRC_NS {len(names)}\n#define SRC_HAS_SWEEP {int(sweep is not None)}\n#define SRC_NI {len(iv)}\n"
+              + "".join(f"#define SRC_{k} {c_double(sw[v])}\n" for k, v in (
+                  ("T_REC", "T_rec_s"), ("WMIN", "omega_min_rad_s"), ("WMAX", "omega_max_rad_s"), ("Q1", "q1"),
+                  ("Q2", "q2")))
+              + c_array("int", "src_vr", range(1, len(names) + 1))
+              + c_array("int", "src_tab_off", off)
+              + c_array("int", "src_tab_len", [len(tables.get(nm, ((),))[0]) for nm in names])
+              + c_array("double", "src_tab_t", tt) + c_array("double", "src_tab_v", tv)
+              + c_array("int", "src_sweep", [int(sweep is not None) for _ in names])
+              + c_array("double", "src_amp", amp)
+              + c_array("double", "src_iv_a", [a for a, _ in iv]) + c_array("double", "src_iv_b", [b for _, b in iv]))
+    desc = {"steps": {k: np.asarray(v, float).tolist() for k, v in recipe.disturbances.items()},
+            "sweep": (sweep.parameters() if sweep is not None else None)}
+    import json
+
+    return build_sampled_fmu(model_file="sampled_source.c", variables=variables, constants_c=consts,
+                             model_name=f"{model.name}-disturbance-sources",
+                             description=f"deterministic disturbance sources of a labsuite loop of {model.name} "
+                                         "(step tables and the paper's frequency sweep)",
+                             model_identifier="labsuite_sources", fmi_version=fmi_version, out_path=out,
+                             step_s=float(recipe.dt_s),
+                             resources={"resources/labsuite-sources.json": (json.dumps(desc, indent=2, sort_keys=True,
+                                                                                       default=str) + "\n").encode()})
 
 
 def _variables(fmu: Path) -> dict[str, object]:
@@ -214,8 +320,10 @@ def export_ssp(recipe: LoopRecipe, out: str | Path, *, fmi_version: int = 2) -> 
     """
     out = Path(out)
     with tempfile.TemporaryDirectory(prefix="labsuite-ssp-") as tmp:
-        model, plant_fmu, ctrl_fmu, conns, start, left = loop_parts(recipe, Path(tmp), fmi_version=fmi_version)
-        fmus = {"plant": plant_fmu} | ({"controller": ctrl_fmu} if ctrl_fmu is not None else {})
+        model, plant_fmu, ctrl_fmu, conns, start, left, src_fmu = loop_parts(recipe, Path(tmp),
+                                                                             fmi_version=fmi_version)
+        fmus = ({"plant": plant_fmu} | ({"controller": ctrl_fmu} if ctrl_fmu is not None else {})
+                | ({"sources": src_fmu} if src_fmu is not None else {}))
         variables = {el: _variables(p) for el, p in fmus.items()}
         root = ET.Element(f"{{{SSD}}}SystemStructureDescription", version="1.0", name=f"{recipe.plant}-"
                           f"{recipe.controller}-loop", generationTool="labsuite")
@@ -572,7 +680,7 @@ def export_loop_fmu(recipe: LoopRecipe, out: str | Path, *, fmi_version: int = 2
     out = Path(out)
     with tempfile.TemporaryDirectory(prefix="labsuite-loopfmu-") as tmp:
         work = Path(tmp)
-        model, plant_fmu, ctrl_fmu, conns, start, left = loop_parts(recipe, work, fmi_version=2)
+        model, plant_fmu, ctrl_fmu, conns, start, left, src_fmu = loop_parts(recipe, work, fmi_version=2)
         shutil.copyfile(plant_fmu, work / "plant.fmu")
         if ctrl_fmu is not None and Path(ctrl_fmu) != work / "controller.fmu":
             shutil.copyfile(ctrl_fmu, work / "controller.fmu")
@@ -581,6 +689,8 @@ def export_loop_fmu(recipe: LoopRecipe, out: str | Path, *, fmi_version: int = 2
         node.add_fmu("plant.fmu")
         if ctrl_fmu is not None:
             node.add_fmu("controller.fmu")
+        if src_fmu is not None:  # written by loop_parts as work/sources.fmu
+            node.add_fmu("sources.fmu")
         for a, va, b, vb in conns:
             node.add_link(f"{a}.fmu", va, f"{b}.fmu", vb)
         for el, table in start.items():

@@ -261,9 +261,9 @@ def build_sampled_fmu(*, model_file: str, variables: Sequence[SampledVariable], 
     if problems:
         raise InputError(problems)
     glue = {name: (RUNTIME_DIR / name).read_text() for name in (*_GLUE, model_file, *_HEADERS[fmi_version])}
-    payload = json.dumps({"v": SAMPLED_GENERATOR_VERSION, "fmi": fmi_version, "name": model_name, "id": model_identifier,
-                          "vars": [vars(v) for v in variables], "c": constants_c, "glue": glue}, sort_keys=True,
-                         default=list)
+    payload = json.dumps({"v": SAMPLED_GENERATOR_VERSION, "fmi": fmi_version, "name": model_name,
+                          "id": model_identifier, "vars": [vars(v) for v in variables], "c": constants_c,
+                          "glue": glue}, sort_keys=True, default=list)
     token = "{" + str(uuid.UUID(hashlib.sha256(payload.encode()).hexdigest()[:32])) + "}"
     codes = [_CAUSALITY_CODE.get(v.causality, "LS_FIXED" if v.variability == "fixed" else "LS_TUNABLE")
              for v in variables]
