@@ -10,6 +10,19 @@
   Kalman block, 9.4e-5 rad measured at 1 ms; checked < 5e-4.
 * The single FMU (FMU container of the FMU Manipulation Toolbox) run by ``fmpy.simulate_fmu`` vs the Python
   blocks: 1.5e-4 rad measured; checked < 1e-3 (first order in dt, as above).
+* The delayed PI (helicopter, the paper's gains, eps(0) = 0.1 rad, step disturbances and the frequency sweep,
+  10 s) as an SSP with its controller FMU and the sources FMU. labsuite's run of the SSP vs the recipe's Python
+  blocks: 2.1e-5 rad measured (the Jacobi coupling's one stale step per 10 ms sample, O(dt^2): see
+  test_controller_fmu_delayed_pi.py); checked < 1e-4. The disturbances the plant gets are the blocks' to
+  round-off (checked 1e-15 in rad/s2: the same formula in C, libm's sin vs numpy's). FMPy vs the blocks:
+  1.3e-3 rad over the run, all of it from FMPy's zero start (every connector is 0 during the first step: the
+  plant gets 0 V and the controller's first sample, held for 10 ms and in the delay history, sees x = 0), which
+  the loop then damps: 9e-6 rad (eps) and 2.0e-5 rad (psi) over t >= 5 s. Checked < 2.5e-3 rad and < 1e-4 rad
+  for t >= 5 s.
+* References and steps: Twin Rotor LQR with references on phi and theta and a torque step (5 s): the reference
+  inputs of the controller FMU get the sources FMU's tables, equal to labsuite's ``ref`` block (exact, checked
+  0); labsuite's run of the SSP vs the blocks 6.4e-5 rad at 1 ms, 1.3e-4 at 2 ms (continuous controller FMU vs
+  sampled block, first order); FMPy vs the blocks 6.3e-5 rad. Checked < 5e-4 rad (both) and the ratio 1.6..2.4.
 """
 
 from __future__ import annotations
@@ -53,7 +66,9 @@ def test_ssp_is_valid_and_carries_the_recipe_unchanged(ssp, tmp_path):
     assert "plant.phi -> controller.y_phi" in ssp.connections
     noisy = export_ssp(RECIPE.with_run(process_noise=True, references={"phi": [(0.0, 0.1)]}, controller="lqr"),
                        tmp_path / "noisy.ssp")
-    assert noisy.left_out == ("process noise (W, seeded white noise on the disturbance inputs)", "references")
+    # the reference is carried (a sources FMU into the controller FMU's ref_phi), the seeded noise is not
+    assert noisy.left_out == ("process noise (W, seeded white noise on the disturbance inputs)",)
+    assert "sources.phi_ref -> controller.ref_phi" in noisy.connections
 
 
 def _fmpy_run(path, dt):
@@ -197,3 +212,83 @@ def test_cli_export_system_then_simulate_the_ssp(tmp_path, capsys):
     assert "never overwritten" in capsys.readouterr().err
     assert main(["export-system", str(rec), "--fmu", "--out", str(tmp_path / "x.ssp")]) == 2
     assert "expected a file name ending in .fmu" in capsys.readouterr().err
+
+
+DPI = LoopRecipe(plant="helicopter-3dof", controller="delayed-pi", initial_state={"eps": 0.1}, process_noise=False,
+                 measurement_noise=False, t_final_s=10.0, dt_s=1e-3,
+                 disturbances={"eta_eps": [[2.0, 0.05]], "eta_psi": [[1.0, -0.02], [4.0, 0.0]]},
+                 sweep={"intervals": [[3.0, 6.0], [8.0, float("inf")]], "amplitude": 0.03})
+
+
+def _fmpy_run_t(path, dt, t_final_s):
+    """FMPy's SSP simulation with the archive's parameter set (if any)."""
+    from fmpy.ssp.simulation import simulate_ssp
+    from fmpy.ssp.ssd import read_ssv
+
+    with zipfile.ZipFile(path) as zf:
+        if "resources/parameters.ssv" not in zf.namelist():
+            return simulate_ssp(str(path), stop_time=t_final_s, step_size=dt)
+        tmp = Path(path).with_suffix(".ssv.d")
+        zf.extract("resources/parameters.ssv", tmp)
+    return simulate_ssp(str(path), stop_time=t_final_s, step_size=dt,
+                        parameter_set=read_ssv(str(tmp / "resources/parameters.ssv")))
+
+
+def test_delayed_pi_ssp_with_sources_runs_in_fmpy_like_labsuite(tmp_path):
+    from fmpy.ssp.ssd import read_ssd
+
+    from labsuite.models import get_plant
+
+    ssp = export_ssp(DPI, tmp_path / "dpi.ssp")
+    ssd = read_ssd(str(ssp.path), validate=True)  # SSP 1.0 schema
+    assert sorted(c.name for c in ssd.system.elements) == ["controller", "plant", "sources"]
+    assert ssp.left_out == ()
+    assert {"plant.phi -> controller.phi", "plant.eps -> controller.y_eps", "controller.V_f -> plant.V_f",
+            "sources.eta_eps -> plant.eta_eps", "sources.eta_phi -> plant.eta_phi"} <= set(ssp.connections)
+    assert read_ssp_recipe(ssp.path) == DPI
+    model = get_plant("helicopter-3dof")
+    blocks = build_loop_simulation(DPI, model=model).run()
+    ours = load_ssp(ssp.path).run()
+    assert blocks.ok and ours.ok, (blocks.message, ours.message)
+    for d in ("eta_eps", "eta_phi", "eta_psi"):  # the sources FMU gives the blocks' disturbances (round-off)
+        np.testing.assert_allclose(ours[f"plant.{d}"], blocks[f"plant.{d}"], rtol=0, atol=1e-15, err_msg=d)
+    assert float(np.max(np.abs(blocks["plant.eta_phi"]))) > 0.029  # the sweep (amplitude 0.03) is in it
+    assert max(float(np.max(np.abs(ours[f"plant.{o}"] - blocks[f"plant.{o}"]))) for o in ("eps", "psi")) < 1e-4
+    theirs = _fmpy_run_t(ssp.path, 1e-3, 10.0)
+    late = theirs["time"] >= 5.0
+    for o in ("eps", "psi"):  # fmpy's row at t holds the values after the step from t
+        err = np.abs(theirs[f"plant.{o}"] - np.interp(theirs["time"] + 1e-3, blocks.time_s, blocks[f"plant.{o}"]))
+        assert err.max() < 2.5e-3 and err[late].max() < 1e-4, (o, err.max(), err[late].max())
+
+
+def test_references_and_steps_reach_the_controller_fmu_through_the_sources_fmu(tmp_path):
+    rec = LoopRecipe(plant="twin-rotor", controller="lqr", process_noise=False, measurement_noise=False,
+                     t_final_s=5.0, dt_s=1e-3, references={"phi": [[0.0, 0.0], [1.0, 0.1]], "theta": [[2.0, -0.05]]},
+                     disturbances={"tau_d_phi": [[3.0, 2e-3]]})
+    ssp = export_ssp(rec, tmp_path / "ref.ssp")
+    assert ssp.left_out == ()
+    assert {"sources.phi_ref -> controller.ref_phi", "sources.theta_ref -> controller.ref_theta",
+            "sources.tau_d_phi -> plant.tau_d_phi"} <= set(ssp.connections)
+    diffs = []
+    for dt in (1e-3, 2e-3):
+        blocks = build_loop_simulation(rec.with_run(dt_s=dt)).run()
+        ours = load_ssp(ssp.path, dt_s=dt).run()
+        assert ours.ok
+        for k in ("phi", "theta"):
+            np.testing.assert_array_equal(ours[f"controller.ref_{k}"], blocks[f"ref.{k}_ref"])
+        np.testing.assert_array_equal(ours["plant.tau_d_phi"], blocks["plant.tau_d_phi"])
+        diffs.append(max(float(np.max(np.abs(ours[f"plant.{o}"] - blocks[f"plant.{o}"]))) for o in ("phi", "theta")))
+        if dt == 1e-3:
+            theirs = _fmpy_run_t(ssp.path, dt, 5.0)
+            phi = np.interp(theirs["time"] + dt, blocks.time_s, blocks["plant.phi"])
+            assert float(np.max(np.abs(theirs["plant.phi"] - phi))) < 5e-4
+            assert blocks["plant.phi"].max() > 0.03  # the reference step really moves the pitch
+    assert diffs[0] < 5e-4, diffs
+    assert 1.6 < diffs[1] / diffs[0] < 2.4, diffs
+
+
+def test_lqi_references_are_listed_as_left_out(tmp_path):
+    rec = LoopRecipe(plant="helicopter-3dof", controller="lqi", process_noise=False, measurement_noise=False,
+                     t_final_s=0.1, references={"eps": [[0.0, 0.05]]})
+    assert export_ssp(rec, tmp_path / "lqi.ssp").left_out == ("references (the lqi controller FMU has no reference "
+                                                              "inputs)",)

@@ -260,7 +260,7 @@ def controller_design(plant: PlantModel, *, kind: str = "lqg", Q=None, R=None, W
 def controller_model(plant: PlantModel, *, kind: str = "lqg", Q=None, R=None, W=None, V=None,
                      op: OperatingPoint | None = None, measurement_prefix: str = "y_",
                      xhat0: Mapping[str, float] | None = None,
-                     design: ControllerDesign | None = None) -> PlantModel:
+                     design: ControllerDesign | None = None, reference_states: tuple[str, ...] = ()) -> PlantModel:
     """The controller of ``plant`` as a :class:`~labsuite.models.base.PlantModel` (see the module docstring).
 
     Parameters
@@ -278,6 +278,10 @@ def controller_model(plant: PlantModel, *, kind: str = "lqg", Q=None, R=None, W=
         the FMU's start values of ``xhat_<state>``.
     design : ControllerDesign, optional
         A design from :func:`controller_design` (default: designed here).
+    reference_states : tuple of str
+        ``lqr``, ``lqg``: plant states that get a reference input ``ref_<state>`` (absolute, the state's unit,
+        start ``x0``): ``x - x0`` becomes ``x - ref`` for them in the law, as labsuite's ``StateFeedback``
+        block with ``reference_states`` (the observer is unchanged). Direct feedthrough from the references.
 
     Returns
     -------
@@ -303,6 +307,14 @@ def controller_model(plant: PlantModel, *, kind: str = "lqg", Q=None, R=None, W=
             problems.append(f"xhat0: '{key}' = {value!r} is not a finite number")
         else:
             dx0[design.state_names.index(key)] = float(value)
+    refs = tuple(reference_states)
+    for key in refs:
+        if key not in design.state_names:
+            problems.append(f"reference_states: unknown state '{key}'{suggest(key, design.state_names)}; expected "
+                            f"one of {', '.join(design.state_names)}")
+    if refs and design.kind == "lqi":
+        problems.append("reference_states: the lqi controller FMU has no reference inputs (its set-point weighting "
+                        "is not exported); lqr and lqg have")
     if problems:
         raise InputError(problems)
     if design.kind == "lqr" and xhat0:
@@ -322,6 +334,9 @@ def controller_model(plant: PlantModel, *, kind: str = "lqg", Q=None, R=None, W=
     else:
         inputs = tuple(Variable(f"{measurement_prefix}{o}", unit, f"measured plant output {o}", symbol=o)
                        for o, unit in zip(design.output_names, design.output_units, strict=True))
+    n_meas = len(inputs)
+    inputs += tuple(Variable(f"ref_{k}", design.state_units[design.state_names.index(k)],
+                             f"reference for the plant state {k} (absolute)", symbol=rf"r_{{{k}}}") for k in refs)
     law = {"lqr": "sat(u0 - K (x - x0))", "lqg": "sat(u0 - K xhat)", "lqi": "sat(u0 - Kx xhat - Ki z)"}[design.kind]
     outputs = tuple(Variable(c, unit, f"control {c} = {law} applied to the plant", symbol=c)
                     for c, unit in zip(design.control_names, design.control_units, strict=True))
@@ -344,17 +359,26 @@ def controller_model(plant: PlantModel, *, kind: str = "lqg", Q=None, R=None, W=
                    Parameter(f"{c}_max", hi, unit, f"upper saturation of {c}", "plant input_limits", positive=False)]
     nz = len(states)
     xs = ca.SX.sym("xhat", nz)
-    y = ca.SX.sym("y", len(inputs))
+    ysym = ca.SX.sym("y", len(inputs))
     psym = ca.SX.sym("p", len(params))
     pidx = {q.name: k for k, q in enumerate(params)}
     u0 = ca.vertcat(*[psym[pidx[f"u0_{c}"]] for c in design.control_names])
+    ref_in, y = ysym[n_meas:], ysym[:n_meas]
+    dr = [0] * n  # reference deviations r - x0 at the referenced states (StateFeedback's x_ref)
+    if refs:
+        x0_ref = [float(design.x0[design.state_names.index(k)]) for k in refs]
+        if lqr_only:
+            x0_ref = [psym[pidx[f"x0_{k}"]] for k in refs]
+        for j, k in enumerate(refs):
+            dr[design.state_names.index(k)] = ref_in[j] - x0_ref[j]
+    dr = ca.vertcat(*dr)
     if lqr_only:
         x0 = ca.vertcat(*[psym[pidx[f"x0_{s}"]] for s in design.state_names])
-        u_raw = u0 - ca.mtimes(ca.DM(design.K), y - x0)
+        u_raw = u0 - ca.mtimes(ca.DM(design.K), y - x0 - dr)
     else:
         x = xs[:n]
         y0 = ca.vertcat(*[psym[pidx[f"y0_{o}"]] for o in design.output_names])
-        u_raw = u0 - ca.mtimes(ca.DM(design.K), x)
+        u_raw = u0 - ca.mtimes(ca.DM(design.K), x - dr)
         if design.kind == "lqi":
             u_raw = u_raw - ca.mtimes(ca.DM(design.Ki), xs[n:])
     u_sat = []
@@ -384,6 +408,7 @@ def controller_model(plant: PlantModel, *, kind: str = "lqg", Q=None, R=None, W=
             u_start = np.array([pv[pidx[f"x0_{s}"]] for s in design.state_names])
         else:
             u_start = np.array([pv[pidx[f"y0_{o}"]] for o in design.output_names])
+        u_start = np.concatenate([u_start, [float(design.x0[design.state_names.index(k)]) for k in refs]])
         res = float(np.max(np.abs(model.eval_f(z0, u_start, pv)))) if nz else 0.0
         return OperatingPoint(z0.copy(), u_start, f"{design.kind} controller at {design.label}", res)
 
@@ -399,7 +424,7 @@ def controller_model(plant: PlantModel, *, kind: str = "lqg", Q=None, R=None, W=
     }[design.kind]
     return PlantModel(
         name=f"{design.plant}-{design.kind}-controller", title=f"{design.kind.upper()} controller of {design.plant}",
-        states=states, inputs=inputs, outputs=outputs, parameters=params, x=xs, u=y, p=psym, xdot=xdot, y=u,
+        states=states, inputs=inputs, outputs=outputs, parameters=params, x=xs, u=ysym, p=psym, xdot=xdot, y=u,
         variant={}, decisions=(), operating_point=operating_point, description=description,
         input_limits={})
 
@@ -408,7 +433,8 @@ def export_controller(plant: PlantModel, *, fmi_version: int = 2, out_dir: str |
                       kind: str = "lqg", Q=None, R=None, W=None, V=None, op: OperatingPoint | None = None,
                       measurement_prefix: str = "y_", xhat0: Mapping[str, float] | None = None,
                       model_identifier: str | None = None, Qi=None, aw_time_s: float | None = 1.0,
-                      K0=None, K1=None, delay_s: float | None = None, sample_time_s: float | None = None) -> Path:
+                      K0=None, K1=None, delay_s: float | None = None, sample_time_s: float | None = None,
+                      reference_states: tuple[str, ...] = ()) -> Path:
     """Design the controller of ``plant`` and write it as an FMU (ModelExchange + CoSimulation; ``delayed-pi``:
     CoSimulation, see :func:`export_delayed_pi`).
 
@@ -426,6 +452,8 @@ def export_controller(plant: PlantModel, *, fmi_version: int = 2, out_dir: str |
         As for :func:`controller_model` and :func:`controller_design`.
     K0, K1, delay_s, sample_time_s
         ``delayed-pi``: as for :func:`delayed_pi_block` (the other design options do not apply to it).
+    reference_states : tuple of str
+        ``lqr``, ``lqg``: states with a reference input (:func:`controller_model`).
     model_identifier : str, optional
         C identifier (default ``<plant>_<kind>_controller`` with ``_``).
 
@@ -445,7 +473,8 @@ def export_controller(plant: PlantModel, *, fmi_version: int = 2, out_dir: str |
     from labsuite.fmu import build_fmu
 
     if kind == "delayed-pi":
-        given = [k for k, v in (("Q", Q), ("R", R), ("W", W), ("V", V), ("Qi", Qi), ("xhat0", xhat0)) if v is not None
+        given = [k for k, v in (("Q", Q), ("R", R), ("W", W), ("V", V), ("Qi", Qi), ("xhat0", xhat0),
+                                ("reference_states", reference_states)) if v is not None
                  and (not isinstance(v, Mapping) or v)]
         if measurement_prefix != "y_":
             given.append(f"measurement_prefix = {measurement_prefix!r} (the delayed PI's inputs are the states and "
@@ -459,7 +488,8 @@ def export_controller(plant: PlantModel, *, fmi_version: int = 2, out_dir: str |
     if any(v is not None for v in (K0, K1, delay_s, sample_time_s)):
         raise InputError(f"K0, K1, delay_s, sample_time_s: options of the delayed-pi controller, not of '{kind}'")
     design = controller_design(plant, kind=kind, Q=Q, R=R, W=W, V=V, op=op, Qi=Qi, aw_time_s=aw_time_s)
-    model = controller_model(plant, design=design, measurement_prefix=measurement_prefix, xhat0=xhat0)
+    model = controller_model(plant, design=design, measurement_prefix=measurement_prefix, xhat0=xhat0,
+                             reference_states=tuple(reference_states))
     ident = model_identifier or model.name.replace("-", "_")
     name = file_name or f"{model.name}-fmi{fmi_version}.fmu"
     if Path(name).name != name or not name.endswith(".fmu"):

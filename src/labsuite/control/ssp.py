@@ -84,8 +84,8 @@ def _left_out(r: LoopRecipe) -> list[str]:
         out.append("measurement noise (V)")
     if r.quantize:
         out.append("encoder quantization")
-    if r.references and r.controller != "delayed-pi":  # labsuite's delayed PI has no reference input
-        out.append("references")
+    if r.references and r.controller == "lqi":
+        out.append("references (the lqi controller FMU has no reference inputs)")
     if r.controller != "delayed-pi" and (r.kalman_mode == "discrete" or r.sample_time_s not in (None, r.dt_s)):
         out.append("sampled controller (the controller FMU is continuous-time)")
     return out
@@ -147,9 +147,10 @@ def loop_parts(recipe: LoopRecipe, work: Path, *, fmi_version: int = 2):
         if r.controller == "lqg" and r.estimator_used == "true-state":
             kind = "lqr"
         xhat0 = {k: float(v) - float(op.x0[states.index(k)]) for k, v in r.xhat0.items()} if kind != "lqr" else None
+        refs = tuple(r.references) if kind in ("lqr", "lqg") else ()
         ctrl = export_controller(model, fmi_version=fmi_version, out_dir=work, file_name="controller.fmu", kind=kind,
                                  Q=r.Q, R=r.R, W=r.W, V=r.V, Qi=r.Qi, aw_time_s=r.aw_time_s, xhat0=xhat0 or None,
-                                 op=op)
+                                 op=op, reference_states=refs)
     if ctrl is not None:
         from fmpy import read_model_description
 
@@ -158,6 +159,8 @@ def loop_parts(recipe: LoopRecipe, work: Path, *, fmi_version: int = 2):
         outs_c = {v.name for v in md.modelVariables if v.causality == "output"}
         problems = []
         for name in ins:
+            if name.startswith("ref_") and name[4:] in r.references:
+                continue  # from the sources FMU (below)
             if name in outs or (name.startswith("y_") and name[2:] in outs):
                 conns.append(("plant", name if name in outs else name[2:], "controller", name))
             elif name in states:
@@ -170,23 +173,29 @@ def loop_parts(recipe: LoopRecipe, work: Path, *, fmi_version: int = 2):
             raise InputError(problems)
         conns += [("controller", c, "plant", c) for c in controls]
     src = None
-    if r.disturbances or r.sweep is not None:
-        src = export_sources(r, model, work / "sources.fmu", fmi_version=fmi_version)
+    refs = tuple(r.references) if r.controller in ("lqr", "lqg") else ()
+    if r.disturbances or r.sweep is not None or refs:
+        src = export_sources(r, model, work / "sources.fmu", fmi_version=fmi_version, references=refs)
         from fmpy import read_model_description
 
         md = read_model_description(str(src), validate=False)
-        conns += [("sources", v.name, "plant", v.name) for v in md.modelVariables if v.causality == "output"]
+        for v in md.modelVariables:
+            if v.causality == "output":
+                conns.append(("sources", v.name, "controller", f"ref_{v.name[:-4]}") if v.name.endswith("_ref")
+                             and v.name[:-4] in refs else ("sources", v.name, "plant", v.name))
     return model, Path(plant_fmu), ctrl, conns, start, _left_out(r), src
 
 
-def export_sources(recipe: LoopRecipe, model, out: Path, *, fmi_version: int = 2) -> Path:
-    """The recipe's deterministic disturbance sources as one Co-Simulation FMU (hand-written C, no inputs).
+def export_sources(recipe: LoopRecipe, model, out: Path, *, fmi_version: int = 2,
+                   references: tuple[str, ...] = ()) -> Path:
+    """The recipe's deterministic sources as one Co-Simulation FMU (hand-written C, no inputs).
 
     One output per plant disturbance input that has a step table (``recipe.disturbances``) or the frequency
     sweep (``recipe.sweep``): the step value (labsuite's :class:`~labsuite.control.blocks.Reference`) plus
     ``G_j sin(theta(t - t0))`` inside the sweep's intervals (:class:`~labsuite.control.blocks.FrequencySweep`
     with the recipe's options, its defaults the paper's), evaluated at each communication point as the blocks
-    are at each master step. The seeded noise is not in it (see docs/ssp.md).
+    are at each master step; and one output ``<state>_ref`` per referenced state (the recipe's reference
+    table, as labsuite's ``ref`` block). The seeded noise is not in it (see docs/ssp.md).
 
     Parameters
     ----------
@@ -198,6 +207,8 @@ def export_sources(recipe: LoopRecipe, model, out: Path, *, fmi_version: int = 2
         The ``.fmu`` to write.
     fmi_version : {2, 3}
         FMI version.
+    references : tuple of str
+        The referenced states to include (``recipe.references`` keys).
 
     Returns
     -------
@@ -235,10 +246,21 @@ def export_sources(recipe: LoopRecipe, model, out: Path, *, fmi_version: int = 2
         for sig, (ts, vs) in zip(steps.outputs, steps._tables, strict=True):
             tables[sig.name] = (ts, vs)
     names = [d.name for d in dist if d.name in tables or sweep is not None]
+    swept = {nm: sweep is not None for nm in names}
+    s_units = {v.name: v.unit for v in model.states}
+    if references:
+        ref = Reference({f"{k}_ref": (s_units[k], list(recipe.references[k])) for k in references}, name="ref")
+        for sig, tab in zip(ref.outputs, ref._tables, strict=True):
+            tables[sig.name] = tab
+            units[sig.name] = sig.unit
+            names.append(sig.name)
+            swept[sig.name] = False
     variables, off, tt, tv = [], [], [], []
     for nm in names:
-        what = " + ".join(x for x, on in (("frequency sweep", sweep is not None), ("steps", nm in tables)) if on)
-        variables.append(SampledVariable(nm, "output", units[nm], f"disturbance {nm}: {what}"))
+        what = " + ".join(x for x, on in (("frequency sweep", swept[nm]), ("steps", nm in tables)) if on)
+        variables.append(SampledVariable(nm, "output", units[nm], f"reference {nm[:-4]}" if nm.endswith("_ref")
+                                         and not swept[nm] and nm not in [d.name for d in dist]
+                                         else f"disturbance {nm}: {what}"))
         ts, vs = tables.get(nm, ((), ()))
         off.append(len(tt))
         tt += list(ts)
@@ -246,7 +268,7 @@ def export_sources(recipe: LoopRecipe, model, out: Path, *, fmi_version: int = 2
     sw = sweep.sweep if sweep is not None else {"T_rec_s": 1.0, "omega_min_rad_s": 0.0, "omega_max_rad_s": 1.0,
                                                   "q1": 1.0, "q2": 0.0}
     iv = sweep.intervals if sweep is not None else ()
-    amp = [float(sweep.G[[d.name for d in dist].index(nm)]) if sweep is not None else 0.0 for nm in names]
+    amp = [float(sweep.G[[d.name for d in dist].index(nm)]) if swept[nm] else 0.0 for nm in names]
     consts = (f"#define SRC_NS {len(names)}\n#define SRC_HAS_SWEEP {int(sweep is not None)}\n#define SRC_NI {len(iv)}\n"
               + "".join(f"#define SRC_{k} {c_double(sw[v])}\n" for k, v in (
                   ("T_REC", "T_rec_s"), ("WMIN", "omega_min_rad_s"), ("WMAX", "omega_max_rad_s"), ("Q1", "q1"),
@@ -255,17 +277,18 @@ def export_sources(recipe: LoopRecipe, model, out: Path, *, fmi_version: int = 2
               + c_array("int", "src_tab_off", off)
               + c_array("int", "src_tab_len", [len(tables.get(nm, ((),))[0]) for nm in names])
               + c_array("double", "src_tab_t", tt) + c_array("double", "src_tab_v", tv)
-              + c_array("int", "src_sweep", [int(sweep is not None) for _ in names])
+              + c_array("int", "src_sweep", [int(swept[nm]) for nm in names])
               + c_array("double", "src_amp", amp)
               + c_array("double", "src_iv_a", [a for a, _ in iv]) + c_array("double", "src_iv_b", [b for _, b in iv]))
     desc = {"steps": {k: np.asarray(v, float).tolist() for k, v in recipe.disturbances.items()},
+            "references": {k: np.asarray(recipe.references[k], float).tolist() for k in references},
             "sweep": (sweep.parameters() if sweep is not None else None)}
     import json
 
     return build_sampled_fmu(model_file="sampled_source.c", variables=variables, constants_c=consts,
-                             model_name=f"{model.name}-disturbance-sources",
-                             description=f"deterministic disturbance sources of a labsuite loop of {model.name} "
-                                         "(step tables and the paper's frequency sweep)",
+                             model_name=f"{model.name}-sources",
+                             description=f"deterministic sources of a labsuite loop of {model.name} (step "
+                                         "disturbances, the paper's frequency sweep, references)",
                              model_identifier="labsuite_sources", fmi_version=fmi_version, out_path=out,
                              step_s=float(recipe.dt_s),
                              resources={"resources/labsuite-sources.json": (json.dumps(desc, indent=2, sort_keys=True,

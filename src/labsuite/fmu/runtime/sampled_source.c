@@ -4,7 +4,8 @@
  *
  *   table (Reference):      the value of the last (t_s, value) pair with t_s <= t + 1e-12 s (the first value
  *                           before the first time); times may be -inf
- *   sweep (FrequencySweep): G sin(theta(t - t0)) inside the intervals [a, b] (relative to the start), 0 elsewhere,
+ *   sweep (FrequencySweep): G sin(theta(t - t0)) inside the intervals [a, b] (relative to the start, edges within
+ *                           1e-12 s inside), 0 elsewhere,
  *                           theta(t) = w_min t + (w_max - w_min) q2 (T_rec / q1 expm1(q1 t / T_rec) - t)
  *
  * Each output is the sweep term plus the table term (either may be absent), evaluated at the communication
@@ -26,8 +27,11 @@ static double src_table(int i, double t) {
 
 static double src_wave(double t) {
     int on = 0;
+    /* the block's a <= t <= b with t = k dt from the step count; this FMU's time is the sum of the communication
+       steps (t + h), which can be an ulp off k dt: edges within 1e-12 s (relative to |t| > 1) count as inside */
+    double tol = 1e-12 * (fabs(t) > 1.0 ? fabs(t) : 1.0);
     for (int k = 0; k < SRC_NI; k++)
-        if (src_iv_a[k] <= t && t <= src_iv_b[k]) on = 1;
+        if (src_iv_a[k] - tol <= t && t <= src_iv_b[k] + tol) on = 1;
     if (!on) return 0.0;
     double theta = SRC_WMIN * t + (SRC_WMAX - SRC_WMIN) * SRC_Q2 * (SRC_T_REC / SRC_Q1 * expm1(SRC_Q1 * t / SRC_T_REC) - t);
     return sin(theta);
