@@ -19,6 +19,8 @@
   plant gets 0 V and the controller's first sample, held for 10 ms and in the delay history, sees x = 0), which
   the loop then damps: 9e-6 rad (eps) and 2.0e-5 rad (psi) over t >= 5 s. Checked < 2.5e-3 rad and < 1e-4 rad
   for t >= 5 s.
+* The single FMU of that delayed-PI loop (container: sources, plant with its states exposed as outputs,
+  controller) in ``fmpy.simulate_fmu`` vs the blocks: 1.4e-4 rad measured; checked < 1e-3.
 * References and steps: Twin Rotor LQR with references on phi and theta and a torque step (5 s): the reference
   inputs of the controller FMU get the sources FMU's tables, equal to labsuite's ``ref`` block (exact, checked
   0); labsuite's run of the SSP vs the blocks 6.4e-5 rad at 1 ms, 1.3e-4 at 2 ms (continuous controller FMU vs
@@ -292,3 +294,15 @@ def test_lqi_references_are_listed_as_left_out(tmp_path):
                      t_final_s=0.1, references={"eps": [[0.0, 0.05]]})
     assert export_ssp(rec, tmp_path / "lqi.ssp").left_out == ("references (the lqi controller FMU has no reference "
                                                               "inputs)",)
+
+
+def test_single_loop_fmu_with_the_delayed_pi_and_the_sources(tmp_path, optional_import):
+    optional_import("fmu_manipulation_toolbox", needs="pip install fmu-manipulation-toolbox")
+    from fmpy import simulate_fmu
+
+    loop = export_loop_fmu(DPI, tmp_path / "dpi-loop.fmu")
+    assert loop.inputs == () and {"eps", "psi", "V_f", "V_t"} <= set(loop.outputs) and loop.left_out == ()
+    res = simulate_fmu(str(loop.path), stop_time=10.0, step_size=1e-3, output_interval=1e-3)
+    blocks = build_loop_simulation(DPI).run()
+    for o in ("eps", "psi"):
+        assert float(np.max(np.abs(res[o] - np.interp(res["time"], blocks.time_s, blocks[f"plant.{o}"])))) < 1e-3

@@ -650,6 +650,42 @@ def _binding(pb, zf, name: str, where: str, into: dict[str, float], prefix: str)
 
 
 
+def _expose_states(fmu: Path, names: set[str], out: Path) -> None:
+    """Copy an FMI 2 plant FMU with the continuous states in ``names`` made outputs (the container links only
+    outputs; the delayed PI and the LQR feed back every state, and a plant may expose only its measured angles).
+
+    Only ``modelDescription.xml`` changes: ``causality="output"`` on those states and an ``Outputs`` entry each
+    (a state output depends on itself); the binary reads any variable by value reference, so it is untouched.
+    """
+    with zipfile.ZipFile(fmu) as zf:
+        md = zf.read("modelDescription.xml").decode()
+        root = ET.fromstring(md)
+        svs = root.findall("ModelVariables/ScalarVariable")
+        changed = []
+        for i, sv in enumerate(svs, start=1):
+            if sv.get("name") in names and sv.get("causality") == "local":
+                sv.set("causality", "output")
+                changed.append(i)
+        if not changed:
+            shutil.copyfile(fmu, out)
+            return
+        outs = root.find("ModelStructure/Outputs")
+        if outs is None:
+            outs = ET.Element("Outputs")
+            root.find("ModelStructure").insert(0, outs)
+        entries = {int(u.get("index")): u for u in outs.findall("Unknown")}
+        for i in changed:
+            entries[i] = ET.Element("Unknown", index=str(i), dependencies=str(i))
+        for u in list(outs):
+            outs.remove(u)
+        for i in sorted(entries):  # in the order of the variables
+            outs.append(entries[i])
+        text = '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode")
+        with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as zo:
+            for item in zf.infolist():
+                zo.writestr(item, text if item.filename == "modelDescription.xml" else zf.read(item.filename))
+
+
 # -- one FMU for the whole loop ---------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class LoopFMU:
@@ -704,16 +740,17 @@ def export_loop_fmu(recipe: LoopRecipe, out: str | Path, *, fmi_version: int = 2
     with tempfile.TemporaryDirectory(prefix="labsuite-loopfmu-") as tmp:
         work = Path(tmp)
         model, plant_fmu, ctrl_fmu, conns, start, left, src_fmu = loop_parts(recipe, work, fmi_version=2)
-        shutil.copyfile(plant_fmu, work / "plant.fmu")
+        needed = {va for (a, va, _, _) in conns if a == "plant"}
+        _expose_states(plant_fmu, needed, work / "plant.fmu")
         if ctrl_fmu is not None and Path(ctrl_fmu) != work / "controller.fmu":
             shutil.copyfile(ctrl_fmu, work / "controller.fmu")
         node = AssemblyNode(out.name, step_size=float(recipe.dt_s), auto_link=False, auto_input=False,
                             auto_output=False, sequential=True)
+        if src_fmu is not None:  # written by loop_parts as work/sources.fmu; first: the topological order
+            node.add_fmu("sources.fmu")
         node.add_fmu("plant.fmu")
         if ctrl_fmu is not None:
             node.add_fmu("controller.fmu")
-        if src_fmu is not None:  # written by loop_parts as work/sources.fmu
-            node.add_fmu("sources.fmu")
         for a, va, b, vb in conns:
             node.add_link(f"{a}.fmu", va, f"{b}.fmu", vb)
         for el, table in start.items():
