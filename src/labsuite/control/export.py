@@ -27,6 +27,11 @@ The resulting model has
 :func:`labsuite.fmu.build_fmu` turns it into an FMU (ModelExchange + CoSimulation, the stiff Radau IIA
 integrator inside ``doStep``); :func:`export_controller` does that and stores the design (K, L, Q, R,
 W, V, operating point) in ``resources/labsuite-controller.json``. See docs/controller_fmu.md.
+
+The paper's delayed PI law (15) is a sampled law with an exact delay buffer, not a continuous-time model: it is
+written in C (:mod:`labsuite.fmu.sampled`, ``runtime/sampled_delayed_pi.c``) from the very
+:class:`~labsuite.control.blocks.DelayedPI` block labsuite simulates (:func:`delayed_pi_block`,
+:func:`export_delayed_pi`), as a Co-Simulation FMU.
 """
 
 from __future__ import annotations

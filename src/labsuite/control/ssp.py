@@ -2,21 +2,26 @@
 
 Export (:func:`export_ssp`, ``labsuite export-system RECIPE --out loop.ssp``) writes a zip archive with
 
-* ``SystemStructure.ssd``: one system ``loop`` with the components ``plant`` (the plant FMU) and
+* ``SystemStructure.ssd``: one system ``loop`` with the components ``plant`` (the plant FMU),
   ``controller`` (the recipe's controller as an FMU: LQR, LQG, integral-action LQG from
-  :func:`labsuite.control.export.export_controller`, or the recipe's own controller FMU), their connectors
-  with types and units, the connections, the SSD units (SI base exponents), the default experiment
-  (start and stop time; the master step in a ``org.labsuite.master`` annotation) and the recipe itself (TOML,
-  ``org.labsuite.recipe`` annotation, so labsuite can rebuild it exactly);
-* ``resources/plant.fmu``, ``resources/controller.fmu``;
+  :func:`labsuite.control.export.export_controller`, the paper's delayed PI from
+  :func:`labsuite.control.export.export_delayed_pi` (the exact ``DelayedPI`` block the recipe builds), or the
+  recipe's own controller FMU) and ``sources`` (:func:`export_sources`: the step disturbances, the frequency
+  sweep and the references as one small deterministic FMU in C), their connectors with types and units, the
+  connections, the SSD units (SI base exponents), the default experiment (start and stop time; the master step
+  in a ``org.labsuite.master`` annotation) and the recipe itself (TOML, ``org.labsuite.recipe`` annotation, so
+  labsuite can rebuild it exactly);
+* ``resources/plant.fmu``, ``resources/controller.fmu``, ``resources/sources.fmu``;
 * ``resources/parameters.ssv``: the parameter values (the plant's initial state and start values, and for
   the open loop the operating-point controls), bound at the system level (names ``plant.<variable>``).
 
-What SSP cannot carry of a recipe is left out and listed (returned, printed by the CLI and recorded in the
-``org.labsuite.left-out`` annotation): seeded process and measurement noise, encoder quantization,
-references, step disturbances and the frequency sweep are labsuite blocks, not FMUs; the SSP is the
-deterministic loop. The delayed PI law (a sampled law with a delay buffer) and user blocks have no controller
-FMU yet: such recipes are refused.
+References reach the LQR and LQG controller FMUs through their ``ref_<state>`` inputs. What SSP does not carry
+of a recipe is left out and listed (returned, printed by the CLI and recorded in the ``org.labsuite.left-out``
+annotation): the seeded process and measurement noise (labsuite draws it from numpy's generator; a C source
+could only give another, statistically equivalent realization, so the archive would no longer be the recipe's
+loop sample by sample: docs/ssp.md), encoder quantization, the references of the integral-action LQG (its FMU
+has no reference inputs) and a sampled LQG/LQR/LQI (their FMUs are continuous-time). The delayed PI's sample time
+and delay are in its FMU. User blocks (Python) are refused.
 
 Import (:func:`load_ssp`, ``labsuite simulate loop.ssp``) reads SSP 1.0 archives with FMU components
 (FMI 2 or 3) in one flat system, connections between components, parameter bindings given as ``.ssv`` files
