@@ -186,3 +186,15 @@ def test_delayed_pi_export_options_are_checked(tmp_path):
         export_controller(model, kind="lqg", delay_s=0.02, out_dir=tmp_path)
     with pytest.raises(InputError, match="not an integer multiple"):
         export_controller(model, kind="delayed-pi", delay_s=0.015, out_dir=tmp_path)
+
+
+def test_cli_exports_the_delayed_pi(tmp_path, capsys):
+    from labsuite.cli import main
+
+    out = tmp_path / "dpi.fmu"
+    assert main(["export-controller", "helicopter-3dof", "--controller", "delayed-pi", "--fmi-version", "3",
+                 "--out", str(out)]) == 0
+    assert read_controller_design(out)["kind"] == "delayed-pi"
+    assert main(["export-controller", "helicopter-3dof", "--controller", "delayed-pi", "--q-diag", "eps=5",
+                 "--out", str(tmp_path / "x.fmu")]) == 2
+    assert "not options of the delayed-pi controller" in capsys.readouterr().err

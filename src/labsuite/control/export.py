@@ -480,7 +480,7 @@ def export_controller(plant: PlantModel, *, fmi_version: int = 2, out_dir: str |
     if kind == "delayed-pi":
         given = [k for k, v in (("Q", Q), ("R", R), ("W", W), ("V", V), ("Qi", Qi), ("xhat0", xhat0),
                                 ("reference_states", reference_states)) if v is not None
-                 and (not isinstance(v, Mapping) or v)]
+                 and not (isinstance(v, Mapping | tuple | list) and len(v) == 0)]
         if measurement_prefix != "y_":
             given.append(f"measurement_prefix = {measurement_prefix!r} (the delayed PI's inputs are the states and "
                          "y_<output>, as the DelayedPI block's)")
