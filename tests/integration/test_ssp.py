@@ -306,3 +306,21 @@ def test_single_loop_fmu_with_the_delayed_pi_and_the_sources(tmp_path, optional_
     blocks = build_loop_simulation(DPI).run()
     for o in ("eps", "psi"):
         assert float(np.max(np.abs(res[o] - np.interp(res["time"], blocks.time_s, blocks[f"plant.{o}"])))) < 1e-3
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_sources_fmu_passes_the_validators(tmp_path, version):
+    import subprocess
+
+    from fmpy.validation import validate_fmu
+
+    from labsuite.control.ssp import export_sources
+    from labsuite.models import get_plant
+
+    path = export_sources(DPI, get_plant("helicopter-3dof"), tmp_path / "sources.fmu", fmi_version=version)
+    assert validate_fmu(str(path)) == []
+    exe = shutil.which("fmutool") or str(Path(sys.executable).with_name("fmutool"))
+    if Path(exe).exists():  # the FMU Manipulation Toolbox's checker, as for the plant FMUs
+        proc = subprocess.run([exe, "-input", str(path), "-check"], capture_output=True, text=True, check=False)
+        out = proc.stdout + proc.stderr
+        assert proc.returncode == 0 and f"No semantic error against the FMI-{version} standard" in out, out
