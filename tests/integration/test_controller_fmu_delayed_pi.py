@@ -165,15 +165,16 @@ def test_delayed_pi_fmu_in_labsuites_master_is_second_order_in_dt(fmus, plant, t
 
 
 def test_delayed_pi_fmu_refuses_a_delay_that_is_not_a_multiple_of_the_sample_time(fmus):
-    from fmpy import simulate_fmu
-    from fmpy.fmi1 import FMICallException
+    # through labsuite's FMUBlock, which reports the FMU's log (fmpy's simulate_fmu(logger=...) installs its
+    # logger in a process-wide proxy that outlives the call: a later FMU logging through it would crash)
+    from labsuite.cosim import FMUBlock, Simulation
+    from labsuite.errors import SimulationError
 
-    messages = []
-    path = fmus[("helicopter-3dof", 2, 0.01)]
-    with pytest.raises(FMICallException, match="ExitInitializationMode"):
-        simulate_fmu(str(path), stop_time=0.05, start_values={"delay_s": 0.015}, fmi_type="CoSimulation",
-                     logger=lambda *a: messages.append(a[-1].decode()))
-    assert any("delay_s = 0.015 is not an integer multiple of sample_time_s = 0.01" in m for m in messages), messages
+    for version in (2, 3):
+        blk = FMUBlock(fmus[("helicopter-3dof", version, 0.01)], name="ctrl", start_values={"delay_s": 0.015})
+        with pytest.raises(SimulationError, match="delay_s = 0.015 is not an integer multiple of sample_time_s = "
+                                                  "0.01"):
+            Simulation([blk], [], dt_s=0.01).run(t_final_s=0.05)
 
 
 def test_delayed_pi_export_options_are_checked(tmp_path):

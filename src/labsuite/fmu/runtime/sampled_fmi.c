@@ -29,8 +29,16 @@ static void ls_log(ls_inst *c, int status, const char *fmt, ...) {
     va_end(ap);
     if (!c || !c->logger) return;
 #if LS_FMI == 2
+    /* the message is a printf format: '%' doubled, no varargs (importers that do not format still get the text) */
+    char esc[2048];
+    size_t k = 0;
+    for (const char *p = buf; *p && k + 2 < sizeof esc; p++) {
+        if (*p == '%') esc[k++] = '%';
+        esc[k++] = *p;
+    }
+    esc[k] = 0;
     ((fmi2CallbackLogger)c->logger)(c->env, c->name, (fmi2Status)status, status > 1 ? "logStatusError" : "logCalls",
-                                    "%s", buf);
+                                    esc);
 #else
     ((fmi3LogMessageCallback)c->logger)(c->env, (fmi3Status)status, status > 1 ? "logStatusError" : "logCalls", buf);
 #endif
