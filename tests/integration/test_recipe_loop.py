@@ -93,6 +93,7 @@ def test_a_user_block_as_the_controller_is_wired_by_name():
 def test_ssp_export_refuses_a_controller_without_fmu(tmp_path):
     from labsuite.control.ssp import export_ssp
 
-    with pytest.raises(InputError, match="no controller FMU exists for it yet"):
-        export_ssp(LoopRecipe(plant="helicopter-3dof", controller="delayed-pi"), tmp_path / "x.ssp")
+    # the delayed PI has a controller FMU since issue 15 (test_ssp.py); a user block is Python
+    with pytest.raises(InputError, match="a user block is Python, it has no FMU"):
+        export_ssp(LoopRecipe(plant="helicopter-3dof", controller="block"), tmp_path / "x.ssp")
     assert not (tmp_path / "x.ssp").exists()
