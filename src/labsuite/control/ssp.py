@@ -285,10 +285,18 @@ def export_sources(recipe: LoopRecipe, model, out: Path, *, fmi_version: int = 2
               + c_array("int", "src_sweep", [int(swept[nm]) for nm in names])
               + c_array("double", "src_amp", amp)
               + c_array("double", "src_iv_a", [a for a, _ in iv]) + c_array("double", "src_iv_b", [b for _, b in iv]))
-    desc = {"steps": {k: np.asarray(v, float).tolist() for k, v in recipe.disturbances.items()},
-            "references": {k: np.asarray(recipe.references[k], float).tolist() for k in references},
-            "sweep": (sweep.parameters() if sweep is not None else None)}
     import json
+    import math
+
+    def finite(v):  # standard JSON: infinite times as "inf" / "-inf"
+        if isinstance(v, float) and not math.isfinite(v):
+            return "inf" if v > 0 else "-inf"
+        return [finite(x) for x in v] if isinstance(v, list) else (
+            {k: finite(x) for k, x in v.items()} if isinstance(v, dict) else v)
+
+    desc = finite({"steps": {k: np.asarray(v, float).tolist() for k, v in recipe.disturbances.items()},
+                   "references": {k: np.asarray(recipe.references[k], float).tolist() for k in references},
+                   "sweep": (sweep.parameters() if sweep is not None else None)})
 
     return build_sampled_fmu(model_file="sampled_source.c", variables=variables, constants_c=consts,
                              model_name=f"{model.name}-sources",
@@ -297,7 +305,8 @@ def export_sources(recipe: LoopRecipe, model, out: Path, *, fmi_version: int = 2
                              model_identifier="labsuite_sources", fmi_version=fmi_version, out_path=out,
                              step_s=float(recipe.dt_s),
                              resources={"resources/labsuite-sources.json": (json.dumps(desc, indent=2, sort_keys=True,
-                                                                                       default=str) + "\n").encode()})
+                                                                                       allow_nan=False)
+                                                                            + "\n").encode()})
 
 
 def _variables(fmu: Path) -> dict[str, object]:
