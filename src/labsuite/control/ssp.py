@@ -2,21 +2,26 @@
 
 Export (:func:`export_ssp`, ``labsuite export-system RECIPE --out loop.ssp``) writes a zip archive with
 
-* ``SystemStructure.ssd``: one system ``loop`` with the components ``plant`` (the plant FMU) and
+* ``SystemStructure.ssd``: one system ``loop`` with the components ``plant`` (the plant FMU),
   ``controller`` (the recipe's controller as an FMU: LQR, LQG, integral-action LQG from
-  :func:`labsuite.control.export.export_controller`, or the recipe's own controller FMU), their connectors
-  with types and units, the connections, the SSD units (SI base exponents), the default experiment
-  (start and stop time; the master step in a ``org.labsuite.master`` annotation) and the recipe itself (TOML,
-  ``org.labsuite.recipe`` annotation, so labsuite can rebuild it exactly);
-* ``resources/plant.fmu``, ``resources/controller.fmu``;
+  :func:`labsuite.control.export.export_controller`, the paper's delayed PI from
+  :func:`labsuite.control.export.export_delayed_pi` (the exact ``DelayedPI`` block the recipe builds), or the
+  recipe's own controller FMU) and ``sources`` (:func:`export_sources`: the step disturbances, the frequency
+  sweep and the references as one small deterministic FMU in C), their connectors with types and units, the
+  connections, the SSD units (SI base exponents), the default experiment (start and stop time; the master step
+  in a ``org.labsuite.master`` annotation) and the recipe itself (TOML, ``org.labsuite.recipe`` annotation, so
+  labsuite can rebuild it exactly);
+* ``resources/plant.fmu``, ``resources/controller.fmu``, ``resources/sources.fmu``;
 * ``resources/parameters.ssv``: the parameter values (the plant's initial state and start values, and for
   the open loop the operating-point controls), bound at the system level (names ``plant.<variable>``).
 
-What SSP cannot carry of a recipe is left out and listed (returned, printed by the CLI and recorded in the
-``org.labsuite.left-out`` annotation): seeded process and measurement noise, encoder quantization,
-references, step disturbances and the frequency sweep are labsuite blocks, not FMUs; the SSP is the
-deterministic loop. The delayed PI law (a sampled law with a delay buffer) and user blocks have no controller
-FMU yet: such recipes are refused.
+References reach the LQR and LQG controller FMUs through their ``ref_<state>`` inputs. What SSP does not carry
+of a recipe is left out and listed (returned, printed by the CLI and recorded in the ``org.labsuite.left-out``
+annotation): the seeded process and measurement noise (labsuite draws it from numpy's generator; a C source
+could only give another, statistically equivalent realization, so the archive would no longer be the recipe's
+loop sample by sample: docs/ssp.md), encoder quantization, the references of the integral-action LQG (its FMU
+has no reference inputs) and a sampled LQG/LQR/LQI (their FMUs are continuous-time). The delayed PI's sample time
+and delay are in its FMU. User blocks (Python) are refused.
 
 Import (:func:`load_ssp`, ``labsuite simulate loop.ssp``) reads SSP 1.0 archives with FMU components
 (FMI 2 or 3) in one flat system, connections between components, parameter bindings given as ``.ssv`` files
@@ -84,13 +89,9 @@ def _left_out(r: LoopRecipe) -> list[str]:
         out.append("measurement noise (V)")
     if r.quantize:
         out.append("encoder quantization")
-    if r.references:
-        out.append("references")
-    if r.disturbances:
-        out.append("step disturbances")
-    if r.sweep is not None:
-        out.append("frequency-sweep disturbance")
-    if r.kalman_mode == "discrete" or r.sample_time_s not in (None, r.dt_s):
+    if r.references and r.controller == "lqi":
+        out.append("references (the lqi controller FMU has no reference inputs)")
+    if r.controller != "delayed-pi" and (r.kalman_mode == "discrete" or r.sample_time_s not in (None, r.dt_s)):
         out.append("sampled controller (the controller FMU is continuous-time)")
     return out
 
@@ -102,21 +103,20 @@ def loop_parts(recipe: LoopRecipe, work: Path, *, fmi_version: int = 2):
     -------
     tuple
         ``(model, plant_fmu, controller_fmu or None, connections [(from_el, from_var, to_el, to_var)],
-        start_values {element: {variable: value}}, left_out)``.
+        start_values {element: {variable: value}}, left_out, sources_fmu or None)``.
 
     Raises
     ------
     InputError
-        The controller cannot be an FMU (delayed PI, user block).
+        The controller cannot be an FMU (a user block).
     """
     from labsuite.control.export import export_controller
     from labsuite.models import get_plant
 
     r = recipe
-    if r.controller in ("delayed-pi", "block"):
-        raise InputError(f"controller = '{r.controller}': no controller FMU exists for it yet (the delayed PI is a "
-                         "sampled law with a delay buffer, a user block is Python); SSP and container export "
-                         "support open-loop, lqr, lqg, lqi and fmu")
+    if r.controller == "block":
+        raise InputError("controller = 'block': a user block is Python, it has no FMU; SSP and container export "
+                         "support open-loop, lqr, lqg, lqi, delayed-pi and fmu")
     model = get_plant(r.plant, variant=r.variant, parameters=dict(r.parameters) or None)
     if r.plant_fmu is not None:
         plant_fmu = Path(r.plant_fmu)
@@ -136,14 +136,26 @@ def loop_parts(recipe: LoopRecipe, work: Path, *, fmi_version: int = 2):
         start["plant"].update({c: float(op.u0[i]) for c, i in zip(controls, model.control_indices, strict=True)})
     elif r.controller == "fmu":
         ctrl = Path(r.controller_fmu)
+    elif r.controller == "delayed-pi":
+        from dataclasses import replace
+
+        from labsuite.control.export import _delayed_pi_info, export_delayed_pi
+        from labsuite.control.recipe import build_loop_simulation
+
+        # the block labsuite simulates for this recipe (gains, h, Ts, operating point, limits): exactly that law
+        loop = build_loop_simulation(replace(r, process_noise=False, measurement_noise=False, quantize=False,
+                                             disturbances={}, sweep=None), model=model)
+        ctrl = export_delayed_pi(loop.simulation.blocks["delayed_pi"], plant=model, fmi_version=fmi_version,
+                                 out_dir=work, file_name="controller.fmu", info=_delayed_pi_info(loop))
     else:
         kind = "lqg" if (r.controller == "lqr" and r.estimator_used == "kalman") else r.controller
         if r.controller == "lqg" and r.estimator_used == "true-state":
             kind = "lqr"
         xhat0 = {k: float(v) - float(op.x0[states.index(k)]) for k, v in r.xhat0.items()} if kind != "lqr" else None
+        refs = tuple(r.references) if kind in ("lqr", "lqg") else ()
         ctrl = export_controller(model, fmi_version=fmi_version, out_dir=work, file_name="controller.fmu", kind=kind,
                                  Q=r.Q, R=r.R, W=r.W, V=r.V, Qi=r.Qi, aw_time_s=r.aw_time_s, xhat0=xhat0 or None,
-                                 op=op)
+                                 op=op, reference_states=refs)
     if ctrl is not None:
         from fmpy import read_model_description
 
@@ -152,6 +164,8 @@ def loop_parts(recipe: LoopRecipe, work: Path, *, fmi_version: int = 2):
         outs_c = {v.name for v in md.modelVariables if v.causality == "output"}
         problems = []
         for name in ins:
+            if name.startswith("ref_") and name[4:] in r.references:
+                continue  # from the sources FMU (below)
             if name in outs or (name.startswith("y_") and name[2:] in outs):
                 conns.append(("plant", name if name in outs else name[2:], "controller", name))
             elif name in states:
@@ -163,7 +177,136 @@ def loop_parts(recipe: LoopRecipe, work: Path, *, fmi_version: int = 2):
         if problems:
             raise InputError(problems)
         conns += [("controller", c, "plant", c) for c in controls]
-    return model, Path(plant_fmu), ctrl, conns, start, _left_out(r)
+    src = None
+    refs = tuple(r.references) if r.controller in ("lqr", "lqg") else ()
+    if r.disturbances or r.sweep is not None or refs:
+        src = export_sources(r, model, work / "sources.fmu", fmi_version=fmi_version, references=refs)
+        from fmpy import read_model_description
+
+        md = read_model_description(str(src), validate=False)
+        for v in md.modelVariables:
+            if v.causality == "output":
+                conns.append(("sources", v.name, "controller", f"ref_{v.name[:-4]}") if v.name.endswith("_ref")
+                             and v.name[:-4] in refs else ("sources", v.name, "plant", v.name))
+    return model, Path(plant_fmu), ctrl, conns, start, _left_out(r), src
+
+
+def export_sources(recipe: LoopRecipe, model, out: Path, *, fmi_version: int = 2,
+                   references: tuple[str, ...] = ()) -> Path:
+    """The recipe's deterministic sources as one Co-Simulation FMU (hand-written C, no inputs).
+
+    One output per plant disturbance input that has a step table (``recipe.disturbances``) or the frequency
+    sweep (``recipe.sweep``): the step value (labsuite's :class:`~labsuite.control.blocks.Reference`) plus
+    ``G_j sin(theta(t - t0))`` inside the sweep's intervals (:class:`~labsuite.control.blocks.FrequencySweep`
+    with the recipe's options, its defaults the paper's), evaluated at each communication point as the blocks
+    are at each master step; and one output ``<state>_ref`` per referenced state (the recipe's reference
+    table, as labsuite's ``ref`` block). The seeded noise is not in it (see docs/ssp.md).
+
+    Parameters
+    ----------
+    recipe : LoopRecipe
+        The loop.
+    model : PlantModel
+        Its plant (names and units of the disturbance inputs).
+    out : Path
+        The ``.fmu`` to write.
+    fmi_version : {2, 3}
+        FMI version.
+    references : tuple of str
+        The referenced states to include (``recipe.references`` keys).
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    InputError
+        Unknown disturbance names or bad sweep options (as the loop builder reports them).
+    """
+    import numpy as np
+
+    from labsuite.control.blocks import FrequencySweep, Reference
+    from labsuite.fmu.sampled import SampledVariable, build_sampled_fmu, c_array, c_double
+
+    dist = [model.inputs[i] for i in model.disturbance_indices]
+    units = {d.name: d.unit for d in dist}
+    bad = [k for k in recipe.disturbances if k not in units]
+    if bad:
+        raise InputError([f"disturbances: unknown disturbance input '{k}' of {model.name}; expected one of "
+                          f"{', '.join(units)}" for k in bad])
+    sweep = None
+    if recipe.sweep is not None and dist:
+        kw = dict(recipe.sweep)
+        if "intervals" in kw:
+            kw["intervals"] = [tuple(float(x) for x in iv) for iv in kw["intervals"]]
+        try:
+            sweep = FrequencySweep([(d.name, d.unit) for d in dist], name="sweep", **kw)
+        except TypeError as exc:
+            raise InputError(f"sweep: {exc}") from None
+    steps = (Reference({k: (units[k], list(v)) for k, v in recipe.disturbances.items()}, name="dsteps")
+             if recipe.disturbances else None)
+    tables = {}
+    if steps is not None:
+        for sig, (ts, vs) in zip(steps.outputs, steps._tables, strict=True):
+            tables[sig.name] = (ts, vs)
+    names = [d.name for d in dist if d.name in tables or sweep is not None]
+    swept = {nm: sweep is not None for nm in names}
+    s_units = {v.name: v.unit for v in model.states}
+    if references:
+        ref = Reference({f"{k}_ref": (s_units[k], list(recipe.references[k])) for k in references}, name="ref")
+        for sig, tab in zip(ref.outputs, ref._tables, strict=True):
+            tables[sig.name] = tab
+            units[sig.name] = sig.unit
+            names.append(sig.name)
+            swept[sig.name] = False
+    variables, off, tt, tv = [], [], [], []
+    for nm in names:
+        what = " + ".join(x for x, on in (("frequency sweep", swept[nm]), ("steps", nm in tables)) if on)
+        variables.append(SampledVariable(nm, "output", units[nm], f"reference {nm[:-4]}" if nm.endswith("_ref")
+                                         and not swept[nm] and nm not in [d.name for d in dist]
+                                         else f"disturbance {nm}: {what}"))
+        ts, vs = tables.get(nm, ((), ()))
+        off.append(len(tt))
+        tt += list(ts)
+        tv += list(vs)
+    sw = sweep.sweep if sweep is not None else {"T_rec_s": 1.0, "omega_min_rad_s": 0.0, "omega_max_rad_s": 1.0,
+                                                  "q1": 1.0, "q2": 0.0}
+    iv = sweep.intervals if sweep is not None else ()
+    amp = [float(sweep.G[[d.name for d in dist].index(nm)]) if swept[nm] else 0.0 for nm in names]
+    consts = (f"#define SRC_NS {len(names)}\n#define SRC_HAS_SWEEP {int(sweep is not None)}\n#define SRC_NI {len(iv)}\n"
+              + "".join(f"#define SRC_{k} {c_double(sw[v])}\n" for k, v in (
+                  ("T_REC", "T_rec_s"), ("WMIN", "omega_min_rad_s"), ("WMAX", "omega_max_rad_s"), ("Q1", "q1"),
+                  ("Q2", "q2")))
+              + c_array("int", "src_vr", range(1, len(names) + 1))
+              + c_array("int", "src_tab_off", off)
+              + c_array("int", "src_tab_len", [len(tables.get(nm, ((),))[0]) for nm in names])
+              + c_array("double", "src_tab_t", tt) + c_array("double", "src_tab_v", tv)
+              + c_array("int", "src_sweep", [int(swept[nm]) for nm in names])
+              + c_array("double", "src_amp", amp)
+              + c_array("double", "src_iv_a", [a for a, _ in iv]) + c_array("double", "src_iv_b", [b for _, b in iv]))
+    import json
+    import math
+
+    def finite(v):  # standard JSON: infinite times as "inf" / "-inf"
+        if isinstance(v, float) and not math.isfinite(v):
+            return "inf" if v > 0 else "-inf"
+        return [finite(x) for x in v] if isinstance(v, list) else (
+            {k: finite(x) for k, x in v.items()} if isinstance(v, dict) else v)
+
+    desc = finite({"steps": {k: np.asarray(v, float).tolist() for k, v in recipe.disturbances.items()},
+                   "references": {k: np.asarray(recipe.references[k], float).tolist() for k in references},
+                   "sweep": (sweep.parameters() if sweep is not None else None)})
+
+    return build_sampled_fmu(model_file="sampled_source.c", variables=variables, constants_c=consts,
+                             model_name=f"{model.name}-sources",
+                             description=f"deterministic sources of a labsuite loop of {model.name} (step "
+                                         "disturbances, the paper's frequency sweep, references)",
+                             model_identifier="labsuite_sources", fmi_version=fmi_version, out_path=out,
+                             step_s=float(recipe.dt_s),
+                             resources={"resources/labsuite-sources.json": (json.dumps(desc, indent=2, sort_keys=True,
+                                                                                       allow_nan=False)
+                                                                            + "\n").encode()})
 
 
 def _variables(fmu: Path) -> dict[str, object]:
@@ -214,8 +357,10 @@ def export_ssp(recipe: LoopRecipe, out: str | Path, *, fmi_version: int = 2) -> 
     """
     out = Path(out)
     with tempfile.TemporaryDirectory(prefix="labsuite-ssp-") as tmp:
-        model, plant_fmu, ctrl_fmu, conns, start, left = loop_parts(recipe, Path(tmp), fmi_version=fmi_version)
-        fmus = {"plant": plant_fmu} | ({"controller": ctrl_fmu} if ctrl_fmu is not None else {})
+        model, plant_fmu, ctrl_fmu, conns, start, left, src_fmu = loop_parts(recipe, Path(tmp),
+                                                                             fmi_version=fmi_version)
+        fmus = ({"plant": plant_fmu} | ({"controller": ctrl_fmu} if ctrl_fmu is not None else {})
+                | ({"sources": src_fmu} if src_fmu is not None else {}))
         variables = {el: _variables(p) for el, p in fmus.items()}
         root = ET.Element(f"{{{SSD}}}SystemStructureDescription", version="1.0", name=f"{recipe.plant}-"
                           f"{recipe.controller}-loop", generationTool="labsuite")
@@ -519,6 +664,42 @@ def _binding(pb, zf, name: str, where: str, into: dict[str, float], prefix: str)
 
 
 
+def _expose_states(fmu: Path, names: set[str], out: Path) -> None:
+    """Copy an FMI 2 plant FMU with the continuous states in ``names`` made outputs (the container links only
+    outputs; the delayed PI and the LQR feed back every state, and a plant may expose only its measured angles).
+
+    Only ``modelDescription.xml`` changes: ``causality="output"`` on those states and an ``Outputs`` entry each
+    (a state output depends on itself); the binary reads any variable by value reference, so it is untouched.
+    """
+    with zipfile.ZipFile(fmu) as zf:
+        md = zf.read("modelDescription.xml").decode()
+        root = ET.fromstring(md)
+        svs = root.findall("ModelVariables/ScalarVariable")
+        changed = []
+        for i, sv in enumerate(svs, start=1):
+            if sv.get("name") in names and sv.get("causality") == "local":
+                sv.set("causality", "output")
+                changed.append(i)
+        if not changed:
+            shutil.copyfile(fmu, out)
+            return
+        outs = root.find("ModelStructure/Outputs")
+        if outs is None:
+            outs = ET.Element("Outputs")
+            root.find("ModelStructure").insert(0, outs)
+        entries = {int(u.get("index")): u for u in outs.findall("Unknown")}
+        for i in changed:
+            entries[i] = ET.Element("Unknown", index=str(i), dependencies=str(i))
+        for u in list(outs):
+            outs.remove(u)
+        for i in sorted(entries):  # in the order of the variables
+            outs.append(entries[i])
+        text = '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode")
+        with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as zo:
+            for item in zf.infolist():
+                zo.writestr(item, text if item.filename == "modelDescription.xml" else zf.read(item.filename))
+
+
 # -- one FMU for the whole loop ---------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class LoopFMU:
@@ -572,12 +753,15 @@ def export_loop_fmu(recipe: LoopRecipe, out: str | Path, *, fmi_version: int = 2
     out = Path(out)
     with tempfile.TemporaryDirectory(prefix="labsuite-loopfmu-") as tmp:
         work = Path(tmp)
-        model, plant_fmu, ctrl_fmu, conns, start, left = loop_parts(recipe, work, fmi_version=2)
-        shutil.copyfile(plant_fmu, work / "plant.fmu")
+        model, plant_fmu, ctrl_fmu, conns, start, left, src_fmu = loop_parts(recipe, work, fmi_version=2)
+        needed = {va for (a, va, _, _) in conns if a == "plant"}
+        _expose_states(plant_fmu, needed, work / "plant.fmu")
         if ctrl_fmu is not None and Path(ctrl_fmu) != work / "controller.fmu":
             shutil.copyfile(ctrl_fmu, work / "controller.fmu")
         node = AssemblyNode(out.name, step_size=float(recipe.dt_s), auto_link=False, auto_input=False,
                             auto_output=False, sequential=True)
+        if src_fmu is not None:  # written by loop_parts as work/sources.fmu; first: the topological order
+            node.add_fmu("sources.fmu")
         node.add_fmu("plant.fmu")
         if ctrl_fmu is not None:
             node.add_fmu("controller.fmu")
