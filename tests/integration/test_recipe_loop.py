@@ -97,3 +97,29 @@ def test_ssp_export_refuses_a_controller_without_fmu(tmp_path):
     with pytest.raises(InputError, match="a user block is Python, it has no FMU"):
         export_ssp(LoopRecipe(plant="helicopter-3dof", controller="block"), tmp_path / "x.ssp")
     assert not (tmp_path / "x.ssp").exists()
+
+
+def test_ssp_export_names_every_field_the_controller_fmus_cannot_carry(tmp_path):
+    """Given gains, an augmented observer and open-loop steps are refused at once, each field named; nothing is
+    written (the export must not silently design a different controller than the recipe's)."""
+    from labsuite.control.ssp import export_ssp
+
+    r = LoopRecipe(plant="twin-rotor", controller="lqg", K=[[0.0] * 8, [0.0] * 8], observer="input-disturbance")
+    with pytest.raises(InputError) as info:
+        export_ssp(r, tmp_path / "x.ssp")
+    text = str(info.value)
+    assert "K / Ki / K_extra" in text and "estimator" in text
+    assert not (tmp_path / "x.ssp").exists()
+    with pytest.raises(InputError, match="u_steps"):
+        export_ssp(LoopRecipe(plant="twin-rotor", controller="open-loop", u_steps={"v_phi": [[1.0, 0.1]]}),
+                   tmp_path / "y.ssp")
+
+
+def test_ssp_export_carries_true_parameters_as_plant_start_values(tmp_path):
+    from labsuite.control.ssp import loop_parts
+
+    r = LoopRecipe(plant="twin-rotor", controller="open-loop", true_parameters={"K_phi": 0.0136},
+                   process_noise=False, measurement_noise=False)
+    _model, _plant, ctrl, _conns, start, _left, _src = loop_parts(r, tmp_path)
+    assert ctrl is None  # open loop: the controls are the plant's start values
+    assert start["plant"]["K_phi"] == 0.0136  # exact: the value is copied, not computed

@@ -96,6 +96,21 @@ def _left_out(r: LoopRecipe) -> list[str]:
     return out
 
 
+def _not_exportable(r: LoopRecipe) -> list[tuple[str, str]]:
+    """The recipe fields the exported controller FMUs cannot carry: ``(field, why)``, empty when exportable."""
+    out = []
+    if r.K is not None or r.Ki is not None or r.K_extra is not None:
+        out.append(("K / Ki / K_extra", "given gains: the controller FMUs are designed from Q and R"))
+    if r.L is not None or r.observer != "linearization" or r.extra_states:
+        out.append(("estimator", "a given gain L or an augmented (disturbance-state) observer: the LQG/LQI FMUs "
+                                 "carry the linearization's Kalman filter"))
+    if r.estimator == "kalman-monitor":
+        out.append(("estimator = 'kalman-monitor'", "a filter that only records its estimate"))
+    if r.u_steps:
+        out.append(("u_steps", "open-loop control steps (and a hold term) are not a controller FMU"))
+    return out
+
+
 def loop_parts(recipe: LoopRecipe, work: Path, *, fmi_version: int = 2):
     """The FMUs, connections and start values of a recipe's deterministic loop (for SSP and container export).
 
@@ -108,7 +123,8 @@ def loop_parts(recipe: LoopRecipe, work: Path, *, fmi_version: int = 2):
     Raises
     ------
     InputError
-        The controller cannot be an FMU (a user block).
+        The controller cannot be an FMU (a user block), or the recipe uses fields the controller FMUs cannot
+        carry (given gains, augmented observers, open-loop steps; all listed).
     """
     from labsuite.control.export import export_controller
     from labsuite.models import get_plant
@@ -117,6 +133,10 @@ def loop_parts(recipe: LoopRecipe, work: Path, *, fmi_version: int = 2):
     if r.controller == "block":
         raise InputError("controller = 'block': a user block is Python, it has no FMU; SSP and container export "
                          "support open-loop, lqr, lqg, lqi, delayed-pi and fmu")
+    unsupported = _not_exportable(r)
+    if unsupported:
+        raise InputError([f"{what}: not exportable to SSP or a loop FMU yet ({why}); remove it, or simulate the "
+                          "recipe in labsuite" for what, why in unsupported])
     model = get_plant(r.plant, variant=r.variant, parameters=dict(r.parameters) or None)
     if r.plant_fmu is not None:
         plant_fmu = Path(r.plant_fmu)
@@ -124,12 +144,14 @@ def loop_parts(recipe: LoopRecipe, work: Path, *, fmi_version: int = 2):
         from labsuite.fmu import ensure_fmu
 
         plant_fmu = ensure_fmu(model, fmi_version=fmi_version)
-    op = (model.operating_point(**dict(r.operating_point)) if r.operating_point
-          else model.default_operating_point())
+    from labsuite.control.recipe import _controller_op
+
+    op, *_ = _controller_op(r, model, dict(r.operating_point))  # x_op / u_op when given, as the loop builder
     states, outs = model.state_names, model.output_names
     controls = [model.inputs[i].name for i in model.control_indices]
     start: dict[str, dict[str, float]] = {"plant": {k: float(v) for k, v in r.start_values.items()}}
     start["plant"].update({k: float(v) for k, v in r.initial_state.items()})
+    start["plant"].update({k: float(v) for k, v in r.true_parameters.items()})  # the simulated plant's values
     conns: list[tuple[str, str, str, str]] = []
     ctrl = None
     if r.controller == "open-loop":
