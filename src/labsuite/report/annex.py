@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,8 +29,9 @@ class AnnexFile:
 
     Attributes
     ----------
-    kind : {"fmu", "spec", "parameters"}
-        What the file is.
+    kind : {"fmu", "controller", "spec", "parameters"}
+        What the file is (``controller``: a controller FMU of a design the report uses,
+        :mod:`labsuite.report.controllers`).
     file : str
         Path inside the report directory (``annex/<kind>/<name>``), the link target.
     source : Path
@@ -92,8 +93,12 @@ def _spec_file(result: ExperimentResult) -> Path | None:
     return p if p.is_file() else None
 
 
-def annex_files(results: Mapping[str, ExperimentResult]) -> list[AnnexFile]:
-    """The FMUs, spec files and parameter files behind ``results`` (failed results included)."""
+def annex_files(results: Mapping[str, ExperimentResult], *, controllers: Sequence[tuple[Any, Path]] = ()
+                ) -> list[AnnexFile]:
+    """The FMUs, spec files and parameter files behind ``results`` (failed results included), and the
+    ``controllers`` (``(ControllerDesignInputs, FMU path)``, from
+    :func:`labsuite.report.controllers.ensure_controller_fmus`)
+    after the plant FMUs."""
     fmus: dict[Path, dict[str, Any]] = {}
     for r in results.values():
         recorded = ((r.meta.get("cache_ingredients") or {}).get("fmu_sha256") or {}) if isinstance(r.meta, Mapping) \
@@ -121,6 +126,10 @@ def annex_files(results: Mapping[str, ExperimentResult]) -> list[AnnexFile]:
         name = path.name if e["label"] == "plant" else f"{e['label']}-{path.name}"
         out.append(AnnexFile(kind="fmu", file=f"annex/fmu/{name}", source=path, sha256=sha, size_bytes=size,
                              used_by=tuple(e["used_by"]), label=e["label"], recorded_sha256=e["recorded"]))
+    for design, path in controllers:
+        sha, size = file_sha256_bytes(path)
+        out.append(AnnexFile(kind="controller", file=f"annex/fmu/{path.name}", source=path, sha256=sha,
+                             size_bytes=size, used_by=(design.experiment,), label=design.kind))
     plants: dict[str, list[str]] = {}
     for r in results.values():
         p = _spec_file(r)

@@ -116,7 +116,8 @@ def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *
                  command: str = "labsuite report", pdf: bool = True, png: bool = False,
                  models: Sequence[Any] | None = None, figure_cache: str | Path | None = None,
                  workers: int | None = None, generated_utc: str | None = None,
-                 info: Any = None) -> ReportFiles:
+                 info: Any = None, controller_cache: str | Path | None = None,
+                 controllers: bool = True) -> ReportFiles:
     """Render and write a report directory atomically.
 
     Parameters
@@ -143,6 +144,11 @@ def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *
         Timestamp for the title page.
     info : ReportInfo, optional
         Title-page data (authors, course, experiment, institution, date).
+    controller_cache : path, optional
+        Cache folder of the controller FMUs of the annex (:mod:`labsuite.report.controllers`; None: built into a
+        temporary folder every time).
+    controllers : bool
+        Export the controller FMUs of the designs the report uses into the annex.
 
     Returns
     -------
@@ -162,9 +168,17 @@ def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *
     catalog = load_catalog(lang)
     if workers is None:
         workers = min(4, len(os.sched_getaffinity(0))) if hasattr(os, "sched_getaffinity") else 1
+    jobs = []
+    if controllers:  # compiled in a background process while the figures and the document are built
+        from labsuite.report.controllers import start_controller_fmus
+
+        try:
+            jobs = start_controller_fmus(results, controller_cache)
+        except Exception as exc:  # noqa: BLE001 - the annex must not break the report
+            log.warning("annex: controller FMUs not started: %s", exc)
     doc = build_document(results, lang=lang, command=command, models=models, catalog=catalog,
                          figure_cache=figure_cache, print_png=pdf or png, workers=workers,
-                         generated_utc=generated_utc, info=info)
+                         generated_utc=generated_utc, info=info, controllers=jobs)
     timings["document"] = time.perf_counter() - t0
     with staged_output_dir(target, command=command) as stage:
         tmp = stage.path

@@ -198,7 +198,8 @@ def _cmd_report(args) -> int:
                                 no_pdf=args.no_pdf, png=args.png, specs=args.spec, title_args=_title_args(args))
     figure_cache = None if args.no_cache else out.parent / ".figure-cache"
     files = write_report(results, out, lang=args.lang, command=command, pdf=not args.no_pdf, png=args.png,
-                         figure_cache=figure_cache, info=info)
+                         figure_cache=figure_cache, info=info,
+                         controller_cache=None if args.no_cache else out.parent / ".controller-fmu-cache")
     t_all = time.perf_counter() - t0
     print(f"report written to {files.directory}/ ({len(results)} experiments, {len(files.figures)} figure files; "
           f"experiments {t_exp:.1f} s, rendering {t_all - t_exp:.1f} s)")

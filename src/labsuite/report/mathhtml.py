@@ -154,11 +154,11 @@ class _Parser:
         if sub is None and sup is None:
             return base
         if sub is not None and sup is not None:
-            return (f'{base}<span class="m-subsup"><span class="m-sup">{sup}</span>'
-                    f'<span class="m-sub">{sub}</span></span>')
+            return (f'{base}<span class="m-subsup">{_script("span", sup, "m-sup")}'
+                    f'{_script("span", sub, "m-sub")}</span>')
         if sub is not None:
-            return f"{base}<sub>{sub}</sub>"
-        return f"{base}<sup>{sup}</sup>"
+            return f"{base}{_script('sub', sub)}"
+        return f"{base}{_script('sup', sup)}"
 
     def _next_is_script(self) -> bool:
         j = self.i
@@ -233,9 +233,10 @@ class _Parser:
             if self.take() != "\\right":
                 raise self.error("missing \\right")
             close = self.delim()
-            tall = "m-frac" in inner or "m-mat" in inner
-            cls = "m-fence m-tall" if tall else "m-fence"
-            return f'<span class="{cls}">{d}</span>{inner}<span class="{cls}">{close}</span>'
+            if "m-frac" in inner or "m-mat" in inner:
+                return f'<span class="m-fence m-tall">{d}</span>{inner}<span class="m-fence m-tall">{close}</span>'
+            # a fence of text height is text: it joins its neighbours' text box (WeasyPrint's cost is per box)
+            return f"{d}{inner}{close}"
         if name == "begin":
             return self.environment(self.raw_group())
         raise self.error(f"unsupported command \\{name}")
@@ -276,10 +277,25 @@ class _Parser:
         return f'{lf}<span class="{cls}">{body}</span>{rf}'
 
 
+_ONE_VAR = re.compile(r"<var>([^<]*)</var>")
+_SPACE_VAR = re.compile("(?<=>)([\u2009\u2005\u2003 ]+)<var>")
+
+
+def _script(tag: str, body: str, cls: str = "") -> str:
+    """A sub- or superscript; one italic identifier (``I_{yz}``) is the script itself, in italics (``m-i``): one
+    box fewer for the layout engine than ``<sub><var>yz</var></sub>``."""
+    m = _ONE_VAR.fullmatch(body.replace("</var><var>", ""))
+    if m:
+        return f'<{tag} class="{(cls + " m-i").strip()}">{m.group(1)}</{tag}>'
+    return f'<{tag} class="{cls}">{body}</{tag}>' if cls else f"<{tag}>{body}</{tag}>"
+
+
 @lru_cache(maxsize=4096)
 def _render(tex: str) -> str:
     # adjacent italic letters share one <var> (I_{yz}: <sub><var>yz</var></sub>): fewer boxes to lay out
-    return _Parser(tex).seq().replace("</var><var>", "")
+    out = _Parser(tex).seq().replace("</var><var>", "")
+    # a space between two elements before a variable goes inside the variable: one text box fewer
+    return _SPACE_VAR.sub(r"<var>\1", out)
 
 
 def math_html(tex: str, *, display: bool = False, label: str | None = None) -> Markup:

@@ -925,7 +925,7 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
                    models: Sequence[Any] | None = None, catalog: Catalog | None = None,
                    figure_cache: str | Path | None = None, print_png: bool = False, workers: int = 1,
                    generated_utc: str | None = None, info: ReportInfo | None = None,
-                   annex: bool = True) -> Document:
+                   annex: bool = True, controllers: Sequence[Any] = ()) -> Document:
     """Build the numbered, translated, cross-referenced document of a report.
 
     Parameters
@@ -952,6 +952,9 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
         Title-page data (default: the catalog's course and experiment, no author, today's date).
     annex : bool
         Locate the FMUs, specs and parameter files of the annex (:func:`labsuite.report.annex.annex_files`).
+    controllers : sequence, optional
+        Controller FMU builds started by :func:`labsuite.report.controllers.start_controller_fmus` (collected after
+        the figures are rendered, so the two overlap); their FMUs join the annex.
 
     Returns
     -------
@@ -981,9 +984,10 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
     annex_list: list[Any] = []
     if annex:
         from labsuite.report.annex import annex_files
+        from labsuite.report.controllers import ensure_controller_fmus
 
         try:
-            annex_list = annex_files(results)
+            annex_list = annex_files(results, controllers=ensure_controller_fmus(controllers))
         except Exception as exc:  # noqa: BLE001 - the annex must not break the report
             log.warning("annex: %s", exc)
     chapters: list[Chapter] = []

@@ -18,7 +18,7 @@ def text_of(markup) -> str:
 @pytest.mark.parametrize(("tex", "has"), [
     (r"\frac{a}{b}", ['class="m-frac"', '<span class="m-num"><var>a</var></span>']),
     (r"x_{1}^{2}", ['class="m-subsup"']),
-    (r"I_{yz}", ["<sub><var>yz</var></sub>"]),
+    (r"I_{yz}", ['<sub class="m-i">yz</sub>']),
     (r"\sin\left(\varphi\right)", ["sin\u202f", "φ"]),
     (r"\dot\theta", ['class="m-accent">˙</span><span class="m-base"><var>θ</var>']),
     (r"\begin{bmatrix} 1 & 0 \\ 0 & 1 \end{bmatrix}", ['class="m-mat"', 'class="m-row"']),

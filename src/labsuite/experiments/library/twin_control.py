@@ -215,6 +215,14 @@ def lqr_sweep(ctx: Context) -> None:
     ctx.table("sweep", "tab.lqr.sweep", ("Q scale", "R scale", "J (own Q,R)", "J* = Δx0'PΔx0", "J (base Q,R)",
                                          "t_s(φ)", "max|Δu|", "max Re(pole)", "status"), rows,
               units=("1", "1", "", "", "", "s", "V", "1/s", ""), **_cond_params(cond))
+    # the weights each design actually used (diagonals of q Q0 and r R0) and its gain K, row by row
+    ctx.table("weights", "tab.lqr.weights", ("Q scale", "R scale", *(f"Q {s}" for s in lm.state_names),
+                                             *(f"R {c}" for c in lm.control_names)),
+              [(q, r, *(float(f"{v:.6g}") for v in np.diag(q * Q0)), *(float(f"{v:.6g}") for v in np.diag(r * R0)))
+               for _, _, q, r, _ in designs])
+    ctx.table("K_designs", "tab.lqr.K_designs", ("Q scale", "R scale", "", *lm.state_names),
+              [(q, r, c, *(float(f"{v:.4g}") for v in d.K[i])) for _, _, q, r, d in designs
+               for i, c in enumerate(lm.control_names)])
     # Selection: every verdict met (completes, stable, regulates, within the input limits), then the fastest phi
     # settling; ties broken by J_ref.
     cand = [(Tgrid[qi, ri], Jgrid[qi, ri], qi, ri) for (qi, ri, *_) in designs

@@ -1,0 +1,233 @@
+"""The controller FMUs of the designs the report uses (guide §4: the annex lists plant *and* controller models).
+
+:func:`controller_designs` reads, from the experiments' results, the designs the report presents as its choices:
+the LQG of guide 3.2.9 (the spec's Q, R, W, V at its operating point) and the rig's integral-action LQG (LQI) of
+guide 3.3.4 (Q scaled by the chosen ``chosen.q_scale``, Qi with it, V scaled by the observer factor carried from
+3.3.3, the anti-windup time of the spec). :func:`ensure_controller_fmus` exports each with
+:func:`labsuite.control.export.export_controller` into a cache folder keyed by the SHA-256 of its design inputs
+and of labsuite's code (:func:`labsuite.experiments.runner.code_version`), so a second report does not compile
+again; the report then copies the cached files into ``annex/fmu/`` and lists them with their hashes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import tempfile
+from collections.abc import Mapping, Sequence
+from concurrent.futures import Future
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from labsuite.experiments.results import ExperimentResult
+
+__all__ = ["ControllerDesignInputs", "controller_designs", "controller_digest", "cached_path", "ensure_controller_fmu",
+           "ensure_controller_fmus", "start_controller_fmus"]
+
+log = logging.getLogger(__name__)
+
+#: The experiments whose designs become controller FMUs: experiment -> (file stem, controller kind).
+CONTROLLER_EXPERIMENTS = {"guide-3.2.9-lqg": ("controller-lqg", "lqg"),
+                          "guide-3.3.4-rig-lqg": ("controller-rig-lqi", "lqi")}
+
+
+@dataclass(frozen=True)
+class ControllerDesignInputs:
+    """Everything a controller FMU is built from (and keyed by in the cache).
+
+    Attributes
+    ----------
+    stem : str
+        File name without ``.fmu`` (``controller-lqg``).
+    experiment : str
+        The experiment whose design it is.
+    plant, variant, parameters
+        The plant (registry name, the spec's variant: a preset name or choices, parameter overrides).
+    kind : {"lqr", "lqg", "lqi", ...}
+        :data:`labsuite.control.export.CONTROLLER_KINDS`.
+    weights : mapping
+        Diagonals ``Q``, ``R``, ``W``, ``V`` (and ``Qi`` for ``lqi``), in the plant's units.
+    operating_point : mapping
+        Keywords of ``plant.operating_point`` (``phi0_rad``, ``theta0_rad``, ``dtheta0_rad_s``).
+    aw_time_s : float or None
+        Anti-windup tracking time of ``lqi`` in s.
+    fmi_version : int
+        FMI version of the FMU.
+    """
+
+    stem: str
+    experiment: str
+    plant: str
+    kind: str
+    weights: Mapping[str, tuple[float, ...]]
+    operating_point: Mapping[str, float]
+    variant: str | Mapping[str, str] | None = None
+    parameters: Mapping[str, float] = field(default_factory=dict)
+    aw_time_s: float | None = None
+    fmi_version: int = 2
+
+    @property
+    def file_name(self) -> str:
+        """``<stem>-fmi<v>.fmu``."""
+        return f"{self.stem}-fmi{self.fmi_version}.fmu"
+
+
+def _params(result: ExperimentResult) -> dict[str, Any]:
+    """The parameters the experiment ran with: its kind's defaults under the spec's ``[params]``."""
+    from labsuite.experiments.registry import KINDS, load_kinds
+
+    spec = result.meta.get("spec") if isinstance(result.meta, Mapping) else None
+    if not isinstance(spec, Mapping):
+        return {}
+    load_kinds()
+    kind = KINDS.get(str(spec.get("kind", "")))
+    return dict(kind.defaults if kind else {}) | dict(spec.get("params") or {})
+
+
+def _variant(v: Any) -> str | dict[str, str] | None:
+    if isinstance(v, Mapping):
+        return {str(k): str(x) for k, x in v.items()}
+    return str(v) if v else None
+
+
+def _diag(values: Any, scale: float = 1.0) -> tuple[float, ...]:
+    return tuple(float(scale) * float(v) for v in values)
+
+
+def controller_designs(results: Mapping[str, ExperimentResult]) -> list[ControllerDesignInputs]:
+    """The design inputs of the controllers the report uses (:data:`CONTROLLER_EXPERIMENTS`), from their results.
+
+    A missing or failed experiment, or one without the numbers its design needs, contributes nothing.
+    """
+    out = []
+    for name, (stem, kind) in CONTROLLER_EXPERIMENTS.items():
+        r = results.get(name)
+        if r is None or r.status != "ok":
+            continue
+        P = _params(r)
+        spec = r.meta["spec"]
+        try:
+            op = {k: float(P[k]) for k in ("phi0_rad", "theta0_rad", "dtheta0_rad_s")}
+            weights = {"Q": _diag(P["Q_diag"]), "R": _diag(P["R_diag"]), "W": _diag(P["W_diag"]),
+                       "V": _diag(P["V_diag"])}
+            aw = None
+            if kind == "lqi":
+                q = float(r.numbers["chosen.q_scale"])
+                v = float(r.numbers.get("carried.vw_ratio_factor", P.get("vw_ratio_factor", 1.0)))
+                weights |= {"Q": _diag(P["Q_diag"], q), "V": _diag(P["V_diag"], v), "Qi": _diag(P["Qi_diag"], q)}
+                aw = float(P["aw_time_s"]) if P.get("aw_time_s") is not None else None
+        except (KeyError, TypeError, ValueError) as exc:
+            log.warning("annex: the controller of %s has no complete design (%s)", name, exc)
+            continue
+        out.append(ControllerDesignInputs(stem=stem, experiment=name, plant=str(spec.get("plant", "")), kind=kind,
+                                          weights=weights, operating_point=op,
+                                          variant=_variant(spec.get("variant")),
+                                          parameters=dict(spec.get("parameters") or {}), aw_time_s=aw))
+    return out
+
+
+def controller_digest(d: ControllerDesignInputs) -> str:
+    """SHA-256 of a controller's design inputs and of the code that builds it (the cache key)."""
+    from labsuite.experiments.runner import code_version
+
+    payload = {"code_version": code_version(), "stem": d.stem, "plant": d.plant, "kind": d.kind,
+               "variant": d.variant, "parameters": {k: repr(float(v)) for k, v in d.parameters.items()},
+               "weights": {k: [repr(x) for x in v] for k, v in d.weights.items()},
+               "operating_point": {k: repr(v) for k, v in d.operating_point.items()},
+               "aw_time_s": repr(d.aw_time_s), "fmi": d.fmi_version}
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def cached_path(d: ControllerDesignInputs, cache_dir: str | Path | None) -> Path:
+    """Where the FMU of ``d`` lives in the cache (``<cache_dir>/<digest16>/<file_name>``; None: a new temporary
+    folder, i.e. no cache)."""
+    root = Path(cache_dir) if cache_dir is not None else Path(tempfile.mkdtemp(prefix="labsuite-controllers-"))
+    return root / controller_digest(d)[:16] / d.file_name
+
+
+def ensure_controller_fmu(d: ControllerDesignInputs, cache_dir: str | Path | None) -> Path:
+    """The controller FMU of ``d``: ``<cache_dir>/<digest16>/<file_name>``, exported only when absent.
+
+    Parameters
+    ----------
+    d : ControllerDesignInputs
+        The design.
+    cache_dir : path or None
+        Cache folder (None: a fresh temporary folder, i.e. no cache).
+
+    Returns
+    -------
+    pathlib.Path
+
+    Raises
+    ------
+    InputError, DesignError, BuildError
+        From :func:`labsuite.control.export.export_controller`.
+    """
+    from labsuite.control.export import export_controller
+    from labsuite.models.registry import get_plant
+
+    path = cached_path(d, cache_dir)
+    if path.is_file():
+        return path
+    folder = path.parent
+    folder.mkdir(parents=True, exist_ok=True)
+    plant = get_plant(d.plant, variant=d.variant, parameters=dict(d.parameters) or None)
+    op = plant.operating_point(**dict(d.operating_point))
+    w = {k: list(v) for k, v in d.weights.items()}
+    kw: dict[str, Any] = {"Qi": w["Qi"], "aw_time_s": d.aw_time_s} if d.kind == "lqi" else {}
+    # export_controller writes through a scratch folder and renames into place: a crash leaves no partial FMU
+    return export_controller(plant, fmi_version=d.fmi_version, out_dir=folder, file_name=d.file_name, kind=d.kind,
+                             Q=w["Q"], R=w["R"], W=w["W"], V=w["V"], op=op, **kw)
+
+
+def start_controller_fmus(results: Mapping[str, ExperimentResult], cache_dir: str | Path | None,
+                          ) -> list[tuple[ControllerDesignInputs, Future]]:
+    """Start building the controller FMUs that are not cached, in one forked process (CasADi's code generation and
+    the C compiler overlap with the figures and the document); :func:`ensure_controller_fmus` collects them.
+    A cached FMU is a finished future (no process is started for a warm report)."""
+    import multiprocessing as mp
+
+    designs = controller_designs(results)
+    if cache_dir is None and designs:  # no cache: one temporary folder for this report
+        cache_dir = tempfile.mkdtemp(prefix="labsuite-controllers-")
+    jobs: list[tuple[ControllerDesignInputs, Future]] = []
+    todo = []
+    for d in designs:
+        path = cached_path(d, cache_dir)
+        if path.is_file():
+            done: Future = Future()
+            done.set_result(path)
+            jobs.append((d, done))
+        else:
+            todo.append(d)
+    if todo:
+        if "fork" in mp.get_all_start_methods():
+            from labsuite.processes import process_pool
+
+            pool = process_pool(1, mp_context=mp.get_context("fork"))
+            jobs += [(d, pool.submit(ensure_controller_fmu, d, cache_dir)) for d in todo]
+            pool.shutdown(wait=False)
+        else:  # pragma: no cover - no fork: built now, in this process
+            for d in todo:
+                fut: Future = Future()
+                try:
+                    fut.set_result(ensure_controller_fmu(d, cache_dir))
+                except Exception as exc:  # noqa: BLE001 - reported by ensure_controller_fmus
+                    fut.set_exception(exc)
+                jobs.append((d, fut))
+    return jobs
+
+
+def ensure_controller_fmus(jobs: Sequence[tuple[ControllerDesignInputs, Future]]
+                           ) -> list[tuple[ControllerDesignInputs, Path]]:
+    """Wait for :func:`start_controller_fmus`; a controller that could not be built is logged and left out."""
+    out = []
+    for d, fut in jobs:
+        try:
+            out.append((d, Path(fut.result())))
+        except Exception as exc:  # noqa: BLE001 - the annex must not break the report
+            log.warning("annex: controller FMU %s of %s not built: %s", d.stem, d.experiment, exc)
+    return out

@@ -1,0 +1,104 @@
+"""Controller FMUs of the annex (report/controllers.py): design inputs from the results, cache, annex listing.
+
+The FMU export itself (CasADi code generation + C compiler, several seconds) is exercised by the integration tests
+of the report and of the controller FMUs; here a file placed at the cache path stands for a cached build, which is
+exactly what a warm report finds.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import pytest
+
+from labsuite.experiments.results import ExperimentResult
+from labsuite.report import controllers as ctl
+from labsuite.report.build import write_report
+
+LQG_PARAMS = {"phi0_rad": 0.2, "theta0_rad": 0.0, "dtheta0_rad_s": 0.0, "Q_diag": [200.0, 1.0, 100.0, 1.0, 0, 0, 0, 0],
+              "R_diag": [1.0, 1.0], "V_diag": [8.6e-4, 3.0e-4], "W_diag": [1.3e-6, 1.7e-6]}
+
+
+def _results() -> dict[str, ExperimentResult]:
+    lqg = ExperimentResult(name="guide-3.2.9-lqg", title_key="t", section="guide 3.2 item 9",
+                           meta={"seed": 1, "spec": {"kind": "twin.lqg", "plant": "twin-rotor", "variant": "physical",
+                                                     "params": LQG_PARAMS}})
+    rig = ExperimentResult(name="guide-3.3.4-rig-lqg", title_key="t", section="guide 3.3 item 4",
+                           numbers={"chosen.q_scale": 0.3, "carried.vw_ratio_factor": 0.01},
+                           meta={"seed": 2, "spec": {"kind": "twin.rig_lqg", "plant": "twin-rotor",
+                                                     "variant": "physical", "params": LQG_PARAMS}})
+    return {r.name: r for r in (lqg, rig)}
+
+
+def test_designs_are_the_ones_the_experiments_chose():
+    ds = {d.stem: d for d in ctl.controller_designs(_results())}
+    assert set(ds) == {"controller-lqg", "controller-rig-lqi"}
+    lqg, lqi = ds["controller-lqg"], ds["controller-rig-lqi"]
+    assert lqg.kind == "lqg" and lqg.weights["Q"] == tuple(float(v) for v in LQG_PARAMS["Q_diag"])
+    assert lqg.operating_point == {"phi0_rad": 0.2, "theta0_rad": 0.0, "dtheta0_rad_s": 0.0}
+    assert lqi.kind == "lqi"
+    # exact products of binary floats written the same way as the experiment computes them (q * Q): rtol 1e-15
+    assert lqi.weights["Q"] == pytest.approx([0.3 * v for v in LQG_PARAMS["Q_diag"]], rel=1e-15)
+    assert lqi.weights["V"] == pytest.approx([0.01 * v for v in LQG_PARAMS["V_diag"]], rel=1e-15)
+    # Qi and the anti-windup time come from the kind's defaults (the spec does not set them)
+    assert lqi.weights["Qi"] == pytest.approx([0.3 * 1000.0, 0.3 * 10000.0], rel=1e-15)
+    assert lqi.aw_time_s == pytest.approx(0.2, rel=1e-15)
+
+
+def test_a_failed_or_incomplete_experiment_gives_no_controller():
+    rs = _results()
+    rs["guide-3.2.9-lqg"] = ExperimentResult(name="guide-3.2.9-lqg", title_key="t", section="s", status="failed",
+                                             error="x", meta=rs["guide-3.2.9-lqg"].meta)
+    rs["guide-3.3.4-rig-lqg"] = ExperimentResult(name="guide-3.3.4-rig-lqg", title_key="t", section="s",
+                                                 meta=rs["guide-3.3.4-rig-lqg"].meta)  # no chosen.q_scale
+    assert ctl.controller_designs(rs) == []
+
+
+def test_the_cache_key_follows_the_design():
+    d = {x.stem: x for x in ctl.controller_designs(_results())}["controller-lqg"]
+    from dataclasses import replace
+
+    assert ctl.controller_digest(d) == ctl.controller_digest(replace(d))
+    assert ctl.controller_digest(d) != ctl.controller_digest(replace(d, weights=dict(d.weights) | {"R": (2.0, 1.0)}))
+    assert ctl.controller_digest(d) != ctl.controller_digest(replace(d, fmi_version=3))
+
+
+def test_a_cached_controller_is_not_rebuilt_and_the_annex_lists_it_with_its_hash(tmp_path, monkeypatch):
+    rs = _results()
+    cache = tmp_path / "ctrl-cache"
+    fake = {}
+    for d in ctl.controller_designs(rs):
+        p = ctl.cached_path(d, cache)
+        p.parent.mkdir(parents=True)
+        p.write_bytes(f"fmu of {d.stem}".encode())  # stands for a built FMU
+        fake[d.file_name] = p.read_bytes()
+
+    def no_build(*a, **k):
+        raise AssertionError("a cached controller FMU was rebuilt")
+
+    monkeypatch.setattr(ctl, "ensure_controller_fmu", no_build)
+    files = write_report(rs, tmp_path / "report", lang="en", pdf=False, controller_cache=cache)
+    annex = {a["file"]: a for a in json.loads(files.results.read_text(encoding="utf-8"))["annex"]
+             if a["kind"] == "controller"}
+    assert set(annex) == {f"annex/fmu/{n}" for n in fake}
+    for name, data in fake.items():
+        copied = files.directory / "annex" / "fmu" / name
+        assert copied.read_bytes() == data
+        assert annex[f"annex/fmu/{name}"]["sha256"] == hashlib.sha256(data).hexdigest()
+    html = files.html.read_text(encoding="utf-8")
+    assert 'href="annex/fmu/controller-lqg-fmi2.fmu"' in html and "controller FMU" in html
+    # written through the output manifest (labsuite.outputs): a later report may replace them, nothing else
+    manifest = json.loads((files.directory / ".labsuite-output.json").read_text(encoding="utf-8"))
+    for name, data in fake.items():
+        assert manifest["files"][f"annex/fmu/{name}"] == hashlib.sha256(data).hexdigest()
+
+
+def test_a_failing_build_leaves_the_report_without_that_controller(tmp_path, monkeypatch, caplog):
+    def broken(d, cache_dir):
+        raise RuntimeError("no C compiler")
+
+    monkeypatch.setattr(ctl, "ensure_controller_fmu", broken)
+    jobs = ctl.start_controller_fmus(_results(), tmp_path / "c")
+    assert ctl.ensure_controller_fmus(jobs) == []
+    assert "not built" in caplog.text
