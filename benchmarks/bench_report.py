@@ -44,7 +44,8 @@ t0 = time.perf_counter()
 files = write_report(results, out, lang=lang, pdf=True, figure_cache=cache)
 wall = time.perf_counter() - t0
 t = os.times(); cpu = t.user + t.system + t.children_user + t.children_system - c0
-print(json.dumps({"wall_s": wall, "cpu_s": cpu, "stages": dict(files.timings_s), "code": __import__("labsuite").__file__}))
+code = __import__("labsuite").__file__
+print(json.dumps({"wall_s": wall, "cpu_s": cpu, "stages": dict(files.timings_s), "code": code}))
 """
 
 

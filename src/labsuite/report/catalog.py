@@ -47,7 +47,8 @@ class MessageFormatter(string.Formatter):
     * a plural spec ``{n:#singular|plural}`` prints the count and the word that agrees with it:
       ``{n:#modo no controlable|modos no controlables}`` -> "1 modo no controlable", "0 modos no controlables";
     * a spec ``@prefix`` translates a label through the catalog: ``{gains:@heli.gains}`` with ``"paper"``
-      prints the message ``heli.gains.paper`` (the label itself when that key is absent);
+      prints the message ``heli.gains.paper`` (the label itself when that key is absent); on a list every
+      element is translated (joined by ``", "``), on a mapping every value list, as ``"key (a, b); ..."``;
     * lists and tuples -> elements formatted with the spec and joined by ``", "``;
     * mappings -> ``"key = value"`` pairs (the spec applies to the values);
     * a spec ending in ``j`` formats a complex number (``complex``, ``[re, im]`` or ``{"re", "im"}``) as
@@ -76,6 +77,10 @@ class MessageFormatter(string.Formatter):
         if format_spec.startswith("@"):
             if value is None:
                 return "—"
+            if isinstance(value, Mapping):  # {"Q × 0.3": ["regulates", "fast"]} -> "Q × 0.3 (regula, rápido)"
+                return "; ".join(f"{k} ({self.format_field(v, format_spec)})" for k, v in value.items())
+            if isinstance(value, list | tuple):
+                return ", ".join(self.format_field(v, format_spec) for v in value)
             return self.messages.get(f"{format_spec[1:]}.{value}", str(value))
         if format_spec.endswith("j"):
             z = _as_complex(value)

@@ -35,6 +35,7 @@ __all__ = [
     "CONCEPTS", "CONCEPT_ITEMS", "concept_of_key", "CHAPTERS", "FigureView", "TableView", "ExperimentView",
     "Chapter", "Document", "render_figures", "paper_rows", "run_hashes",
     "build_document", "render_html", "format_number", "chapter_of", "software_versions", "template_dir",
+    "column_widths", "table_fit",
 ]
 
 log = logging.getLogger(__name__)
@@ -201,9 +202,13 @@ class TableView:
     #: Per column: typeset mathematics (wide, wraps at operators).
     math: list[bool] = field(default_factory=list)
 
+    #: Font class of a wide table (:func:`table_fit`: ``""``, ``"compact"`` or ``"dense"``).
+    font_class: str = ""
+
     def __post_init__(self) -> None:
         if not self.widths:
-            self.widths = column_widths(self.header, self.rows, self.numeric, self.math)
+            self.widths, fit = table_fit(self.header, self.rows, self.numeric, self.math)
+            self.font_class = self.font_class or fit
 
 
 @dataclass
@@ -471,6 +476,23 @@ def column_widths(header: Sequence[Any], rows: Sequence[Sequence[Any]],
     inside one) and up to 16 characters of the header, clamped to [5, 36] characters (typeset mathematics,
     which wraps at its operators: [12, 60]), plus 3 for the padding.
     """
+    return table_fit(header, rows, numeric, math)[0]
+
+
+#: Font classes of a table too wide for :data:`TABLE_CHARS` at the normal size, with the factor each gives
+#: (``table.compact`` is 0.8 em, ``table.dense`` 0.7 em of the page font against 0.85 em of a normal table).
+TABLE_FONT_CLASSES = (("", 1.0), ("compact", 0.85 / 0.8), ("dense", 0.85 / 0.7))
+
+
+def table_fit(header: Sequence[Any], rows: Sequence[Sequence[Any]], numeric: Sequence[bool] = (),
+              math: Sequence[bool] = ()) -> tuple[list[float], str]:
+    """Column widths (as :func:`column_widths`) and the font class that lets every column fit the page.
+
+    A table whose columns need more than the page width first narrows its prose columns (down to their longest
+    word); numbers keep their full width (they are never wrapped, so a narrower column would run them into the
+    next one). When even that is too wide, the smallest of :data:`TABLE_FONT_CLASSES` that fits (else the
+    smallest) is returned: ``"compact"`` or ``"dense"``.
+    """
     def length(v: Any) -> int:
         return len(html.unescape(re.sub(r"<[^>]+>", "", str(v))))
 
@@ -480,8 +502,9 @@ def column_widths(header: Sequence[Any], rows: Sequence[Sequence[Any]],
 
     n = len(header)
     if n == 0:
-        return []
-    weights = []
+        return [], ""
+    weights: list[float] = []
+    floors: list[float] = []
     for j in range(n):
         lens = sorted(length(r[j]) for r in rows if j < len(r)) or [0]
         is_num = j < len(numeric) and numeric[j]
@@ -497,6 +520,8 @@ def column_widths(header: Sequence[Any], rows: Sequence[Sequence[Any]],
         cell_word = 0 if is_math else min(18, max((longest_word(r[j]) for r in rows if j < len(r)), default=0))
         w = min(hi, max(lo, cells, 1.35 * head, 1.2 * cell_word))
         weights.append(max(w, 1.35 * word) + 3.0)
+        # what the column cannot do without: numbers never wrap (all of them), prose down to its longest word
+        floors.append(weights[-1] if is_num else max(lo, 1.35 * word, 1.2 * cell_word) + 3.0)
     # Typeset mathematics wraps, the other columns should not: the mathematics gets what the page width
     # (~95 characters of table text) leaves after the other columns, at least 12 characters per column.
     is_math = [j < len(math) and math[j] for j in range(n)]
@@ -509,8 +534,20 @@ def column_widths(header: Sequence[Any], rows: Sequence[Sequence[Any]],
         room = max(TABLE_CHARS + 3.0 * n - rest, 15.0 * sum(is_math))  # + the padding of every column
         if want > room:
             weights = [max(15.0, w * room / want) if m_ else w for w, m_ in zip(weights, is_math, strict=True)]
+    font = ""
+    budget = TABLE_CHARS + 3.0 * n
+    if not any(is_math) and sum(weights) > budget:
+        floors = [min(f, w) for f, w in zip(floors, weights, strict=True)]
+        font, factor = next(((c, f) for c, f in TABLE_FONT_CLASSES if sum(floors) <= budget * f),
+                            TABLE_FONT_CLASSES[-1])
+        room = budget * factor
+        slack = sum(w - f for w, f in zip(weights, floors, strict=True))
+        over = sum(weights) - room
+        if over > 0 and slack > 0:  # the prose columns give up what is too much, in proportion to their slack
+            cut = min(1.0, over / slack)
+            weights = [w - cut * (w - f) for w, f in zip(weights, floors, strict=True)]
     total = sum(weights)
-    return [round(100.0 * w / total, 2) for w in weights]
+    return [round(100.0 * w / total, 2) for w in weights], font
 
 
 #: Columns of LaTeX source: typeset as mathematics (:func:`labsuite.report.mathhtml.math_html`), under the header
@@ -602,9 +639,14 @@ _OP_SIGNS = {"<": "<", "<=": "≤", ">": ">", ">=": "≥"}
 CRITERIA_GROUP_MIN = 4
 
 
+def _verdict_unit(cat: Catalog, unit: str | None) -> str:
+    """A verdict's unit after its value (``" rad"``, ``" estados"``: words through :func:`_phrase`; 1: none)."""
+    return f" {pretty_unit(_phrase(cat, unit))}" if unit and unit != "1" else ""
+
+
 def verdict_cells(cat: Catalog, v: Any) -> list[Markup]:
     """One verdict as ``[key, criterion, measured value, requirement]`` (the conclusions' list of failures)."""
-    unit = f" {v.unit}" if v.unit and v.unit != "1" else ""
+    unit = _verdict_unit(cat, v.unit)
     return [Markup("<code>{}</code>").format(v.key), Markup("<code>{}</code>").format(v.criterion),
             Markup("{}{}").format(format_number(v.value), unit),
             Markup("{} {}{}").format(_OP_SIGNS.get(v.op, v.op), format_number(v.threshold), unit)]
@@ -646,7 +688,7 @@ def criteria_rows(cat: Catalog, result: ExperimentResult) -> list[list[Markup]]:
         for i, item in enumerate(items):
             name = first_name if i == 0 else Markup("<code>{}</code>").format(crit)
             v = item[0] if isinstance(item, list) else item
-            unit = f" {v.unit}" if v.unit and v.unit != "1" else ""
+            unit = _verdict_unit(cat, v.unit)
             need = Markup("{} {}{}").format(_OP_SIGNS.get(v.op, v.op), format_number(v.threshold), unit)
             if isinstance(item, list):
                 vals = [g.value for g in item if g.value == g.value]

@@ -1026,11 +1026,14 @@ def rig_lqg(ctx: Context) -> None:
     ctx.number("chosen.settling_time_s", ms[best]["settling_time_s"])
     crit = ("regulates", "fast", "unsaturated", "completes")
     failing = [f"Q × {q:g} ({', '.join(c for c in crit if not ctx.numbers[f'q{q:g}.{c}'])})" for q in qs if q not in ok]
+    # the same as data: scale label -> names of the criteria it fails (translated by the report's catalogs)
+    failing_criteria = {f"Q × {q:g}": [c for c in crit if not ctx.numbers[f"q{q:g}.{c}"]] for q in qs if q not in ok}
     ctx.number("tuning.n_failing", len(failing))
     ctx.finding("rig.lqg_tuned", verdicts=[f"q{q:g}.{c}" for q in qs for c in crit], q_scale=best,
                 passes_all=bool(ok), settling_time_s=ms[best]["settling_time_s"],
                 ss_phi_rad=ms[best]["ss_error_phi_rad"], ss_theta_rad=ms[best]["ss_error_theta_rad"],
-                sat_fraction=ms[best]["sat_fraction"], failing=failing, n_failing=len(failing), vw_ratio_factor=vw,
+                sat_fraction=ms[best]["sat_fraction"], failing=failing, failing_criteria=failing_criteria,
+                n_failing=len(failing), vw_ratio_factor=vw,
                 peak_du_V=ms[best]["peak_du_V"])
     # section 5: the demonstration at phi = 0, theta = 0 with the chosen design
     demo_run = design_run(ctx, dq[best], integral=True, ref_steps=demo_steps)
