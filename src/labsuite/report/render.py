@@ -479,6 +479,8 @@ def column_widths(header: Sequence[Any], rows: Sequence[Sequence[Any]],
     return table_fit(header, rows, numeric, math)[0]
 
 
+_NOWRAP_RUN = re.compile(r'<span class="(?:nowrap|verdict-pass|verdict-fail)">(.*?)</span>')
+
 #: Font classes of a table too wide for :data:`TABLE_CHARS` at the normal size, with the factor each gives
 #: (``table.compact`` is 0.8 em, ``table.dense`` 0.7 em of the page font against 0.85 em of a normal table).
 TABLE_FONT_CLASSES = (("", 1.0), ("compact", 0.85 / 0.8), ("dense", 0.85 / 0.7))
@@ -497,7 +499,9 @@ def table_fit(header: Sequence[Any], rows: Sequence[Sequence[Any]], numeric: Seq
         return len(html.unescape(re.sub(r"<[^>]+>", "", str(v))))
 
     def longest_word(v: Any) -> int:
-        words = html.unescape(re.sub(r"<[^>]+>", " ", str(v))).split()
+        # a run kept on one line by the stylesheet (a number with its unit, an outcome) is one word
+        text = _NOWRAP_RUN.sub(lambda m_: m_.group(1).replace(" ", "\u00a0"), str(v))
+        words = re.split(r"[ \t\n]+", html.unescape(re.sub(r"<[^>]+>", " ", text)).strip())
         return max((len(w) for w in words), default=0)
 
     n = len(header)
@@ -639,6 +643,11 @@ _OP_SIGNS = {"<": "<", "<=": "≤", ">": ">", ">=": "≥"}
 CRITERIA_GROUP_MIN = 4
 
 
+def _nowrap(text: Markup) -> Markup:
+    """A number with its unit (or an outcome) kept on one line."""
+    return Markup('<span class="nowrap">{}</span>').format(text)
+
+
 def _verdict_unit(cat: Catalog, unit: str | None) -> str:
     """A verdict's unit after its value (``" rad"``, ``" estados"``: words through :func:`_phrase`; 1: none)."""
     return f" {pretty_unit(_phrase(cat, unit))}" if unit and unit != "1" else ""
@@ -689,17 +698,18 @@ def criteria_rows(cat: Catalog, result: ExperimentResult) -> list[list[Markup]]:
             name = first_name if i == 0 else Markup("<code>{}</code>").format(crit)
             v = item[0] if isinstance(item, list) else item
             unit = _verdict_unit(cat, v.unit)
-            need = Markup("{} {}{}").format(_OP_SIGNS.get(v.op, v.op), format_number(v.threshold), unit)
+            need = _nowrap(Markup("{} {}{}").format(_OP_SIGNS.get(v.op, v.op), format_number(v.threshold), unit))
             if isinstance(item, list):
                 vals = [g.value for g in item if g.value == g.value]
                 lo, hi = (min(vals), max(vals)) if vals else (float("nan"), float("nan"))
-                value = (Markup("{}{}").format(format_number(lo), unit) if lo == hi else
-                         Markup("{} … {}{}").format(format_number(lo), format_number(hi), unit))
+                value = (_nowrap(Markup("{}{}").format(format_number(lo), unit)) if lo == hi else
+                         Markup("{} … {}").format(_nowrap(format_number(lo)),
+                                                  _nowrap(Markup("{}{}").format(format_number(hi), unit))))
                 key = Markup('<span class="verdict-group">{}</span>').format(
                     cat.html("criteria.group", {"n": len(item), "first": item[0].key, "last": item[-1].key}))
                 rows.append([key, name, value, need, outcome(True, len(item))])
             else:
-                value = Markup("{}{}").format(format_number(v.value), unit)
+                value = _nowrap(Markup("{}{}").format(format_number(v.value), unit))
                 rows.append([Markup("<code>{}</code>").format(v.key), name, value, need, outcome(v.passed)])
     return rows
 
