@@ -319,7 +319,8 @@ def test_criteria_rows_group_passing_verdicts_and_keep_failures(catalog_with_tes
     vs += (Verdict("bad.regulates", "regulates", 0.5, "<=", 0.01, "rad", False),)
     res = ExperimentResult(name="x", title_key="t", section="guide 3.2 item 7", verdicts=vs,
                            meta={"spec": {"criteria": {"regulates": {"description": "max |e| (test)"}}}})
-    rows = [[str(c) for c in r] for r in criteria_rows(catalog_with_test_keys("en"), res)]
+    rows = [[re.sub(r"<span class=\"nowrap\">(.*?)</span>", r"\1", str(c)) for c in r]
+            for r in criteria_rows(catalog_with_test_keys("en"), res)]  # nowrap runs: one line each
     assert len(rows) == 2  # the passing ones in one row, the failure on its own
     assert f"{n} verdicts: d0.regulates … d{n - 1}.regulates" in rows[0][0] and "0.001 … 0.005 rad" in rows[0][2]
     assert f"({n})" in rows[0][4] and "bad.regulates" in rows[1][0] and "not met" in rows[1][4]
