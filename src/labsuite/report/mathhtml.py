@@ -27,7 +27,7 @@ from functools import lru_cache
 
 from markupsafe import Markup
 
-__all__ = ["math_html", "MathSyntaxError", "RAW_SOURCE_PATTERNS"]
+__all__ = ["math_html", "MathSyntaxError", "RAW_SOURCE_PATTERNS", "SOLIDUS_CHARS"]
 
 #: Strings that betray unrendered source (raw CasADi text, raw LaTeX, placeholders); the report tests grep
 #: the HTML and the PDF text for them.
@@ -72,10 +72,11 @@ def _tokens(tex: str) -> list[str]:
 
 
 class _Parser:
-    def __init__(self, tex: str):
+    def __init__(self, tex: str, *, solidus: bool = False):
         self.tex = tex
         self.toks = _tokens(tex)
         self.i = 0
+        self.solidus = solidus
 
     def error(self, what: str) -> MathSyntaxError:
         return MathSyntaxError(f"math: {what} in {self.tex[:120]!r}")
@@ -211,6 +212,14 @@ class _Parser:
             return {"R": "ℝ", "C": "ℂ", "N": "ℕ", "Z": "ℤ"}.get(arg, html.escape(arg))
         if name in ("frac", "dfrac", "tfrac"):
             num, den = self.group(), self.group()
+            if self.solidus and "m-frac" not in num + den:
+                # in-line fraction a/b (long expressions): text, no stacked box; a sum is bracketed, and so is a
+                # product below the bar (a/(b c)); a product above it reads as usual (m r²/2 = (m r²)/2)
+                if _OP_SPACE in num:
+                    num = f"({num})"
+                if _OP_SPACE in den or "\u2009" in den:
+                    den = f"({den})"
+                return f"{num}/{den}"
             return (f'<span class="m-frac"><span class="m-num">{num}</span>'
                     f'<span class="m-den">{den}</span></span>')
         if name == "sqrt":
@@ -290,12 +299,18 @@ def _script(tag: str, body: str, cls: str = "") -> str:
     return f'<{tag} class="{cls}">{body}</{tag}>' if cls else f"<{tag}>{body}</{tag}>"
 
 
+#: LaTeX longer than this (characters) is typeset with in-line fractions ``a/b``: the symbolic entries of guide
+#: 3.2.4 run to 2500 characters and wrap over many lines, where stacked fractions break the line spacing and
+#: cost the PDF engine most of its layout time (one shrink-to-fit box each); displayed equations are shorter.
+SOLIDUS_CHARS = 300
+
+
 @lru_cache(maxsize=4096)
-def _render(tex: str) -> str:
+def _render(tex: str, solidus: bool = False) -> str:
     # adjacent italic letters share one <var> (I_{yz}: <sub><var>yz</var></sub>): fewer boxes to lay out
-    out = _Parser(tex).seq().replace("</var><var>", "")
-    # a space between two elements before a variable goes inside the variable: one text box fewer
-    return _SPACE_VAR.sub(r"<var>\1", out)
+    # a space between two elements before a variable goes inside the variable: one text box fewer; then
+    # adjacent italics share one <var> (d F_φ: <var>d F</var>)
+    return _SPACE_VAR.sub(r"<var>\1", _Parser(tex, solidus=solidus).seq()).replace("</var><var>", "")
 
 
 def math_html(tex: str, *, display: bool = False, label: str | None = None) -> Markup:
@@ -320,7 +335,8 @@ def math_html(tex: str, *, display: bool = False, label: str | None = None) -> M
     MathSyntaxError
         An unsupported construct (named in the message).
     """
-    body = _render(tex.strip())
+    tex = tex.strip()
+    body = _render(tex, len(tex) > SOLIDUS_CHARS and not display)
     if display:
         lab = f'<span class="math-label">{html.escape(label)}</span>' if label else ""
         return Markup(f'<div class="math-display"><span class="math">{body}</span>{lab}</div>')
