@@ -39,7 +39,7 @@ def reports(results, tmp_path_factory):
     info = report_info(authors=["Ana Pérez", "Luis Soto"], course="IEE2683 sección 2")
     return {lang: write_report(results, base / f"lab-{lang}", lang=lang, command=f"labsuite report --lang {lang}",
                                pdf=(lang == "es" and PDFTOTEXT is not None), figure_cache=base / ".figure-cache",
-                               info=info)
+                               info=info, controller_cache=base / ".controller-fmu-cache")
             for lang in ("es", "en")}
 
 
@@ -95,6 +95,16 @@ def test_annex_lists_every_fmu_and_spec_with_matching_hashes(results, reports):
     specs = {a["used_by"][0] for a in annex if a["kind"] == "spec"}
     assert specs == set(results)
     assert {a["used_by"][0] for a in annex if a["kind"] == "parameters"} or True
+    # the controller FMUs of the chosen designs (3.2.9 LQG, 3.3.4 rig LQI), each carrying its design
+    from labsuite.control.export import read_controller_design
+
+    ctrl = {a["used_by"][0]: a for a in annex if a["kind"] == "controller"}
+    assert set(ctrl) == {"guide-3.2.9-lqg", "guide-3.3.4-rig-lqg"}
+    lqg = read_controller_design(rep.directory / ctrl["guide-3.2.9-lqg"]["file"])
+    q_spec = results["guide-3.2.9-lqg"].meta["spec"]["params"]["Q_diag"]
+    assert lqg["kind"] == "lqg" and [row[i] for i, row in enumerate(lqg["Q"])] == q_spec  # copied, not computed
+    lqi = read_controller_design(rep.directory / ctrl["guide-3.3.4-rig-lqg"]["file"])
+    assert lqi["kind"] == "lqi" and lqi["Qi"]
     for a in annex:
         f = rep.directory / a["file"]
         assert hashlib.sha256(f.read_bytes()).hexdigest() == a["sha256"], a["file"]

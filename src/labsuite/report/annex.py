@@ -100,6 +100,7 @@ def annex_files(results: Mapping[str, ExperimentResult], *, controllers: Sequenc
     :func:`labsuite.report.controllers.ensure_controller_fmus`)
     after the plant FMUs."""
     fmus: dict[Path, dict[str, Any]] = {}
+    located: dict[tuple, dict[str, Path]] = {}  # results that recorded the same FMU hashes use the same files
     for r in results.values():
         recorded = ((r.meta.get("cache_ingredients") or {}).get("fmu_sha256") or {}) if isinstance(r.meta, Mapping) \
             else {}
@@ -108,13 +109,16 @@ def annex_files(results: Mapping[str, ExperimentResult], *, controllers: Sequenc
         spec = _spec_of(r)
         if spec is None:
             continue
-        try:
-            from labsuite.experiments.runner import fmu_files
+        key = (spec.plant, tuple(sorted((str(k), str(v)) for k, v in recorded.items())))
+        if key not in located:
+            try:
+                from labsuite.experiments.runner import fmu_files
 
-            paths = fmu_files(spec)
-        except Exception as exc:  # noqa: BLE001 - the FMU layer is optional for the report
-            log.warning("annex: FMUs of %s not located: %s", r.name, exc)
-            continue
+                located[key] = fmu_files(spec)
+            except Exception as exc:  # noqa: BLE001 - the FMU layer is optional for the report
+                log.warning("annex: FMUs of %s not located: %s", r.name, exc)
+                continue
+        paths = located[key]
         for label, path in paths.items():
             if label not in recorded:
                 continue

@@ -644,8 +644,8 @@ CRITERIA_GROUP_MIN = 4
 
 
 def _nowrap(text: Markup) -> Markup:
-    """A number with its unit (or an outcome) kept on one line."""
-    return Markup('<span class="nowrap">{}</span>').format(text)
+    """A number with its unit kept on one line: no-break spaces (no extra element for the PDF engine to lay out)."""
+    return Markup(re.sub(r" (?![^<]*>)", "\u00a0", str(text)))
 
 
 def _verdict_unit(cat: Catalog, unit: str | None) -> str:

@@ -20,7 +20,7 @@ LEAKED = ("states", "modes", "regulates", "unsaturated", "completes")
 def _visible_text(page: str) -> str:
     body = re.sub(r"<style.*?</style>|<code[^>]*>.*?</code>|<span class=\"verdict-group\">.*?</span>", " ", page,
                   flags=re.S)  # identifiers (verdict keys, criterion names) are code, not prose
-    return html.unescape(re.sub(r"<[^>]+>", " ", body))
+    return html.unescape(re.sub(r"<[^>]+>", " ", body)).replace("\xa0", " ")  # no-break spaces read as spaces
 
 
 def _rig_results() -> dict[str, ExperimentResult]:
