@@ -145,8 +145,8 @@ def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *
     info : ReportInfo, optional
         Title-page data (authors, course, experiment, institution, date).
     controller_cache : path, optional
-        Cache folder of the controller FMUs of the annex (:mod:`labsuite.report.controllers`; None: built into a
-        temporary folder every time).
+        Cache folder of the controller FMUs of the annex (:mod:`labsuite.report.controllers`); default
+        ``.controller-fmu-cache`` next to ``figure_cache`` when that is given, else none (built every time).
     controllers : bool
         Export the controller FMUs of the designs the report uses into the annex.
 
@@ -173,6 +173,8 @@ def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *
         from labsuite.report.controllers import start_controller_fmus
 
         try:
+            if controller_cache is None and figure_cache is not None:
+                controller_cache = Path(figure_cache).parent / ".controller-fmu-cache"
             jobs = start_controller_fmus(results, controller_cache)
         except Exception as exc:  # noqa: BLE001 - the annex must not break the report
             log.warning("annex: controller FMUs not started: %s", exc)
