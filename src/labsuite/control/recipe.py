@@ -165,6 +165,15 @@ def _thaw(value):
     return value
 
 
+def _finite_array(v, ndims: tuple[int, ...]) -> bool:
+    """Whether ``v`` is a non-empty array of finite floats with one of the dimensions ``ndims``."""
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return a.ndim in ndims and a.size > 0 and bool(np.all(np.isfinite(a)))
+
+
 def _is_number(v) -> bool:
     return not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(v)
 
@@ -405,26 +414,12 @@ class LoopRecipe:
                 continue
             if not isinstance(v, Mapping) or not all(_is_number(x) for x in v.values()):
                 problems.append(f"{name} = {v!r}: expected a table of name = finite number")
-        for name in _MATRICES:
-            v = getattr(self, name)
-            if v is None:
-                continue
-            try:
-                a = np.asarray(v, dtype=float)
-            except (TypeError, ValueError):
-                a = None
-            if a is None or a.ndim not in (1, 2) or a.size == 0 or not np.all(np.isfinite(a)):
-                problems.append(f"{name} = {_thaw(v)!r}: expected a list of finite numbers (diagonal) or a matrix")
-        for name in _GAINS:
-            v = getattr(self, name)
-            if v is None:
-                continue
-            try:
-                a = np.asarray(v, dtype=float)
-            except (TypeError, ValueError):
-                a = None
-            if a is None or a.ndim != 2 or a.size == 0 or not np.all(np.isfinite(a)):
-                problems.append(f"{name} = {_thaw(v)!r}: expected a matrix (a list of rows) of finite numbers")
+        for names, ndims, what in ((_MATRICES, (1, 2), "a list of finite numbers (diagonal) or a matrix"),
+                                   (_GAINS, (2,), "a matrix (a list of rows) of finite numbers")):
+            for name in names:
+                v = getattr(self, name)
+                if v is not None and not _finite_array(v, ndims):
+                    problems.append(f"{name} = {_thaw(v)!r}: expected {what}")
         self._check_given(problems)
         for name in ("references", "disturbances", "u_steps"):
             v = getattr(self, name)
