@@ -240,7 +240,61 @@ def figure_to_matplotlib(spec: FigureSpec) -> Figure:
             _draw_panel(axes[i // ncols][i % ncols], panel)
         for k in range(len(spec.panels), nrows * ncols):
             axes[k // ncols][k % ncols].set_visible(False)
+        _clear_legends(fig)
     return fig
+
+
+#: Largest fraction of a panel's plotted points that may lie under its legend (see :func:`legend_data_cover`).
+LEGEND_COVER_MAX = 0.005
+
+
+def legend_data_cover(ax) -> float:
+    """Fraction of the axes' plotted line vertices (inside the view) that lie under its legend (0 without one).
+
+    Call after the figure was drawn (the legend's position is known only then).
+    """
+    leg = ax.get_legend()
+    if leg is None or not leg.get_visible():
+        return 0.0
+    renderer = ax.figure._get_renderer()  # noqa: SLF001
+    lb = leg.get_window_extent(renderer)
+    ab = ax.get_window_extent(renderer)
+    inside = total = 0
+    for line in ax.get_lines():
+        if len(line.get_xydata()) <= 2:
+            continue  # a reference line (axhline: its two ends sit on the axes' edges)
+        xy = line.get_transform().transform(np.asarray(line.get_xydata(), dtype=float))
+        xy = xy[np.all(np.isfinite(xy), axis=1)]
+        xy = xy[(xy[:, 0] >= ab.x0) & (xy[:, 0] <= ab.x1) & (xy[:, 1] >= ab.y0) & (xy[:, 1] <= ab.y1)]
+        total += len(xy)
+        inside += int(np.count_nonzero((xy[:, 0] >= lb.x0) & (xy[:, 0] <= lb.x1) & (xy[:, 1] >= lb.y0)
+                                       & (xy[:, 1] <= lb.y1)))
+    return inside / total if total else 0.0
+
+
+def _clear_legends(fig: Figure) -> None:
+    """Give a legend that ``loc="best"`` had to put over the curves free space: headroom above the data (the
+    y axis extended by the legend's height plus a margin, in the axis' scale), then the best place again;
+    tried twice, each time only for the panels whose legend still covers more than :data:`LEGEND_COVER_MAX` of
+    their points."""
+    if not any(ax.get_legend() is not None for ax in fig.axes):
+        return
+    for _ in range(2):
+        fig.draw_without_rendering()
+        crowded = [ax for ax in fig.axes if ax.get_visible() and legend_data_cover(ax) > LEGEND_COVER_MAX]
+        if not crowded:
+            return
+        renderer = fig._get_renderer()  # noqa: SLF001
+        for ax in crowded:
+            leg = ax.get_legend()
+            frac = leg.get_window_extent(renderer).height / max(ax.get_window_extent(renderer).height, 1.0)
+            lo, hi = ax.get_ylim()
+            grow = min(frac + 0.08, 0.9) / max(1.0 - frac - 0.08, 0.1)
+            if ax.get_yscale() == "log" and lo > 0 and hi > 0:
+                ax.set_ylim(lo, hi * (hi / lo) ** grow)
+            else:
+                ax.set_ylim(lo, hi + grow * (hi - lo))
+            leg.set_loc("best")
 
 
 def _texts(fig: Figure) -> list[tuple[str, Any, Any]]:
@@ -271,7 +325,7 @@ def layout_problems(fig: Figure, *, tolerance_px: float = 1.0) -> list[str]:
     Checks every visible text (titles, axis labels, tick labels, legend entries, annotations): its bounding box
     lies inside the figure, no two overlap (by more than ``tolerance_px`` on both axes; the annotations written
     inside the cells of a heatmap are only compared with each other), and no text runs under a legend other
-    than its own entries.
+    than its own entries, and covers at most :data:`LEGEND_COVER_MAX` of its panel's plotted points.
 
     Returns
     -------
@@ -317,6 +371,10 @@ def layout_problems(fig: Figure, *, tolerance_px: float = 1.0) -> list[str]:
             dy = min(lb.y1, b.y1) - max(lb.y0, b.y0)
             if dx > tolerance_px and dy > tolerance_px:
                 problems.append(f"legend covers {name(k, t)}")
+        cover = legend_data_cover(ax)
+        if cover > LEGEND_COVER_MAX:
+            problems.append(f"legend {[t.get_text()[:20] for t in leg.get_texts()][:3]} covers {cover:.1%} of the "
+                            f"plotted points (at most {LEGEND_COVER_MAX:.1%})")
     return problems
 
 

@@ -11,7 +11,7 @@ import pytest
 
 from labsuite.errors import InputError
 from labsuite.experiments.results import FigureSpec, Line, Panel
-from labsuite.report.figures import PALETTE, check_figure_spec, figure_to_matplotlib, render_figure
+from labsuite.report.figures import PALETTE, check_figure_spec, figure_to_matplotlib, layout_problems, render_figure
 
 
 def test_labels_legend_and_style(results):
@@ -89,3 +89,32 @@ def test_png_and_svg_from_one_layout_have_the_figure_size(results):
     assert abs(img.shape[0] - ROW_HEIGHT_IN * dpi) <= 1
     width_pt = float(re.search(r'<svg[^>]* width="([\d.]+)pt"', out["svg"].decode()).group(1))
     assert abs(width_pt - TEXT_WIDTH_IN * 72) < 0.5  # SVG in points (72 per inch), printed with 0.1 pt precision
+
+
+def _crowded_spec():
+    """Four curves that fill the whole plot area (noise around four levels spanning the y range): wherever
+    ``loc="best"`` puts the legend, it lands on data unless the axis makes room."""
+    rng = np.random.default_rng(7)
+    t = np.linspace(0.0, 10.0, 2001)
+    lines = tuple(Line(t, level + 0.3 * rng.standard_normal(t.size), f"curve {j}")
+                  for j, level in enumerate((0.0, 1.0, 2.0, 3.0)))
+    return FigureSpec(key="crowded", caption_key="c", panels=(Panel(lines=lines, xlabel="t [s]", ylabel="y [1]"),))
+
+
+def test_a_legend_over_the_curves_is_a_layout_problem_and_the_drawing_makes_room():
+    import labsuite.report.figures as F
+
+    # without the headroom step the legend covers points, and the check says so with the fraction
+    fig = F.Figure(figsize=(6, 3), layout="constrained")
+    ax = fig.subplots()
+    F._draw_panel(ax, _crowded_spec().panels[0])
+    fig.draw_without_rendering()
+    assert F.legend_data_cover(ax) > F.LEGEND_COVER_MAX
+    assert any("of the plotted points" in p for p in F.layout_problems(fig))
+    # the real drawing extends the y axis above the data and puts the legend there
+    fig = figure_to_matplotlib(_crowded_spec())
+    fig.draw_without_rendering()
+    (ax,) = fig.axes
+    assert F.legend_data_cover(ax) <= F.LEGEND_COVER_MAX  # at most 0.5 % of the 8004 points, by construction
+    assert layout_problems(fig) == []
+    assert ax.get_ylim()[1] > 3.0 + 3 * 0.3  # room above the top curve's noise band
