@@ -16,6 +16,7 @@ import re
 import shutil
 import subprocess
 
+import numpy as np
 import pytest
 
 from labsuite.report.mathhtml import RAW_SOURCE_PATTERNS
@@ -94,12 +95,20 @@ def test_annex_lists_every_fmu_and_spec_with_matching_hashes(results, reports):
     assert recorded and recorded <= fmus  # every FMU an experiment simulated is in the annex
     specs = {a["used_by"][0] for a in annex if a["kind"] == "spec"}
     assert specs == set(results)
-    assert {a["used_by"][0] for a in annex if a["kind"] == "parameters"} or True
-    # the controller FMUs of the chosen designs (3.2.9 LQG, 3.3.4 rig LQI), each carrying its design
+    # the controller FMUs of the chosen designs (3.2.9 LQG, 3.3.4 rig LQI, the Twin Rotor's delayed PI), each
+    # carrying its design
     from labsuite.control.export import read_controller_design
 
     ctrl = {a["used_by"][0]: a for a in annex if a["kind"] == "controller"}
-    assert set(ctrl) == {"guide-3.2.9-lqg", "guide-3.3.4-rig-lqg"}
+    assert set(ctrl) == {"guide-3.2.9-lqg", "guide-3.3.4-rig-lqg", "twin-delay-pi"}
+    dpi = read_controller_design(rep.directory / ctrl["twin-delay-pi"]["file"])
+    (table,) = [t for t in results["twin-delay-pi"].tables if t.key == "K0_min_mu"]
+    cols = list(table.columns[1:])
+    K0 = np.asarray(dpi["K0"], dtype=float)
+    names = list(dpi["state_names"]) + [f"int_{o}" for o in dpi["output_names"]]
+    for row in table.rows:  # the experiment's gains, printed to 4 significant digits: rtol 5e-4 (rounding)
+        k = K0[list(dpi["control_names"]).index(row[0])]
+        np.testing.assert_allclose([k[names.index(c)] for c in cols], row[1:], rtol=5e-4, atol=1e-12)
     lqg = read_controller_design(rep.directory / ctrl["guide-3.2.9-lqg"]["file"])
     q_spec = results["guide-3.2.9-lqg"].meta["spec"]["params"]["Q_diag"]
     assert lqg["kind"] == "lqg" and [row[i] for i, row in enumerate(lqg["Q"])] == q_spec  # copied, not computed

@@ -1,12 +1,13 @@
 """The controller FMUs of the designs the report uses (guide §4: the annex lists plant *and* controller models).
 
 :func:`controller_designs` reads, from the experiments' results, the designs the report presents as its choices:
-the LQG of guide 3.2.9 (the spec's Q, R, W, V at its operating point) and the rig's integral-action LQG (LQI) of
+the LQG of guide 3.2.9 (the spec's Q, R, W, V at its operating point), the rig's integral-action LQG (LQI) of
 guide 3.3.4 (Q scaled by the chosen ``chosen.q_scale``, Qi with it, V scaled by the observer factor carried from
-3.3.3, the anti-windup time of the spec). :func:`ensure_controller_fmus` exports each with
-:func:`labsuite.control.export.export_controller` into a cache folder keyed by the SHA-256 of its design inputs
-and of labsuite's code (:func:`labsuite.experiments.runner.code_version`), so a second report does not compile
-again; the report then copies the cached files into ``annex/fmu/`` and lists them with their hashes.
+3.3.3, the anti-windup time of the spec) and the Twin Rotor's delayed PI of ``twin-delay-pi`` (the delay-LMI design
+the recipe exports, when it is the experiment's: see :func:`_twin_delayed_pi`). :func:`ensure_controller_fmus`
+exports each with :func:`labsuite.control.export.export_controller` into a cache folder keyed by the SHA-256 of
+its design inputs and of labsuite's code (:func:`labsuite.experiments.runner.code_version`), so a second report
+does not compile again; the report then copies the cached files into ``annex/fmu/`` and lists them with their hashes.
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ log = logging.getLogger(__name__)
 
 #: The experiments whose designs become controller FMUs: experiment -> (file stem, controller kind).
 CONTROLLER_EXPERIMENTS = {"guide-3.2.9-lqg": ("controller-lqg", "lqg"),
-                          "guide-3.3.4-rig-lqg": ("controller-rig-lqi", "lqi")}
+                          "guide-3.3.4-rig-lqg": ("controller-rig-lqi", "lqi"),
+                          "twin-delay-pi": ("controller-twin-delayed-pi", "delayed-pi")}
 
 
 @dataclass(frozen=True)
@@ -53,6 +55,8 @@ class ControllerDesignInputs:
         Keywords of ``plant.operating_point`` (``phi0_rad``, ``theta0_rad``, ``dtheta0_rad_s``).
     aw_time_s : float or None
         Anti-windup tracking time of ``lqi`` in s.
+    delay_s : float or None
+        Delay ``h`` of ``delayed-pi`` in s (its gains: the delay-LMI design at ``operating_point["phi0_rad"]``).
     fmi_version : int
         FMI version of the FMU.
     """
@@ -66,6 +70,7 @@ class ControllerDesignInputs:
     variant: str | Mapping[str, str] | None = None
     parameters: Mapping[str, float] = field(default_factory=dict)
     aw_time_s: float | None = None
+    delay_s: float | None = None
     fmi_version: int = 2
 
     @property
@@ -108,6 +113,11 @@ def controller_designs(results: Mapping[str, ExperimentResult]) -> list[Controll
             continue
         P = _params(r)
         spec = r.meta["spec"]
+        if kind == "delayed-pi":
+            d = _twin_delayed_pi(name, stem, r, P, spec)
+            if d is not None:
+                out.append(d)
+            continue
         try:
             op = {k: float(P[k]) for k in ("phi0_rad", "theta0_rad", "dtheta0_rad_s")}
             weights = {"Q": _diag(P["Q_diag"]), "R": _diag(P["R_diag"]), "W": _diag(P["W_diag"]),
@@ -128,6 +138,30 @@ def controller_designs(results: Mapping[str, ExperimentResult]) -> list[Controll
     return out
 
 
+def _twin_delayed_pi(name: str, stem: str, r: ExperimentResult, P: Mapping[str, Any], spec: Mapping[str, Any]
+                     ) -> ControllerDesignInputs | None:
+    """The delayed PI of ``twin-delay-pi`` as design inputs, when the exported law is the experiment's: the
+    export designs with :func:`labsuite.control.design.twin_delay.design_twin_delayed_pi` at its defaults (sigma,
+    phi0) and the given delay on the spec's plant, so a spec with another sigma or phi0 is left out (logged)
+    rather than exported with gains the experiment did not use."""
+    from labsuite.control.design.twin_delay import PHI0_RAD, SIGMA
+
+    try:
+        sigma, h, phi0 = float(P["sigma"]), float(P["h_s"]), float(P["phi0_rad"])
+    except (KeyError, TypeError, ValueError) as exc:
+        log.warning("annex: the controller of %s has no complete design (%s)", name, exc)
+        return None
+    if sigma != SIGMA or phi0 != PHI0_RAD:
+        log.warning("annex: the delayed PI of %s (sigma %g 1/s, phi0 %g rad) is not the exported design (sigma "
+                    "%g 1/s, phi0 %g rad): not in the annex", name, sigma, phi0, SIGMA, PHI0_RAD)
+        return None
+    # the experiment and the export both design on the spec's plant (variant, parameters) at (sigma, h, phi0)
+    return ControllerDesignInputs(stem=stem, experiment=name, plant=str(spec.get("plant", "twin-rotor")),
+                                  kind="delayed-pi", weights={}, operating_point={"phi0_rad": phi0},
+                                  variant=_variant(spec.get("variant")),
+                                  parameters=dict(spec.get("parameters") or {}), delay_s=h)
+
+
 def controller_digest(d: ControllerDesignInputs) -> str:
     """SHA-256 of a controller's design inputs and of the code that builds it (the cache key)."""
     from labsuite.experiments.runner import code_version
@@ -136,7 +170,7 @@ def controller_digest(d: ControllerDesignInputs) -> str:
                "variant": d.variant, "parameters": {k: repr(float(v)) for k, v in d.parameters.items()},
                "weights": {k: [repr(x) for x in v] for k, v in d.weights.items()},
                "operating_point": {k: repr(v) for k, v in d.operating_point.items()},
-               "aw_time_s": repr(d.aw_time_s), "fmi": d.fmi_version}
+               "aw_time_s": repr(d.aw_time_s), "delay_s": repr(d.delay_s), "fmi": d.fmi_version}
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 
@@ -175,6 +209,9 @@ def ensure_controller_fmu(d: ControllerDesignInputs, cache_dir: str | Path | Non
     folder = path.parent
     folder.mkdir(parents=True, exist_ok=True)
     plant = get_plant(d.plant, variant=d.variant, parameters=dict(d.parameters) or None)
+    if d.kind == "delayed-pi":  # the recipe's law: gains designed at phi0 = operating_point["phi0_rad"]
+        return export_controller(plant, fmi_version=d.fmi_version, out_dir=folder, file_name=d.file_name,
+                                 kind="delayed-pi", delay_s=d.delay_s)
     op = plant.operating_point(**dict(d.operating_point))
     w = {k: list(v) for k, v in d.weights.items()}
     kw: dict[str, Any] = {"Qi": w["Qi"], "aw_time_s": d.aw_time_s} if d.kind == "lqi" else {}

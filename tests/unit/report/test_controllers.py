@@ -102,3 +102,27 @@ def test_a_failing_build_leaves_the_report_without_that_controller(tmp_path, mon
     jobs = ctl.start_controller_fmus(_results(), tmp_path / "c")
     assert ctl.ensure_controller_fmus(jobs) == []
     assert "not built" in caplog.text
+
+
+def _twin_delay(sigma: float) -> ExperimentResult:
+    return ExperimentResult(name="twin-delay-pi", title_key="t", section="paper on the guide's plant",
+                            meta={"seed": 3, "spec": {"kind": "twin.delay_pi", "plant": "twin-rotor",
+                                                      "variant": "physical",
+                                                      "params": {"sigma": sigma, "h_s": 0.01, "phi0_rad": 0.2}}})
+
+
+def test_the_twin_rotors_delayed_pi_is_exported_only_when_it_is_the_experiments_design(caplog):
+    from labsuite.control.design.twin_delay import SIGMA
+
+    rs = {"twin-delay-pi": _twin_delay(SIGMA)}
+    (d,) = ctl.controller_designs(rs)
+    assert (d.stem, d.kind, d.delay_s, d.variant) == ("controller-twin-delayed-pi", "delayed-pi", 0.01, "physical")
+    assert d.operating_point == {"phi0_rad": 0.2}
+    # another sigma: the export (which designs at the default sigma) would not be the experiment's law
+    caplog.set_level("WARNING", logger="labsuite.report.controllers")
+    assert ctl.controller_designs({"twin-delay-pi": _twin_delay(2 * SIGMA)}) == []
+    assert "not the exported design" in caplog.text
+    # the delay is part of the cache key
+    from dataclasses import replace
+
+    assert ctl.controller_digest(d) != ctl.controller_digest(replace(d, delay_s=0.02))
