@@ -839,7 +839,8 @@ def derived_observer(recipe: LoopRecipe, model) -> LoopRecipe:
     return replace(r, observer_A=None, observer_B=None, observer_C=None, observer_D=None, **changes)
 
 
-def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None, controller_block=None) -> Loop:
+def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None, controller_block=None,
+                          plant_block=None) -> Loop:
     """Build the closed loop a recipe describes (the one place where labsuite's loops are assembled).
 
     Parameters
@@ -852,6 +853,9 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
     controller_block : Block, optional
         For ``controller = "block"``: the user's controller block (inputs named like the plant states,
         ``y_<output>`` for the measurements; outputs the plant's controls).
+    plant_block : callable, optional
+        ``plant_block(fmu_block) -> Block``: a stand-in for the plant FMU block with the same signals (the
+        grader's CVODES-integrated CasADi model); its ``description`` is recorded as ``metadata["plant"]``.
 
     Returns
     -------
@@ -977,6 +981,10 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
     if missing:
         raise InputError(f"plant_fmu '{fmu_path.name}' lacks the model's variables {missing} (states must be "
                          "exposed for state feedback)")
+    metadata: dict[str, Any] = {}
+    if plant_block is not None:
+        plant = plant_block(plant)
+        metadata["plant"] = getattr(plant, "description", type(plant).__name__)
     blocks: list[Any] = [plant]
     wires: list[str] = []
     designs: dict[str, Any] = {}
@@ -1030,26 +1038,26 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
         units = {d.name: d.unit for d in dist}
         blocks.append(Reference({k: (units[k], list(v)) for k, v in r.disturbances.items()}, name="dsteps"))
         sources.append(("dsteps", list(r.disturbances)))
+    feeding = {d.name: [s for s, sig in sources if d.name in sig] for d in dist}
     for d in dist:
-        feeding = [s for s, sig in sources if d.name in sig]
-        if len(feeding) == 1:
-            wires.append(f"{feeding[0]}.{d.name} -> plant.{d.name}")
-    multi = [d for d in dist if sum(d.name in sig for _, sig in sources) > 1]
+        if len(feeding[d.name]) == 1:
+            wires.append(f"{feeding[d.name][0]}.{d.name} -> plant.{d.name}")
+    multi = [d for d in dist if len(feeding[d.name]) > 1]
     if multi:
-        k_terms = max(sum(d.name in sig for _, sig in sources) for d in multi)
+        k_terms = max(len(feeding[d.name]) for d in multi)
         blocks.append(Sum([(d.name, d.unit) for d in multi], n_terms=k_terms, name="dist"))
         for d in multi:
-            feeding = [s for s, sig in sources if d.name in sig]
-            wires += [f"{s}.{d.name} -> dist.{d.name}_{j}" for j, s in enumerate(feeding, start=1)]
+            fed_by = feeding[d.name]
+            wires += [f"{s}.{d.name} -> dist.{d.name}_{j}" for j, s in enumerate(fed_by, start=1)]
             wires.append(f"dist.{d.name} -> plant.{d.name}")
-            if len(feeding) < k_terms:  # the missing terms are zero
+            if len(fed_by) < k_terms:  # the missing terms are zero
                 zero = f"zero_{d.name}"
                 blocks.append(Reference({d.name: (d.unit, [(-np.inf, 0.0)])}, name=zero))
-                wires += [f"{zero}.{d.name} -> dist.{d.name}_{j}" for j in range(len(feeding) + 1, k_terms + 1)]
+                wires += [f"{zero}.{d.name} -> dist.{d.name}_{j}" for j in range(len(fed_by) + 1, k_terms + 1)]
     for d in dist:
-        feeding = [s for s, sig in sources if d.name in sig]
-        if feeding:
-            signals[f"d.{d.name}"] = f"{feeding[0]}.{d.name}" if len(feeding) == 1 else f"dist.{d.name}"
+        if feeding[d.name]:
+            signals[f"d.{d.name}"] = (f"{feeding[d.name][0]}.{d.name}" if len(feeding[d.name]) == 1
+                                      else f"dist.{d.name}")
     limits = model.input_limits if r.saturate else None
 
     ctrl = None  # name of a state-feedback controller block that reads the states (true or estimated)
@@ -1084,15 +1092,12 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
             K = K_given
             designs["lqr"] = {"K": K.tolist()}
         refs = dict(r.references)
-        if ne and est == "kalman":
-            blocks.append(StateFeedback(np.hstack([K, K_extra]), state_names=(*states, *extra),
-                                        state_units=(*sunits, *extra_units), control_names=cnames,
-                                        control_units=cunits, x0=np.r_[x_op, np.zeros(ne)], u0=u_op, name="lqr",
-                                        sample_time_s=Ts, limits=limits, reference_states=tuple(refs)))
-        else:
-            blocks.append(StateFeedback(K, state_names=states, state_units=sunits, control_names=cnames,
-                                        control_units=cunits, x0=x_op, u0=u_op, name="lqr", sample_time_s=Ts,
-                                        limits=limits, reference_states=tuple(refs)))
+        fb = ne and est == "kalman"  # the estimated extra states (input disturbances) are fed back too
+        blocks.append(StateFeedback(np.hstack([K, K_extra]) if fb else K,
+                                    state_names=(*states, *extra) if fb else states,
+                                    state_units=(*sunits, *extra_units) if fb else sunits, control_names=cnames,
+                                    control_units=cunits, x0=np.r_[x_op, np.zeros(ne)] if fb else x_op, u0=u_op,
+                                    name="lqr", sample_time_s=Ts, limits=limits, reference_states=tuple(refs)))
         if refs:
             units = dict(zip(states, sunits, strict=True))
             ref_block = ({f"{k}_ref": (units[k], list(v)) for k, v in refs.items()},
@@ -1214,5 +1219,5 @@ def build_loop_simulation(recipe: LoopRecipe | Mapping[str, Any], *, model=None,
     bounds = ({f"plant.{o.name}": 2.0 for o in model.outputs if o.unit == "rad"} if r.divergence_bounds is None
               else dict(r.divergence_bounds))
     sim = Simulation(blocks, wires, dt_s=dt_s, divergence_bounds=bounds,
-                     metadata={"recipe": r.to_dict(), "signals": dict(signals)})
+                     metadata={"recipe": r.to_dict(), "signals": dict(signals), **metadata})
     return Loop(sim, r, designs, model, Path(fmu_path), signals)

@@ -9,10 +9,11 @@ to the test's initial state as FMU start values, stepped by the master once per 
 :class:`SandboxedController`, a labsuite block that forwards each sample's measurements to the
 :class:`~labsuite.grading.sandbox.ControllerSession` (the bubblewrap sandbox) and returns its controls,
 clipped to the input limits (``saturate = true``: the amplifier) while the commanded values are recorded as
-``controller.<control>_cmd``. ``plant = "model"`` in a task swaps only the plant of that loop for the CasADi
-model integrated by CVODES (:class:`CasadiPlant`, same names and wiring; the two agree to ~1e-6, see the tests):
-the recipe has no plant option other than an FMU, and the FMU's model-exchange interface integrated by the
-master (``interface = "me"``) is 5 to 20 times slower here, too slow for the session's wall-time budget.
+``controller.<control>_cmd``. ``plant = "model"`` in a task puts the CasADi model integrated by CVODES in the
+plant FMU's place (the builder's ``plant_block``: :class:`CasadiPlant`, same names and wiring; the two agree to
+~1e-6, see the tests): the recipe has no plant option other than an FMU, and the FMU's model-exchange interface
+integrated by the master (``interface = "me"``) is 5 to 20 times slower here, too slow for the session's wall-time
+budget.
 
 Two episodes start at the same initial deviation ``[design] x0_offset`` from the operating point: a nominal one
 without noise (cost J, settling time, overshoot) and a noisy one (the recipe's process noise on the
@@ -33,7 +34,7 @@ import numpy as np
 from labsuite.control.blocks import MeasurementNoise
 from labsuite.control.design import cost_J
 from labsuite.control.recipe import LoopRecipe, build_loop_simulation
-from labsuite.cosim import Block, ContinuousBlock, Signal, Simulation
+from labsuite.cosim import Block, ContinuousBlock, Signal
 from labsuite.errors import GradingError, InputError, SimulationError
 from labsuite.grading.sandbox import ControllerFailure, ControllerSession, SandboxLimits
 
@@ -190,6 +191,9 @@ class CasadiPlant(ContinuousBlock):
     name : str
         Block name (the recipe's ``"plant"``).
     """
+
+    #: What the result's metadata records as its plant.
+    description = "the CasADi model integrated by CVODES (plant = 'model')"
 
     def __init__(self, model, *, x0: np.ndarray, like, dt_s: float, name: str = "plant"):
         import casadi as ca
@@ -368,17 +372,15 @@ def run_closed_loop(session: ControllerSession, ref, spec, task, *, noisy: bool,
     block = SandboxedController(session, measured=[(n, units[n]) for n in measured], controls=controls,
                                 sample_time_s=dt, t_final_s=recipe.t_final_s, info=info,
                                 input_limits=m.input_limits, saturate=recipe.saturate, state_noise=state_noise)
+    swap = None
+    if task.option("plant", "fmu") == "model":  # the same loop with the CasADi model as its plant
+        def swap(fmu_block):
+            return CasadiPlant(m, x0=ref["x0"] + ref["dx0"], like=fmu_block, dt_s=dt)
     try:
-        loop = build_loop_simulation(recipe, model=m, controller_block=block)
+        loop = build_loop_simulation(recipe, model=m, controller_block=block, plant_block=swap)
     except InputError as exc:
         raise GradingError(f"closed-loop task '{task.id}': the loop recipe does not build: {exc}") from None
     sim = loop.simulation
-    if task.option("plant", "fmu") == "model":  # the same loop with the CasADi model as its plant
-        blocks = [CasadiPlant(m, x0=ref["x0"] + ref["dx0"], like=b, dt_s=dt) if b.name == "plant" else b
-                  for b in sim.blocks.values()]
-        sim = Simulation(blocks, sim.connections, dt_s=sim.dt_s, t0_s=sim.t0_s, divergence_bound=sim.divergence_bound,
-                         divergence_bounds=sim.divergence_bounds,
-                         metadata={**sim.metadata, "plant": "the CasADi model integrated by CVODES (plant = 'model')"})
     bounds = {k: v for k, v in recipe.divergence_bounds.items() if v < _NO_BOUND}
     failure = kind = None
     try:
