@@ -17,9 +17,9 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.image as mpimg  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import PIL.Image  # noqa: E402  (matplotlib's own dependency)
 from matplotlib.figure import Figure  # noqa: E402
 
 from labsuite.errors import InputError  # noqa: E402
@@ -425,7 +425,11 @@ def render_formats(spec: FigureSpec, *, formats=("svg", "png")) -> dict[str, byt
             canvas = FigureCanvasAgg(fig)
             canvas.draw()
             buf = io.BytesIO()
-            mpimg.imsave(buf, np.asarray(canvas.buffer_rgba()), format="png", dpi=dpi)
+            rgba = np.asarray(canvas.buffer_rgba())
+            # Opaque figures are written as RGB: an alpha channel would make WeasyPrint split and re-encode
+            # every figure twice (colour and soft mask) for the PDF, with nothing to show for it.
+            pixels = rgba[..., :3] if bool(np.all(rgba[..., 3] == 255)) else rgba
+            PIL.Image.fromarray(np.ascontiguousarray(pixels)).save(buf, format="png", dpi=(dpi, dpi))
             out["png"] = buf.getvalue()
             fig.set_layout_engine("none")  # keep that layout for the SVG
         if "svg" in formats:

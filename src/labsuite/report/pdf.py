@@ -2,12 +2,24 @@
 
 from __future__ import annotations
 
+import base64
+import gc
 import logging
+import os
+import re
+import signal
+import threading
 from pathlib import Path
 
 from labsuite.errors import LabsuiteError
 
 __all__ = ["html_to_pdf", "weasyprint_available", "ReportError"]
+
+
+#: Young-generation threshold of the garbage collector while WeasyPrint renders (Python's default is 700).
+GC_THRESHOLD = 50_000
+#: Longest error message the rendering child sends back, bytes.
+_MAX_MESSAGE = 4000
 
 
 class ReportError(LabsuiteError, RuntimeError):
@@ -51,29 +63,130 @@ def html_to_pdf(html_text: str, path: str | Path, *, base_url: str | Path | None
         raise ReportError(f"WeasyPrint is needed for report.pdf ({exc}); install it with "
                           "`pip install weasyprint` (Debian: the Pango libraries) or pass --no-pdf") from exc
 
-    fetcher = _data_only_fetcher(weasyprint)
     # WeasyPrint and fontTools log font subsetting chatter at INFO/WARNING; keep it out of the user's console.
     for name in ("weasyprint", "fontTools"):
         logging.getLogger(name).setLevel(logging.ERROR)
     out = Path(path)
+    if _can_fork():
+        _render_in_child(weasyprint, html_text, base_url, out)
+        return out
+    # In-process fallback (no fork, or other threads running): WeasyPrint allocates millions of small objects
+    # (boxes, styles) that live until the PDF is written; the collector's default young-generation threshold
+    # (700) makes it rescan them thousands of times, ~15 % of the rendering. A larger threshold while it runs.
+    thresholds = gc.get_threshold()
+    gc.set_threshold(GC_THRESHOLD, *thresholds[1:])
     try:
+        _render(weasyprint, html_text, base_url, out)
+    finally:
+        gc.set_threshold(*thresholds)
+    return out
+
+
+def _render(weasyprint, html_text: str, base_url, out: Path) -> None:
+    try:
+        html_text, images = _inline_images(html_text)
         doc = weasyprint.HTML(string=html_text, base_url=str(base_url) if base_url else None,
-                              url_fetcher=fetcher)
+                              url_fetcher=_data_only_fetcher(weasyprint, images))
         doc.write_pdf(out)
     except ReportError:
         raise
     except Exception as exc:  # noqa: BLE001 - any engine failure becomes one clear error
         raise ReportError(f"WeasyPrint failed to render the PDF: {exc}") from exc
-    return out
 
 
-def _data_only_fetcher(weasyprint):
-    """A URL fetcher that serves ``data:`` URIs only (a report must be self-contained; no network)."""
+def _can_fork() -> bool:
+    """``os.fork`` exists and no other thread runs (forking a threaded process can deadlock the child)."""
+    return hasattr(os, "fork") and threading.active_count() == 1 and not os.environ.get("LABSUITE_PDF_IN_PROCESS")
+
+
+def _render_in_child(weasyprint, html_text: str, base_url, out: Path) -> None:
+    """Render in a forked child: the OS frees WeasyPrint's ~300 MB at once when it exits.
+
+    In the parent those objects are cyclic garbage: collecting them costs ~0.9 s after every rendering, and
+    until then every collection of a caller that renders again walks them (a second ``write_report`` in the
+    same process was ~20 % slower). The child freezes what it inherits (``gc.freeze``: never walked, no
+    copy-on-write of the parent's pages) and runs without the cyclic collector (peak memory measured
+    +8 %, 377 MB against 349 MB for the whole report); it reports its outcome through a pipe.
+    """
+    read_fd, write_fd = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child (its effect, the PDF and its errors, is tested)
+        code, message = 0, b"ok"
+        try:
+            os.close(read_fd)
+            gc.freeze()
+            gc.disable()
+            _render(weasyprint, html_text, base_url, out)
+        except BaseException as exc:  # noqa: BLE001 - everything goes back to the parent
+            code, message = 1, str(exc).encode("utf-8", "replace")[:_MAX_MESSAGE]
+        try:
+            os.write(write_fd, message)
+        finally:
+            os._exit(code)
+    os.close(write_fd)
+    chunks = []
+    try:
+        while chunk := os.read(read_fd, 65536):
+            chunks.append(chunk)
+        _, status = os.waitpid(pid, 0)
+    except BaseException:  # Ctrl-C while waiting: stop the child too
+        try:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+        except (ProcessLookupError, ChildProcessError):
+            pass
+        raise
+    finally:
+        os.close(read_fd)
+    message = b"".join(chunks).decode("utf-8", "replace")
+    if os.WIFSIGNALED(status):
+        raise ReportError(f"the PDF renderer (WeasyPrint, process {pid}) was stopped by signal "
+                          f"{os.WTERMSIG(status)} (out of memory?)")
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise ReportError(message if message.startswith("WeasyPrint") else
+                          f"WeasyPrint failed to render the PDF: {message}")
+
+
+#: ``data:`` URIs of images in the HTML, served to WeasyPrint from memory under this scheme (see _inline_images).
+_IMAGE_SCHEME = "labsuite-image"
+_DATA_IMAGE = re.compile(r'(?<=src=")data:(image/(?:png|jpeg|svg\+xml));base64,([A-Za-z0-9+/=\s]+)(?=")')
+
+
+def _inline_images(html_text: str) -> tuple[str, dict[str, tuple[str, bytes]]]:
+    """Move the figures' ``data:`` URIs out of the HTML (``labsuite-image:N``), decoded once.
+
+    WeasyPrint's pure-Python HTML parser reads every character of the ~3 MB of base64 figures of the report
+    (~0.25 s) before the fetcher decodes them again; served from memory, the PDF is the same.
+    """
+    images: dict[str, tuple[str, bytes]] = {}
+
+    def take(m: re.Match) -> str:
+        key = f"{_IMAGE_SCHEME}:{len(images)}"
+        images[key] = (m.group(1), base64.b64decode(m.group(2)))
+        return key
+
+    return _DATA_IMAGE.sub(take, html_text), images
+
+
+def _data_only_fetcher(weasyprint, images: dict[str, tuple[str, bytes]] | None = None):
+    """A URL fetcher that serves ``data:`` URIs and ``images`` only (a report is self-contained; no network)."""
     urls = weasyprint.urls
+    images = images or {}
     if hasattr(urls, "URLFetcher"):  # WeasyPrint >= 66
-        return urls.URLFetcher(allowed_protocols={"data"}, fail_on_errors=True)
+
+        class _Fetcher(urls.URLFetcher):
+            def fetch(self, url, headers=None):
+                if url in images:
+                    mime, body = images[url]
+                    return urls.URLFetcherResponse(url, body, {"Content-Type": mime})
+                return super().fetch(url, headers)
+
+        return _Fetcher(allowed_protocols={"data"}, fail_on_errors=True)
 
     def fetch(url: str, *args, **kwargs):  # pragma: no cover - older WeasyPrint
+        if url in images:
+            mime, body = images[url]
+            return {"string": body, "mime_type": mime, "redirected_url": url}
         if not url.startswith("data:"):
             raise ReportError(f"the report tried to fetch {url!r}; a report must be self-contained")
         return urls.default_url_fetcher(url, *args, **kwargs)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import base64
 import datetime as _dt
+import functools
 import hashlib
 import html
 import importlib.metadata
@@ -338,13 +339,21 @@ def software_versions() -> dict[str, str]:
     return out
 
 
+@functools.lru_cache(maxsize=4)
+def _figure_code_digest(path: str) -> str:
+    """SHA-256 of the figure renderer's source (``report/figures.py``)."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def figure_digest(spec: FigureSpec) -> str:
     """SHA-256 of a figure's full content (data, labels, styles): the key of the rendered-figure cache."""
     import numpy as np
 
+    from labsuite.report import figures
     from labsuite.report.figures import STYLE
 
     h = hashlib.sha256()
+    h.update(_figure_code_digest(figures.__file__).encode())  # a change of the renderer redraws every figure
     h.update(repr(sorted((k, str(v)) for k, v in STYLE.items())).encode())
     h.update(repr((spec.key, spec.ncols)).encode())
     for p in spec.panels:

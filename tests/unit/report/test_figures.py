@@ -89,6 +89,21 @@ def test_png_and_svg_from_one_layout_have_the_figure_size(results):
     assert abs(img.shape[0] - ROW_HEIGHT_IN * dpi) <= 1
     width_pt = float(re.search(r'<svg[^>]* width="([\d.]+)pt"', out["svg"].decode()).group(1))
     assert abs(width_pt - TEXT_WIDTH_IN * 72) < 0.5  # SVG in points (72 per inch), printed with 0.1 pt precision
+    # an opaque figure is an RGB PNG: no alpha channel for WeasyPrint to split into a soft mask
+    from PIL import Image
+
+    png = Image.open(io.BytesIO(out["png"]))
+    assert png.mode == "RGB" and abs(png.info["dpi"][0] - dpi) < 0.05  # PNG stores pixels per metre: rounded
+
+
+def test_the_figure_cache_key_changes_with_the_renderer(results, monkeypatch):
+    from labsuite.report import render
+
+    spec = results["lqr-sweep"].figures[0]
+    key = render.figure_digest(spec)
+    assert render.figure_digest(spec) == key
+    monkeypatch.setattr(render, "_figure_code_digest", lambda path: "another version of figures.py")
+    assert render.figure_digest(spec) != key  # a changed renderer redraws, never reuses an old drawing
 
 
 def _crowded_spec():

@@ -160,6 +160,39 @@ def _constant_in_phi(exprs: Mapping[str, ca.SX], phi: ca.SX, P: ca.SX, p_nominal
     return out
 
 
+#: Agreement required between a collected expression and CasADi's (relative to its largest sampled value).
+COLLECTED_RTOL = 1e-12
+
+
+def _entry_latex(e: ca.SX, symbols: Mapping[str, str], variables: Mapping[str, ca.SX]) -> str:
+    """LaTeX of one entry: collected (``_collect``) when that is shorter and agrees numerically, else direct.
+
+    The collected form is an independent rewrite of the expression (expanded, like terms combined,
+    ``sin^2 + cos^2 = 1``); it is used only when it equals CasADi's expression at 16 deterministic sample
+    points of all its symbols (uniform in [-2, 2]; a polynomial identity holds everywhere) to
+    ``COLLECTED_RTOL`` of the largest sampled magnitude (a sum of ~20 terms in double precision agrees to
+    ~1e-15).
+    """
+    from labsuite.control.design._collect import collected_latex, collected_sx
+    from labsuite.control.design._latex import casadi_to_latex
+
+    direct = casadi_to_latex(e, symbols)
+    collected = collected_latex(e, symbols)
+    if collected is None or len(collected) >= len(direct):
+        return direct
+    rebuilt = collected_sx(e, variables)
+    syms = ca.symvar(e)
+    if rebuilt is None or not syms:
+        return direct
+    fn = ca.Function("c", [ca.vertcat(*syms)], [e, rebuilt])
+    rng = np.random.default_rng(20261217)
+    ref, err = 0.0, 0.0
+    for _ in range(16):
+        a, b = fn(rng.uniform(-2.0, 2.0, len(syms)))
+        ref, err = max(ref, abs(float(a))), max(err, abs(float(a) - float(b)))
+    return collected if err <= COLLECTED_RTOL * max(ref, 1e-300) else direct
+
+
 def structured_linearization(model, op=None, *, parameters: Mapping[str, float] | None = None
                              ) -> StructuredLinearization:
     """Entries of ``A`` and ``B`` of the Twin Rotor through named intermediates (see the module docstring).
@@ -183,7 +216,6 @@ def structured_linearization(model, op=None, *, parameters: Mapping[str, float] 
     InputError
         The plant is not the Twin Rotor.
     """
-    from labsuite.control.design._latex import casadi_to_latex
     from labsuite.models import twin_rotor as tr
 
     if model.name != tr.NAME:
@@ -292,6 +324,12 @@ def structured_linearization(model, op=None, *, parameters: Mapping[str, float] 
     symbols.update({_d_name(q): _d_tex(q) for q in d_sym})
     symbols.update({"kF_phi": _TEX["kF_phi"], "kF_theta": _TEX["kF_theta"]})
 
+    every_sym = {str(sv): sv for sv in (*xs.values(), *us.values(), *ps.values(), *q_sym.values(),
+                                         *d_sym.values(), *k_sym.values())}
+
+    def tex(e: ca.SX) -> str:
+        return _entry_latex(e, symbols, every_sym)
+
     units_I = "kg.m^2"
     inter: list[Intermediate] = []
     descr = {"I_yy": "inertia about the elevation axis", "I_yz": "product of inertia (elevation-yaw coupling)",
@@ -300,30 +338,30 @@ def structured_linearization(model, op=None, *, parameters: Mapping[str, float] 
     for q in _INERTIA:
         e = expr_of[q]
         extra = " (independent of phi)" if q in constant else ""
-        inter.append(Intermediate(q, _TEX[q], str(e), casadi_to_latex(e, symbols), val[q], units_I,
+        inter.append(Intermediate(q, _TEX[q], str(e), tex(e), val[q], units_I,
                                   descr[q] + extra))
         if q in constant:
             continue
         de = ca.jacobian(e, phi)
-        inter.append(Intermediate(_d_name(q), _d_tex(q), str(de), casadi_to_latex(de, symbols), dval[q],
+        inter.append(Intermediate(_d_name(q), _d_tex(q), str(de), tex(de), dval[q],
                                   units_I + "/rad", f"derivative of {q} with respect to phi"))
     e = expr_of["T_g"]
-    inter.append(Intermediate("T_g", "T_g", str(e), casadi_to_latex(e, symbols), val["T_g"], "N.m",
+    inter.append(Intermediate("T_g", "T_g", str(e), tex(e), val["T_g"], "N.m",
                               "gravity torque on the elevation axis (44)"))
     de = ca.jacobian(e, phi)
-    inter.append(Intermediate(_d_name("T_g"), _d_tex("T_g"), str(de), casadi_to_latex(de, symbols), dval["T_g"],
+    inter.append(Intermediate(_d_name("T_g"), _d_tex("T_g"), str(de), tex(de), dval["T_g"],
                               "N.m/rad", "derivative of T_g with respect to phi"))
-    inter.append(Intermediate("det_J", _TEX["det_J"], str(det_in_q), casadi_to_latex(det_in_q, symbols), val["det_J"],
+    inter.append(Intermediate("det_J", _TEX["det_J"], str(det_in_q), tex(det_in_q), val["det_J"],
                               "kg^2.m^4", "determinant of the inertia matrix J(phi) of (45)"))
-    inter.append(Intermediate(_d_name("det_J"), _d_tex("det_J"), str(ddet_in_q), casadi_to_latex(ddet_in_q, symbols),
+    inter.append(Intermediate(_d_name("det_J"), _d_tex("det_J"), str(ddet_in_q), tex(ddet_in_q),
                               dval["det_J"], "kg^2.m^4/rad", "derivative of det_J with respect to phi"))
     for F, w, K in (("F_phi", w_phi, "K_phi"), ("F_theta", w_theta, "K_theta")):
         e = ps[K] * w * ca.fabs(w)
-        inter.append(Intermediate(F, _TEX[F], str(e), casadi_to_latex(e, symbols), val[F], "N",
+        inter.append(Intermediate(F, _TEX[F], str(e), tex(e), val[F], "N",
                                   f"thrust K w |w| of the {'main' if F == 'F_phi' else 'tail'} rotor (27)-(28)"))
         ke = 2 * ps[K] * ca.fabs(w)
         kn = "kF_phi" if F == "F_phi" else "kF_theta"
-        inter.append(Intermediate(kn, _TEX[kn], str(ke), casadi_to_latex(ke, symbols), kval[F], "N.s/rad",
+        inter.append(Intermediate(kn, _TEX[kn], str(ke), tex(ke), kval[F], "N.s/rad",
                                   f"thrust slope dF/dw = 2 K |w| of the {'main' if F == 'F_phi' else 'tail'} rotor"))
 
     # --- evaluate the structured form and compare with the numeric Jacobian ------------------------------------
@@ -346,7 +384,7 @@ def structured_linearization(model, op=None, *, parameters: Mapping[str, float] 
         scale = np.where(scale > 0, scale, 1.0)
         err = max(err, float(np.max(np.abs(values[k] - numeric[k]) / scale[:, None])))
     entries = {k: {rc: str(e) for rc, e in structured[k].items()} for k in ("A", "B")}
-    latex = {k: {rc: casadi_to_latex(e, symbols) for rc, e in structured[k].items()} for k in ("A", "B")}
+    latex = {k: {rc: tex(e) for rc, e in structured[k].items()} for k in ("A", "B")}
     # at the point: states and inputs substituted (CasADi folds sin(phi0), dphi0 = 0, ...); parameters and
     # intermediates stay symbolic
     xu = ca.vertcat(X, U)
@@ -354,7 +392,7 @@ def structured_linearization(model, op=None, *, parameters: Mapping[str, float] 
     at_op = {k: {rc: ca.Function("s", [xu, Pv, *all_syms], [e])(xu_val, Pv, *all_syms)
                  for rc, e in structured[k].items()} for k in ("A", "B")}
     entries_op = {k: {rc: str(e) for rc, e in at_op[k].items() if not e.is_zero()} for k in ("A", "B")}
-    latex_op = {k: {rc: casadi_to_latex(e, symbols) for rc, e in at_op[k].items() if not e.is_zero()}
+    latex_op = {k: {rc: tex(e) for rc, e in at_op[k].items() if not e.is_zero()}
                 for k in ("A", "B")}
     longest = max((len(t) for d in entries.values() for t in d.values()), default=0)
     return StructuredLinearization(intermediates=tuple(inter), entries=entries, latex=latex, entries_op=entries_op,
