@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import base64
+import contextlib
 import gc
 import logging
 import os
 import re
 import signal
+import struct
 import threading
 from pathlib import Path
 
@@ -87,11 +89,66 @@ def _render(weasyprint, html_text: str, base_url, out: Path) -> None:
         html_text, images = _inline_images(html_text)
         doc = weasyprint.HTML(string=html_text, base_url=str(base_url) if base_url else None,
                               url_fetcher=_data_only_fetcher(weasyprint, images))
-        doc.write_pdf(out)
+        with _png_passthrough(weasyprint):
+            doc.write_pdf(out)
     except ReportError:
         raise
     except Exception as exc:  # noqa: BLE001 - any engine failure becomes one clear error
         raise ReportError(f"WeasyPrint failed to render the PDF: {exc}") from exc
+
+
+def png_idat(data: bytes) -> bytes | None:
+    """The concatenated IDAT chunks of an 8-bit, non-interlaced RGB or grey PNG, else None.
+
+    That zlib stream of filtered scanlines is exactly what a PDF image with ``/FlateDecode`` and PNG
+    predictors (``/Predictor 15``) reads, for the same pixels.
+    """
+    if not data.startswith(b"\x89PNG\r\n\x1a\n"):
+        return None
+    pos, chunks = 8, []
+    while pos + 8 <= len(data):
+        length, kind = struct.unpack(">I4s", data[pos:pos + 8])
+        body = data[pos + 8:pos + 8 + length]
+        if kind == b"IHDR":
+            _, _, depth, colour, _, _, interlace = struct.unpack(">IIBBBBB", body)
+            if depth != 8 or colour not in (0, 2) or interlace:
+                return None
+        elif kind == b"IDAT":
+            chunks.append(body)
+        elif kind in (b"PLTE", b"tRNS"):
+            return None
+        pos += 12 + length
+    return b"".join(chunks) or None
+
+
+@contextlib.contextmanager
+def _png_passthrough(weasyprint):
+    """Let WeasyPrint copy an opaque 8-bit PNG's compressed pixels instead of decoding and re-encoding them.
+
+    WeasyPrint (``images.RasterImage._get_png_data``) opens every PNG with Pillow, saves it again and keeps the
+    IDAT chunks of the copy: ~25 ms per figure, ~0.8 s for the report's 31 figures (CPU profile). For the PNGs
+    :func:`png_idat` accepts, the IDAT chunks of the file itself are the same pixels; anything else goes the
+    engine's way. The engine's method is put back afterwards; without it (another WeasyPrint) nothing changes.
+    """
+    cls = getattr(getattr(weasyprint, "images", None), "RasterImage", None)
+    original = getattr(cls, "_get_png_data", None) if cls is not None else None
+    if original is None:
+        yield
+        return
+
+    def get_png_data(pillow_image):
+        fp = getattr(pillow_image, "fp", None)
+        if getattr(pillow_image, "format", None) == "PNG" and fp is not None and hasattr(fp, "getvalue"):
+            idat = png_idat(fp.getvalue())
+            if idat is not None:
+                return idat
+        return original(pillow_image)
+
+    cls._get_png_data = staticmethod(get_png_data)
+    try:
+        yield
+    finally:
+        cls._get_png_data = staticmethod(original)
 
 
 def _can_fork() -> bool:

@@ -102,3 +102,55 @@ def test_other_urls_are_refused(tmp_path, weasyprint):
     html = '<html><body><img src="http://example.invalid/a.png"></body></html>'
     with pytest.raises(ReportError):
         html_to_pdf(html, tmp_path / "x.pdf")
+
+
+def _png_of(mode: str, **save) -> bytes:
+    from PIL import Image
+
+    rng = np.random.default_rng(3)
+    shape = {"RGB": (7, 9, 3), "L": (7, 9), "RGBA": (7, 9, 4)}[mode]
+    buf = io.BytesIO()
+    Image.fromarray(rng.integers(0, 256, shape, dtype=np.uint8), mode=mode).save(buf, format="png", **save)
+    return buf.getvalue()
+
+
+def test_png_idat_only_for_what_a_pdf_reads_directly():
+    import zlib
+
+    rgb = _png_of("RGB")
+    idat = pdf_engine.png_idat(rgb)
+    # the IDAT stream is the filtered scanlines: 7 rows of 1 filter byte + 9 * 3 samples
+    assert len(zlib.decompress(idat)) == 7 * (1 + 9 * 3)
+    assert pdf_engine.png_idat(_png_of("L")) is not None
+    assert pdf_engine.png_idat(_png_of("RGBA")) is None  # alpha: WeasyPrint splits it into a soft mask
+    assert pdf_engine.png_idat(b"GIF89a") is None  # not a PNG
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.zeros((4, 4), np.uint8), mode="L").convert("P").save(buf, format="png")
+    assert pdf_engine.png_idat(buf.getvalue()) is None  # palette
+
+
+def test_figures_reach_the_pdf_pixel_for_pixel(tmp_path, weasyprint, monkeypatch):
+    """The passthrough of the compressed pixels keeps them exact (pdfimages extracts what the PDF holds)."""
+    import shutil
+    import subprocess
+
+    if shutil.which("pdfimages") is None:
+        pytest.skip("pdfimages (poppler-utils) is not installed")
+    from PIL import Image
+
+    cls = weasyprint.images.RasterImage
+    before = cls.__dict__["_get_png_data"]
+    png = _png_of("RGB")
+    html = f'<html><body><img src="data:image/png;base64,{base64.b64encode(png).decode()}"></body></html>'
+    used = []
+    real = pdf_engine.png_idat
+    monkeypatch.setattr(pdf_engine, "_can_fork", lambda: False)  # in this process, to see the calls
+    monkeypatch.setattr(pdf_engine, "png_idat", lambda data: used.append(1) or real(data))
+    out = html_to_pdf(html, tmp_path / "x.pdf")
+    assert used == [1]  # the figure's own IDAT went into the PDF
+    assert cls.__dict__["_get_png_data"].__func__ is before.__func__  # the engine's method is back
+    subprocess.run(["pdfimages", "-png", str(out), str(tmp_path / "img")], check=True)
+    (extracted,) = sorted(tmp_path.glob("img*.png"))
+    np.testing.assert_array_equal(np.asarray(Image.open(extracted)), np.asarray(Image.open(io.BytesIO(png))))
