@@ -95,12 +95,16 @@ def test_annex_lists_every_fmu_and_spec_with_matching_hashes(results, reports):
     assert recorded and recorded <= fmus  # every FMU an experiment simulated is in the annex
     specs = {a["used_by"][0] for a in annex if a["kind"] == "spec"}
     assert specs == set(results)
-    # the controller FMUs of the chosen designs (3.2.9 LQG, 3.3.4 rig LQI, the Twin Rotor's delayed PI), each
+    # the controller FMUs of the chosen designs (3.2.9 LQG, 3.3.4 rig LQI, both delayed PIs), each
     # carrying its design
     from labsuite.control.export import read_controller_design
 
     ctrl = {a["used_by"][0]: a for a in annex if a["kind"] == "controller"}
-    assert set(ctrl) == {"guide-3.2.9-lqg", "guide-3.3.4-rig-lqg", "twin-delay-pi"}
+    assert set(ctrl) == {"guide-3.2.9-lqg", "guide-3.3.4-rig-lqg", "twin-delay-pi", "paper-4.3-simulation"}
+    heli = read_controller_design(rep.directory / ctrl["paper-4.3-simulation"]["file"])
+    law = results["paper-4.3-simulation"].meta["delayed_pi_law"]
+    # the helicopter's delayed PI carries the gains the experiment designed and simulated, bit for bit
+    assert heli["K0"] == law["K0"] and heli["K1"] == law["K1"]
     dpi = read_controller_design(rep.directory / ctrl["twin-delay-pi"]["file"])
     (table,) = [t for t in results["twin-delay-pi"].tables if t.key == "K0_min_mu"]
     cols = list(table.columns[1:])

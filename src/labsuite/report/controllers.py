@@ -4,7 +4,8 @@
 the LQG of guide 3.2.9 (the spec's Q, R, W, V at its operating point), the rig's integral-action LQG (LQI) of
 guide 3.3.4 (Q scaled by the chosen ``chosen.q_scale``, Qi with it, V scaled by the observer factor carried from
 3.3.3, the anti-windup time of the spec) and the Twin Rotor's delayed PI of ``twin-delay-pi`` (the delay-LMI design
-the recipe exports, when it is the experiment's: see :func:`_twin_delayed_pi`). :func:`ensure_controller_fmus`
+the recipe exports, when it is the experiment's: see :func:`_twin_delayed_pi`) and the helicopter's delayed PI of
+paper 4.3 (the gains the experiment designed and simulated: :func:`_heli_delayed_pi`). :func:`ensure_controller_fmus`
 exports each with :func:`labsuite.control.export.export_controller` into a cache folder keyed by the SHA-256 of
 its design inputs and of labsuite's code (:func:`labsuite.experiments.runner.code_version`), so a second report
 does not compile again; the report then copies the cached files into ``annex/fmu/`` and lists them with their hashes.
@@ -32,7 +33,8 @@ log = logging.getLogger(__name__)
 #: The experiments whose designs become controller FMUs: experiment -> (file stem, controller kind).
 CONTROLLER_EXPERIMENTS = {"guide-3.2.9-lqg": ("controller-lqg", "lqg"),
                           "guide-3.3.4-rig-lqg": ("controller-rig-lqi", "lqi"),
-                          "twin-delay-pi": ("controller-twin-delayed-pi", "delayed-pi")}
+                          "twin-delay-pi": ("controller-twin-delayed-pi", "delayed-pi"),
+                          "paper-4.3-simulation": ("controller-heli-delayed-pi", "delayed-pi")}
 
 
 @dataclass(frozen=True)
@@ -56,7 +58,13 @@ class ControllerDesignInputs:
     aw_time_s : float or None
         Anti-windup tracking time of ``lqi`` in s.
     delay_s : float or None
-        Delay ``h`` of ``delayed-pi`` in s (its gains: the delay-LMI design at ``operating_point["phi0_rad"]``).
+        Delay ``h`` of ``delayed-pi`` in s (its gains: ``gains`` when given, else the Twin Rotor's delay-LMI design at
+        ``operating_point["phi0_rad"]``).
+    gains : mapping
+        ``{"K0": rows, "K1": rows}`` of a ``delayed-pi`` whose gains the experiment computed (the helicopter's
+        mu-minimizing LMI solution of paper 4.3), empty otherwise.
+    sample_time_s : float or None
+        Sample time ``T_s`` of such a ``delayed-pi`` in s (None: the export's default).
     fmi_version : int
         FMI version of the FMU.
     """
@@ -71,6 +79,8 @@ class ControllerDesignInputs:
     parameters: Mapping[str, float] = field(default_factory=dict)
     aw_time_s: float | None = None
     delay_s: float | None = None
+    gains: Mapping[str, tuple[tuple[float, ...], ...]] = field(default_factory=dict)
+    sample_time_s: float | None = None
     fmi_version: int = 2
 
     @property
@@ -114,7 +124,7 @@ def controller_designs(results: Mapping[str, ExperimentResult]) -> list[Controll
         P = _params(r)
         spec = r.meta["spec"]
         if kind == "delayed-pi":
-            d = _twin_delayed_pi(name, stem, r, P, spec)
+            d = (_heli_delayed_pi if name == "paper-4.3-simulation" else _twin_delayed_pi)(name, stem, r, P, spec)
             if d is not None:
                 out.append(d)
             continue
@@ -162,6 +172,29 @@ def _twin_delayed_pi(name: str, stem: str, r: ExperimentResult, P: Mapping[str, 
                                   parameters=dict(spec.get("parameters") or {}), delay_s=h)
 
 
+def _heli_delayed_pi(name: str, stem: str, r: ExperimentResult, P: Mapping[str, Any], spec: Mapping[str, Any]
+                     ) -> ControllerDesignInputs | None:
+    """The helicopter's delayed PI of paper 4.3 as design inputs: the gains the experiment designed and simulated
+    (``meta["delayed_pi_law"]``: the mu-minimizing LMI solution, full precision), its delay and sample time. A
+    run without saturation is left out (logged): the exported law always saturates."""
+    law = r.meta.get("delayed_pi_law")
+    try:
+        K0 = tuple(tuple(float(v) for v in row) for row in law["K0"])
+        K1 = tuple(tuple(float(v) for v in row) for row in law["K1"])
+        h, ts, sat = float(law["delay_s"]), float(law["sample_time_s"]), bool(law["saturate"])
+    except (KeyError, TypeError, ValueError) as exc:
+        log.warning("annex: the controller of %s has no complete design (%s)", name, exc)
+        return None
+    if not sat:
+        log.warning("annex: the delayed PI of %s ran without saturation; the exported law saturates: not in the "
+                    "annex", name)
+        return None
+    return ControllerDesignInputs(stem=stem, experiment=name, plant=str(spec.get("plant", "helicopter-3dof")),
+                                  kind="delayed-pi", weights={}, operating_point={},
+                                  variant=_variant(spec.get("variant")), parameters=dict(spec.get("parameters") or {}),
+                                  delay_s=h, gains={"K0": K0, "K1": K1}, sample_time_s=ts)
+
+
 def controller_digest(d: ControllerDesignInputs) -> str:
     """SHA-256 of a controller's design inputs and of the code that builds it (the cache key)."""
     from labsuite.experiments.runner import code_version
@@ -170,7 +203,9 @@ def controller_digest(d: ControllerDesignInputs) -> str:
                "variant": d.variant, "parameters": {k: repr(float(v)) for k, v in d.parameters.items()},
                "weights": {k: [repr(x) for x in v] for k, v in d.weights.items()},
                "operating_point": {k: repr(v) for k, v in d.operating_point.items()},
-               "aw_time_s": repr(d.aw_time_s), "delay_s": repr(d.delay_s), "fmi": d.fmi_version}
+               "aw_time_s": repr(d.aw_time_s), "delay_s": repr(d.delay_s), "fmi": d.fmi_version,
+               "gains": {k: [[repr(x) for x in row] for row in v] for k, v in d.gains.items()},
+               "sample_time_s": repr(d.sample_time_s)}
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 
@@ -209,9 +244,10 @@ def ensure_controller_fmu(d: ControllerDesignInputs, cache_dir: str | Path | Non
     folder = path.parent
     folder.mkdir(parents=True, exist_ok=True)
     plant = get_plant(d.plant, variant=d.variant, parameters=dict(d.parameters) or None)
-    if d.kind == "delayed-pi":  # the recipe's law: gains designed at phi0 = operating_point["phi0_rad"]
+    if d.kind == "delayed-pi":  # given gains (paper 4.3), or the recipe's design at operating_point["phi0_rad"]
+        given = {"K0": [list(r) for r in d.gains["K0"]], "K1": [list(r) for r in d.gains["K1"]]} if d.gains else {}
         return export_controller(plant, fmi_version=d.fmi_version, out_dir=folder, file_name=d.file_name,
-                                 kind="delayed-pi", delay_s=d.delay_s)
+                                 kind="delayed-pi", delay_s=d.delay_s, sample_time_s=d.sample_time_s, **given)
     op = plant.operating_point(**dict(d.operating_point))
     w = {k: list(v) for k, v in d.weights.items()}
     kw: dict[str, Any] = {"Qi": w["Qi"], "aw_time_s": d.aw_time_s} if d.kind == "lqi" else {}

@@ -714,13 +714,26 @@ def criteria_rows(cat: Catalog, result: ExperimentResult) -> list[list[Markup]]:
                 value = (_nowrap(Markup("{}{}").format(format_number(lo), unit)) if lo == hi else
                          Markup("{} … {}").format(_nowrap(format_number(lo)),
                                                   _nowrap(Markup("{}{}").format(format_number(hi), unit))))
-                key = Markup('<span class="verdict-group">{}</span>').format(
-                    cat.html("criteria.group", {"n": len(item), "first": item[0].key, "last": item[-1].key}))
+                key = Markup('<span class="verdict-group">{}</span>').format(_key_breaks(
+                    cat.html("criteria.group", {"n": len(item), "first": item[0].key, "last": item[-1].key})))
                 rows.append([key, name, value, need, outcome(True, len(item))])
             else:
                 value = _nowrap(Markup("{}{}").format(format_number(v.value), unit))
-                rows.append([Markup("<code>{}</code>").format(v.key), name, value, need, outcome(v.passed)])
+                rows.append([Markup("<code>{}</code>").format(_key_breaks(Markup.escape(v.key))), name, value, need,
+                             outcome(v.passed)])
     return rows
+
+
+_KEY_BREAK = re.compile(r"(?<=_)|(?<=[.])(?=[A-Za-z])")
+
+
+def _key_breaks(text: Markup) -> Markup:
+    """Escaped text with a line-break opportunity (``<wbr>``) after each ``_`` and each ``.`` before a letter.
+
+    Verdict keys such as ``q0.1_r0.1.completes`` then wrap between their parts in a narrow column, never
+    inside ``completes`` or ``0.1`` (the cell's ``overflow-wrap: anywhere`` stays the last resort).
+    """
+    return Markup(_KEY_BREAK.sub("<wbr>", str(text)))
 
 
 def _criteria_table(cat: Catalog, result: ExperimentResult, *, id_: str, number: int) -> TableView:

@@ -126,3 +126,57 @@ def test_the_twin_rotors_delayed_pi_is_exported_only_when_it_is_the_experiments_
     from dataclasses import replace
 
     assert ctl.controller_digest(d) != ctl.controller_digest(replace(d, delay_s=0.02))
+
+
+def _heli_sim(saturate: bool = True) -> ExperimentResult:
+    from labsuite.models.helicopter import PAPER_K0, PAPER_K1
+
+    law = {"K0": (1.1 * PAPER_K0).tolist(), "K1": PAPER_K1.tolist(), "delay_s": 0.01, "sample_time_s": 0.005,
+           "saturate": saturate, "u_trim": [2.0, 0.0], "design": "min_mu", "sigma_per_s": 0.3}
+    return ExperimentResult(name="paper-4.3-simulation", title_key="t", section="paper 4.3",
+                            meta={"seed": 4, "spec": {"kind": "heli.sim", "plant": "helicopter-3dof",
+                                                      "params": {"sigma": 0.3, "h_s": 0.01}},
+                                  "delayed_pi_law": law})
+
+
+def test_the_helicopters_delayed_pi_carries_the_experiments_gains(caplog):
+    import numpy as np
+
+    from labsuite.models.helicopter import PAPER_K0, PAPER_K1
+
+    (d,) = ctl.controller_designs({"paper-4.3-simulation": _heli_sim()})
+    assert (d.stem, d.kind, d.delay_s, d.sample_time_s) == ("controller-heli-delayed-pi", "delayed-pi", 0.01, 0.005)
+    np.testing.assert_array_equal(np.asarray(d.gains["K0"]), 1.1 * PAPER_K0)  # full precision, not the printed table
+    np.testing.assert_array_equal(np.asarray(d.gains["K1"]), PAPER_K1)
+    from dataclasses import replace
+
+    other = replace(d, gains={"K0": d.gains["K1"], "K1": d.gains["K0"]})
+    assert ctl.controller_digest(d) != ctl.controller_digest(other)  # the gains are part of the cache key
+    assert ctl.controller_digest(d) != ctl.controller_digest(replace(d, sample_time_s=0.01))
+    caplog.set_level("WARNING", logger="labsuite.report.controllers")
+    assert ctl.controller_designs({"paper-4.3-simulation": _heli_sim(saturate=False)}) == []
+    assert "without saturation" in caplog.text
+
+
+def test_the_exported_helicopter_law_is_the_one_the_experiment_simulates():
+    """The block export_controller turns into C (delayed_pi_block with the given gains, delay and sample time)
+    equals the block of the experiment's own loop recipe, parameter for parameter (exactly: same numbers in)."""
+    import numpy as np
+
+    from labsuite.control.export import delayed_pi_block
+    from labsuite.control.recipe import build_loop_simulation
+    from labsuite.experiments.library._sim import HeliRun, heli_recipe
+    from labsuite.models import get_plant
+
+    d = ctl.controller_designs({"paper-4.3-simulation": _heli_sim()})[0]
+    plant = get_plant("helicopter-3dof")
+    u_trim = tuple(float(v) for v in plant.default_operating_point().u0[list(plant.control_indices)])
+    run = HeliRun(t_final_s=1.0, dt_s=d.sample_time_s, x_init=(0.1, 0, 0, 0, 0, 0), K0=np.asarray(d.gains["K0"]),
+                  K1=np.asarray(d.gains["K1"]), h_s=d.delay_s, u_trim=u_trim)
+    sim_block = build_loop_simulation(heli_recipe(plant, run), model=plant).simulation.blocks["delayed_pi"]
+    fmu_block, info = delayed_pi_block(plant, K0=[list(r) for r in d.gains["K0"]], K1=[list(r) for r in d.gains["K1"]],
+                                       delay_s=d.delay_s, sample_time_s=d.sample_time_s, dt_s=d.sample_time_s)
+    assert info["gains_source"] == "given"
+    for attr in ("K0", "K1", "x0", "u0", "y_ref", "lo", "hi", "sample_time_s", "delay_samples", "history"):
+        np.testing.assert_array_equal(np.asarray(getattr(fmu_block, attr)), np.asarray(getattr(sim_block, attr)),
+                                      err_msg=attr)

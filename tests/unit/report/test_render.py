@@ -296,7 +296,8 @@ def test_criteria_table_and_cut_short_runs_from_the_verdicts(results, catalog_wi
     ev = doc.experiments["lqr-sweep"]
     tab = next(t for t in ev.tables if t.caption_key == "criteria.caption")
     assert tab is ev.tables[-1] and len(tab.rows) == 3 and tab in doc.tables  # numbered with the others
-    cells = [[str(c).replace("\xa0", " ") for c in r] for r in tab.rows]  # values keep their units: no-break spaces
+    # values keep their units (no-break spaces); keys wrap only between their parts (<wbr>)
+    cells = [[str(c).replace("\xa0", " ").replace("<wbr>", "") for c in r] for r in tab.rows]
     assert "a.completes" in cells[0][0] and "0.25" in cells[0][2] and "≥ 0.999" in cells[0][3]
     assert cat.text("criteria.fail") in cells[0][4] and cat.text("criteria.pass") in cells[1][4]
     assert "4 ×10" not in cells[2][2] and "0.004 rad" in cells[2][2] and "≤ 0.01 rad" in cells[2][3]
@@ -319,9 +320,20 @@ def test_criteria_rows_group_passing_verdicts_and_keep_failures(catalog_with_tes
     vs += (Verdict("bad.regulates", "regulates", 0.5, "<=", 0.01, "rad", False),)
     res = ExperimentResult(name="x", title_key="t", section="guide 3.2 item 7", verdicts=vs,
                            meta={"spec": {"criteria": {"regulates": {"description": "max |e| (test)"}}}})
-    rows = [[str(c).replace("\u00a0", " ") for c in r]
-            for r in criteria_rows(catalog_with_test_keys("en"), res)]  # values keep their unit: no-break spaces
+    raw = criteria_rows(catalog_with_test_keys("en"), res)
+    assert "d0.<wbr>regulates" in str(raw[0][0]) and "bad.<wbr>regulates" in str(raw[1][0])
+    rows = [[str(c).replace("\u00a0", " ").replace("<wbr>", "") for c in r]
+            for r in raw]  # values keep their unit: no-break spaces; keys may wrap between their parts
     assert len(rows) == 2  # the passing ones in one row, the failure on its own
     assert f"{n} verdicts: d0.regulates … d{n - 1}.regulates" in rows[0][0] and "0.001 … 0.005 rad" in rows[0][2]
     assert f"({n})" in rows[0][4] and "bad.regulates" in rows[1][0] and "not met" in rows[1][4]
     assert "max |e| (test)" in rows[0][1] and "max |e|" not in rows[1][1]
+
+
+def test_verdict_keys_wrap_between_their_parts_only():
+    from markupsafe import Markup
+
+    from labsuite.report.render import _key_breaks
+
+    assert str(_key_breaks(Markup.escape("q0.1_r0.1.completes"))) == "q0.1_<wbr>r0.1.<wbr>completes"
+    assert str(_key_breaks(Markup.escape("a<b>.c"))) == "a&lt;b&gt;.<wbr>c"  # escaped first, never raw HTML

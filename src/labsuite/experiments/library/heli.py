@@ -407,6 +407,10 @@ def sim(ctx: Context) -> None:
         ctx.figure(f"{tag}", "fig.heli.sim", panels, ncols=2, gains=gname, disturbance=dist,
                    intervals_s=sweep["intervals_s"] if dist else [])
     ctx.meta["design"] = P["design"]
+    # the law the "designed" runs used, at full precision (the report's annex exports it as a controller FMU)
+    ctx.meta["delayed_pi_law"] = {"K0": np.asarray(d.K0, float).tolist(), "K1": np.asarray(d.K1, float).tolist(),
+                                  "delay_s": h, "sample_time_s": float(P["dt_s"]), "saturate": bool(P["saturate"]),
+                                  "u_trim": list(u_trim), "design": P["design"], "sigma_per_s": sigma}
 
 
 def _heli_point(args):
