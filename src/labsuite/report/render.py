@@ -657,17 +657,27 @@ def _nowrap(text: Markup) -> Markup:
     return Markup(re.sub(r" (?![^<]*>)", "\u00a0", str(text)))
 
 
-def _verdict_unit(cat: Catalog, unit: str | None) -> str:
-    """A verdict's unit after its value (``" rad"``, ``" estados"``: words through :func:`_phrase`; 1: none)."""
-    return f" {pretty_unit(_phrase(cat, unit))}" if unit and unit != "1" else ""
+def _verdict_unit(cat: Catalog, unit: str | None, value: Any = None) -> str:
+    """A verdict's unit after its value (``" rad"``, ``" estados"``: words through :func:`_phrase`; 1: none).
+
+    A count unit that is a word agrees with its value: ``1 estado``, ``2 estados`` (the singular is the catalog's
+    ``text.<unit>.one``; a unit without one is printed as it is).
+    """
+    if not unit or unit == "1":
+        return ""
+    if isinstance(value, int | float) and not isinstance(value, bool) and abs(value) == 1:
+        one = cat.messages.get(f"text.{unit}.one")
+        if one:
+            return f" {one}"
+    return f" {pretty_unit(_phrase(cat, unit))}"
 
 
 def verdict_cells(cat: Catalog, v: Any) -> list[Markup]:
     """One verdict as ``[key, criterion, measured value, requirement]`` (the conclusions' list of failures)."""
-    unit = _verdict_unit(cat, v.unit)
     return [Markup("<code>{}</code>").format(v.key), Markup("<code>{}</code>").format(v.criterion),
-            Markup("{}{}").format(format_number(v.value), unit),
-            Markup("{} {}{}").format(_OP_SIGNS.get(v.op, v.op), format_number(v.threshold), unit)]
+            Markup("{}{}").format(format_number(v.value), _verdict_unit(cat, v.unit, v.value)),
+            Markup("{} {}{}").format(_OP_SIGNS.get(v.op, v.op), format_number(v.threshold),
+                                     _verdict_unit(cat, v.unit, v.threshold))]
 
 
 def criteria_rows(cat: Catalog, result: ExperimentResult) -> list[list[Markup]]:
@@ -707,18 +717,20 @@ def criteria_rows(cat: Catalog, result: ExperimentResult) -> list[list[Markup]]:
             name = first_name if i == 0 else Markup("<code>{}</code>").format(crit)
             v = item[0] if isinstance(item, list) else item
             unit = _verdict_unit(cat, v.unit)
-            need = _nowrap(Markup("{} {}{}").format(_OP_SIGNS.get(v.op, v.op), format_number(v.threshold), unit))
+            need = _nowrap(Markup("{} {}{}").format(_OP_SIGNS.get(v.op, v.op), format_number(v.threshold),
+                                                    _verdict_unit(cat, v.unit, v.threshold)))
             if isinstance(item, list):
                 vals = [g.value for g in item if g.value == g.value]
                 lo, hi = (min(vals), max(vals)) if vals else (float("nan"), float("nan"))
-                value = (_nowrap(Markup("{}{}").format(format_number(lo), unit)) if lo == hi else
+                value = (_nowrap(Markup("{}{}").format(format_number(lo), _verdict_unit(cat, v.unit, lo)))
+                         if lo == hi else
                          Markup("{} … {}").format(_nowrap(format_number(lo)),
                                                   _nowrap(Markup("{}{}").format(format_number(hi), unit))))
                 key = Markup('<span class="verdict-group">{}</span>').format(_key_breaks(
                     cat.html("criteria.group", {"n": len(item), "first": item[0].key, "last": item[-1].key})))
                 rows.append([key, name, value, need, outcome(True, len(item))])
             else:
-                value = _nowrap(Markup("{}{}").format(format_number(v.value), unit))
+                value = _nowrap(Markup("{}{}").format(format_number(v.value), _verdict_unit(cat, v.unit, v.value)))
                 rows.append([Markup("<code>{}</code>").format(_key_breaks(Markup.escape(v.key))), name, value, need,
                              outcome(v.passed)])
     return rows

@@ -96,3 +96,18 @@ def test_a_wide_table_gets_a_smaller_font_and_its_numbers_their_full_width(spani
 def test_a_table_that_fits_keeps_the_normal_size():
     widths, font = table_fit(["name", "value"], [["J", "1.5"]] * 3, [False, True])
     assert font == "" and sum(widths) == pytest.approx(100.0, abs=0.05)  # rounded to 0.01 % per column
+
+
+@pytest.mark.parametrize(("lang", "one", "many", "caption"),
+                         [("es", "1 estado", "2 estados", "1 veredicto, 1 no cumplido"),
+                          ("en", "1 state", "2 states", "1 verdict, 1 not met")])
+def test_counts_agree_with_their_words(lang, one, many, caption):
+    from labsuite.report.render import criteria_rows, verdict_cells
+
+    cat = load_catalog(lang)
+    v1 = Verdict("obsv.matches_pbh", "matches_pbh", 1.0, "<=", 0.0, "states", False)
+    v2 = Verdict("obsv.matches_pbh", "matches_pbh", 2.0, "<=", 0.0, "states", False)
+    assert one in str(verdict_cells(cat, v1)[2]) and many in str(verdict_cells(cat, v2)[2]).replace("\xa0", " ")
+    res = ExperimentResult(name="x", title_key="t", section="guide 3.1", verdicts=(v1,))
+    assert one in str(criteria_rows(cat, res)[0][2]).replace("\xa0", " ")
+    assert caption in cat.text("criteria.caption", {"n": 1, "n_failed": 1})
