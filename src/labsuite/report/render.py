@@ -731,7 +731,8 @@ def criteria_rows(cat: Catalog, result: ExperimentResult) -> list[list[Markup]]:
                 rows.append([key, name, value, need, outcome(True, len(item))])
             else:
                 value = _nowrap(Markup("{}{}").format(format_number(v.value), _verdict_unit(cat, v.unit, v.value)))
-                rows.append([Markup("<code>{}</code>").format(_key_breaks(Markup.escape(v.key))), name, value, need,
+                rows.append([Markup('<code class="verdict-key">{}</code>').format(_key_breaks(Markup.escape(v.key))),
+                             name, value, need,
                              outcome(v.passed)])
     return rows
 
@@ -743,7 +744,9 @@ def _key_breaks(text: Markup) -> Markup:
     """Escaped text with a line-break opportunity (``<wbr>``) after each ``_`` and each ``.`` before a letter.
 
     Verdict keys such as ``q0.1_r0.1.completes`` then wrap between their parts in a narrow column, never
-    inside ``completes`` or ``0.1`` (the cell's ``overflow-wrap: anywhere`` stays the last resort).
+    inside ``completes`` or ``0.1``: their cells (``.verdict-group``, ``.verdict-key``) have ``overflow-wrap:
+    normal``, since with ``anywhere`` Pango fills a line up to the column's edge, mid-word, before it uses a
+    ``<wbr>``.
     """
     return Markup(_KEY_BREAK.sub("<wbr>", str(text)))
 

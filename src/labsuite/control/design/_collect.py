@@ -228,29 +228,38 @@ def _term_tex(m: Monomial, c: Fraction, symbols: Mapping[str, str], first: bool)
     return text if first else f" + {text}"
 
 
-def _sum_tex(p: Poly, symbols: Mapping[str, str], depth: int = 0) -> str:
-    """``p`` as a sum, greedily factored: the variable in most terms (at least two) is pulled out of them."""
+def _join(parts: list[str], *, reorder: bool = True) -> str:
+    """Signed parts (``"a"``, ``"-b"``) as a sum; ``reorder``: positive ones first (``a - b``, not ``-b + a``)."""
+    if reorder:
+        parts = sorted(parts, key=lambda t: t.startswith("-"))  # stable
+    out = parts[0]
+    for t in parts[1:]:
+        out += f" - {t[1:]}" if t.startswith("-") else f" + {t}"
+    return out
+
+
+def _sum_parts(p: Poly, symbols: Mapping[str, str], depth: int) -> list[str]:
     items = sorted(p.items(), key=lambda mc: (-len(mc[0]), [str(a) for a, _ in mc[0]]))
-    if len(items) <= 2 or depth > 6:
-        return "".join(_term_tex(m, c, symbols, i == 0) for i, (m, c) in enumerate(items))
     count: dict = {}
     for m, _ in items:
         for a, _e in m:
             if not isinstance(a, tuple):
                 count[a] = count.get(a, 0) + 1
     best = max(sorted(count, key=str), key=lambda a: count[a], default=None)
-    if best is None or count[best] < 2:
-        return "".join(_term_tex(m, c, symbols, i == 0) for i, (m, c) in enumerate(items))
+    if len(items) <= 2 or depth > 6 or best is None or count[best] < 2:
+        return [_term_tex(m, c, symbols, True) for m, c in items]
     with_ = {m: c for m, c in p.items() if any(a == best for a, _ in m)}
     rest = {m: c for m, c in p.items() if m not in with_}
     e = min(dict(m)[best] for m in with_)
     factor = ((best, e),)
     inner = {_divide(m, factor): c for m, c in with_.items()}
     head = _factored_tex(factor, inner, symbols, depth + 1)
-    if not rest:
-        return head
-    tail = _sum_tex(rest, symbols, depth + 1)
-    return head + (f" {tail}" if tail.startswith("-") else f" + {tail}")
+    return [head, *(_sum_parts(rest, symbols, depth + 1) if rest else [])]
+
+
+def _sum_tex(p: Poly, symbols: Mapping[str, str], depth: int = 0) -> str:
+    """``p`` as a sum, greedily factored: the variable in most terms (at least two) is pulled out of them."""
+    return _join(_sum_parts(p, symbols, depth))
 
 
 def _content(inner: Poly) -> tuple[Poly, bool, int]:
@@ -303,10 +312,7 @@ def _group_tex(p: Poly, symbols: Mapping[str, str]) -> str:
             tail = _mono_tex(_mono_mul(common, trig), symbols)
             text = ("-" if neg else "") + text + (rf" \, {tail}" if tail else "")
         parts.append(text)
-    out = parts[0]
-    for t in parts[1:]:
-        out += f" {t}" if t.startswith("-") else f" + {t}"
-    return out
+    return _join(parts, reorder=False)
 
 
 def _canonical(expr: ca.SX) -> Poly | None:
