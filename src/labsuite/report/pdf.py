@@ -18,6 +18,8 @@ from labsuite.errors import LabsuiteError
 __all__ = ["html_to_pdf", "weasyprint_available", "ReportError"]
 
 
+log = logging.getLogger(__name__)
+
 #: Young-generation threshold of the garbage collector while WeasyPrint renders (Python's default is 700).
 GC_THRESHOLD = 50_000
 #: Longest error message the rendering child sends back, bytes.
@@ -72,6 +74,7 @@ def html_to_pdf(html_text: str, path: str | Path, *, base_url: str | Path | None
     if _can_fork():
         _render_in_child(weasyprint, html_text, base_url, out)
         return out
+    log.debug("PDF rendered in this process (threads running: %d)", threading.active_count())
     # In-process fallback (no fork, or other threads running): WeasyPrint allocates millions of small objects
     # (boxes, styles) that live until the PDF is written; the collector's default young-generation threshold
     # (700) makes it rescan them thousands of times, ~15 % of the rendering. A larger threshold while it runs.
@@ -93,7 +96,8 @@ def _render(weasyprint, html_text: str, base_url, out: Path) -> None:
             doc.write_pdf(out)
     except ReportError:
         raise
-    except Exception as exc:  # noqa: BLE001 - any engine failure becomes one clear error
+    except (Exception, getattr(weasyprint.urls, "FatalURLFetchingError", Exception)) as exc:  # noqa: BLE001
+        # any engine failure becomes one clear error (WeasyPrint's fatal fetch error is a BaseException)
         raise ReportError(f"WeasyPrint failed to render the PDF: {exc}") from exc
 
 

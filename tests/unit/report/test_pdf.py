@@ -98,9 +98,11 @@ def test_fork_only_without_other_threads(monkeypatch):
     assert not pdf_engine._can_fork()
 
 
-def test_other_urls_are_refused(tmp_path, weasyprint):
+@pytest.mark.parametrize("fork", [pytest.param(True, marks=needs_fork), False])
+def test_other_urls_are_refused(tmp_path, weasyprint, monkeypatch, fork):
+    monkeypatch.setattr(pdf_engine, "_can_fork", lambda: fork)
     html = '<html><body><img src="http://example.invalid/a.png"></body></html>'
-    with pytest.raises(ReportError):
+    with pytest.raises(ReportError, match="example.invalid"):
         html_to_pdf(html, tmp_path / "x.pdf")
 
 
