@@ -246,7 +246,7 @@ def _sum_parts(p: Poly, symbols: Mapping[str, str], depth: int) -> list[str]:
             if not isinstance(a, tuple):
                 count[a] = count.get(a, 0) + 1
     best = max(sorted(count, key=str), key=lambda a: count[a], default=None)
-    if len(items) <= 2 or depth > 6 or best is None or count[best] < 2:
+    if len(items) <= 1 or depth > 6 or best is None or count[best] < 2:
         return [_term_tex(m, c, symbols, True) for m, c in items]
     with_ = {m: c for m, c in p.items() if any(a == best for a, _ in m)}
     rest = {m: c for m, c in p.items() if m not in with_}
@@ -359,8 +359,26 @@ def collected_latex(expr: ca.SX, symbols: Mapping[str, str] | None = None) -> st
         return None
     if not p:
         return "0"
-    symbols = symbols or {}
+    return _poly_tex(p, symbols or {})
+
+
+def _poly_tex(p: Poly, symbols: Mapping[str, str]) -> str:
     common = _common(p)
+    below = tuple((a, e) for a, e in common if not isinstance(a, tuple) and e < 0)
+    if below:  # a denominator common to every term (1/det J): one fraction bar over the whole numerator
+        num = {_divide(m, below): c for m, c in p.items()}
+        neg = all(c < 0 for c in num.values())
+        if neg:
+            num = _scale(num, Fraction(-1))
+        den = _mono_tex(tuple((a, -e) for a, e in below), symbols)
+        # a common factor that is itself a fraction (dF/dw) stays outside the bar
+        outside = tuple((a, e) for a, e in _common(num)
+                        if not isinstance(a, tuple) and e > 0 and _atom_tex(a, symbols).startswith("\\frac"))
+        num = {_divide(m, outside): c for m, c in num.items()}
+        text = rf"\frac{{{_poly_tex(num, symbols)}}}{{{den}}}"
+        if outside:
+            text += rf" \, {_mono_tex(outside, symbols)}"
+        return f"-{text}" if neg else text
     common_plain = tuple((a, e) for a, e in common if not isinstance(a, tuple))
     inner = {_divide(m, common_plain): c for m, c in p.items()}
     if common_plain and len({tuple(a for a, _ in m if isinstance(a, tuple)) for m in inner}) > 1:

@@ -16,7 +16,11 @@ With ``r_1 = -s I_zx dtheta^2 + T_g + tau_phi`` and ``r_2 = s (I_xy dphi^2 + 2 I
 (``s`` the Coriolis sign of the variant), the accelerations are ``phi_dd = (I_zz r_1 + I_yz r_2) / det_J``,
 ``theta_dd = (I_yz r_1 + I_yy r_2) / det_J`` (the matrix form (45), ``J = [[I_yy, -I_yz], [-I_yz, I_zz]]``).
 Their Jacobian follows by the chain rule, ``d/dphi = partial/partial phi + sum_q (partial/partial q) dq/dphi``
-over the intermediates ``q``, and ``d/dw = (partial/partial F) dF/dw``.
+over the intermediates ``q``, and ``d/dw = (partial/partial F) dF/dw``. In the ``phi`` column ``r_1`` and ``r_2``
+are named intermediates too, with their total derivatives ``dr_1/dphi``, ``dr_2/dphi``: the entry is then
+``(det_J (I_zz dr_1/dphi + r_1 dI_zz/dphi + ...) - ddet_J/dphi (I_zz r_1 + I_yz r_2)) / det_J^2`` instead of
+``r_1`` and ``r_2`` written out twice each. Every entry and intermediate is printed collected when that is
+shorter (:func:`_entry_latex`).
 
 The rows of the kinematics and of the motors are the model's own symbolic Jacobian (already short). The
 structured form is checked against the numeric CasADi Jacobian of the model (:func:`linearize`) at the
@@ -130,7 +134,8 @@ class StructuredLinearization:
 _INERTIA = ("I_yy", "I_yz", "I_zz", "I_xy", "I_zx")
 _TEX = {"I_yy": "I_{yy}", "I_yz": "I_{yz}", "I_zz": "I_{zz}", "I_xy": "I_{xy}", "I_zx": "I_{zx}", "T_g": "T_g",
         "det_J": r"\det J", "F_phi": r"F_\varphi", "F_theta": r"F_\theta",
-        "kF_phi": r"\frac{dF_\varphi}{d\omega_\varphi}", "kF_theta": r"\frac{dF_\theta}{d\omega_\theta}"}
+        "kF_phi": r"\frac{dF_\varphi}{d\omega_\varphi}", "kF_theta": r"\frac{dF_\theta}{d\omega_\theta}",
+        "r1": "r_1", "r2": "r_2"}
 
 
 def _d_name(q: str) -> str:
@@ -254,6 +259,13 @@ def structured_linearization(model, op=None, *, parameters: Mapping[str, float] 
     r2 = sgn * (S["I_xy"] * dphi**2 + 2 * S["I_zx"] * dphi * dtheta) + tau_theta
     acc = {"dphi": (S["I_zz"] * r1 + S["I_yz"] * r2) / S["det_J"],
            "dtheta": (S["I_yz"] * r1 + S["I_yy"] * r2) / S["det_J"]}
+    # the phi column goes through r_1, r_2 as named quantities too (their phi-derivatives are intermediates):
+    # d/dphi of (I r_1 + I r_2)/det_J is then a few terms instead of r_1, r_2 written out twice each
+    R = {"r1": ca.SX.sym("r1"), "r2": ca.SX.sym("r2")}
+    dR = {k: ca.SX.sym(_d_name(k)) for k in R}
+    r_expr = {"r1": r1, "r2": r2}
+    acc_R = {"dphi": (S["I_zz"] * R["r1"] + S["I_yz"] * R["r2"]) / S["det_J"],
+             "dtheta": (S["I_yz"] * R["r1"] + S["I_yy"] * R["r2"]) / S["det_J"]}
     det_in_q = S["I_yy"] * S["I_zz"] - S["I_yz"] ** 2
     ddet_in_q = d_sym["I_yy"] * S["I_zz"] + S["I_yy"] * d_sym["I_zz"] - 2 * S["I_yz"] * d_sym["I_yz"]
 
@@ -269,12 +281,21 @@ def structured_linearization(model, op=None, *, parameters: Mapping[str, float] 
     controls = tuple(model.input_names[i] for i in ci)
     phi_dep = [q for q in (*_INERTIA, "T_g", "det_J") if q not in constant]
     structured: dict[str, dict[tuple[str, str], ca.SX]] = {"A": {}, "B": {}}
+    # total phi-derivatives of r_1, r_2: explicit (tau_theta's sin/cos phi) plus through the intermediates
+    dr_expr = {}
+    for k, e_r in r_expr.items():
+        de_r = ca.jacobian(e_r, phi)
+        for q in phi_dep:
+            de_r = de_r + ca.jacobian(e_r, S[q]) * d_sym[q]
+        dr_expr[k] = ca.simplify(de_r)
     for row, a in acc.items():
         for col in model.state_names:
             e = ca.jacobian(a, xs[col])
             if col == "phi":
+                aR = acc_R[row]
+                e = sum((ca.jacobian(aR, R[k]) * dR[k] for k in R), ca.SX(0))
                 for q in phi_dep:
-                    e = e + ca.jacobian(a, S[q]) * d_sym[q]
+                    e = e + ca.jacobian(aR, S[q]) * d_sym[q]
             elif col == "w_phi":
                 e = e + ca.jacobian(a, S["F_phi"]) * k_sym["F_phi"]
             elif col == "w_theta":
@@ -323,9 +344,21 @@ def structured_linearization(model, op=None, *, parameters: Mapping[str, float] 
     symbols.update(_TEX)
     symbols.update({_d_name(q): _d_tex(q) for q in d_sym})
     symbols.update({"kF_phi": _TEX["kF_phi"], "kF_theta": _TEX["kF_theta"]})
+    symbols.update({_d_name(k): _d_tex(k) for k in R})
+
+    # r_1, r_2 and their phi-derivatives at the point, from the intermediates' values (the structured form's
+    # check against the numeric Jacobian covers them)
+    qdk_syms = [*q_sym.values(), *d_sym.values(), *k_sym.values()]
+    qdk_vals = [val[q] for q in q_sym] + [0.0 if q in constant else dval[q] for q in d_sym] + [kval[q] for q in k_sym]
+
+    def at_point_q(e: ca.SX) -> float:
+        return float(ca.Function("r", [base, *qdk_syms], [e])(base_val, *qdk_vals))
+
+    rval = {k: at_point_q(e_r) for k, e_r in r_expr.items()}
+    drval = {k: at_point_q(e_r) for k, e_r in dr_expr.items()}
 
     every_sym = {str(sv): sv for sv in (*xs.values(), *us.values(), *ps.values(), *q_sym.values(),
-                                         *d_sym.values(), *k_sym.values())}
+                                         *d_sym.values(), *k_sym.values(), *R.values(), *dR.values())}
 
     def tex(e: ca.SX) -> str:
         return _entry_latex(e, symbols, every_sym)
@@ -364,11 +397,21 @@ def structured_linearization(model, op=None, *, parameters: Mapping[str, float] 
         inter.append(Intermediate(kn, _TEX[kn], str(ke), tex(ke), kval[F], "N.s/rad",
                                   f"thrust slope dF/dw = 2 K |w| of the {'main' if F == 'F_phi' else 'tail'} rotor"))
 
+    names = {"r1": ("elevation", "(45): gravity, main-rotor thrust, friction, disturbance and the centrifugal term"),
+             "r2": ("azimuth", "(45): tail thrust, offset, friction, disturbance and the Coriolis terms")}
+    for k in R:
+        inter.append(Intermediate(k, _TEX[k], str(r_expr[k]), tex(r_expr[k]), rval[k], "N.m",
+                                  f"generalized torque on the {names[k][0]} axis, right-hand side {names[k][1]}"))
+        inter.append(Intermediate(_d_name(k), _d_tex(k), str(dr_expr[k]), tex(dr_expr[k]), drval[k], "N.m/rad",
+                                  f"derivative of {_TEX[k].replace('_', '')} with respect to phi (through the "
+                                  "intermediates)"))
+
     # --- evaluate the structured form and compare with the numeric Jacobian ------------------------------------
     for q in constant:
         dval[q] = 0.0
-    all_syms = [*q_sym.values(), *d_sym.values(), *k_sym.values()]
-    all_vals = [val[q] for q in q_sym] + [dval[q] for q in d_sym] + [kval[q] for q in k_sym]
+    all_syms = [*q_sym.values(), *d_sym.values(), *k_sym.values(), *R.values(), *dR.values()]
+    all_vals = ([val[q] for q in q_sym] + [dval[q] for q in d_sym] + [kval[q] for q in k_sym]
+                + [rval[k] for k in R] + [drval[k] for k in R])
     values: dict[str, np.ndarray] = {}
     numeric = {"A": np.asarray(lm.A, float), "B": np.asarray(lm.B, float)}
     cols = {"A": model.state_names, "B": controls}

@@ -100,3 +100,39 @@ def test_intermediates_are_what_their_names_say():
 def test_other_plants_are_refused():
     with pytest.raises(InputError, match="twin-rotor"):
         structured_linearization(get_plant("helicopter-3dof"))
+
+
+def test_the_phi_column_goes_through_named_r1_r2():
+    """r_1, r_2 and their phi-derivatives are intermediates; the derivatives equal central differences in phi
+    of r_1, r_2 computed from f and J(phi) (an independent way); the phi entries stay short."""
+    import casadi as ca
+
+    from labsuite.models import twin_rotor as tr
+
+    model = get_plant("twin-rotor")
+    op = {"phi0_rad": -0.3, "dtheta0_rad_s": 0.7}
+    sl = structured_linearization(model, op)
+    by = {q.name: q for q in sl.intermediates}
+    assert {"r1", "r2", "dr1_dphi", "dr2_dphi"} <= set(by)
+    lm = linearize(model, op)
+    x0, u0 = np.asarray(lm.x0, float), np.asarray(lm.u0, float)
+    ps = {q.name: ca.DM(float(v)) for q, v in zip(model.parameters, model.p_nominal, strict=True)}
+
+    def r_of(phi: float) -> np.ndarray:
+        # r_1, r_2 are the generalized torques: J(phi) [phi_dd, theta_dd] = [r_1, r_2] (45)
+        x = x0.copy()
+        x[0] = phi
+        acc = np.asarray(model.eval_f(x, u0), float)[[1, 3]]
+        inert = {k: float(v) for k, v in tr.inertia_terms(ca.DM(phi), ps, model.variant).items()}
+        J = np.array([[inert["I_yy"], -inert["I_yz"]], [-inert["I_yz"], inert["I_zz"]]])
+        return J @ acc
+
+    # at the point: round-off of the accelerations times the inertias (~1e-15 of ~1e-1)
+    np.testing.assert_allclose([by["r1"].value, by["r2"].value], r_of(x0[0]), rtol=1e-9, atol=1e-12)
+    h = 1e-6
+    dr = (r_of(x0[0] + h) - r_of(x0[0] - h)) / (2 * h)
+    # central differences: truncation ~h^2 ~ 1e-12, round-off ~1e-16 / h ~ 1e-10
+    np.testing.assert_allclose([by["dr1_dphi"].value, by["dr2_dphi"].value], dr, rtol=1e-6, atol=1e-8)
+    for row in ("dphi", "dtheta"):
+        text = sl.latex["A"][(row, "phi")]
+        assert "r_1" in text and "r_2" in text and len(text) < 400  # was ~1100 characters, r_1, r_2 expanded
