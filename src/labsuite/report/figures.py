@@ -18,6 +18,7 @@ import matplotlib
 matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 import PIL.Image  # noqa: E402  (matplotlib's own dependency)
 from matplotlib.figure import Figure  # noqa: E402
@@ -96,6 +97,22 @@ def check_figure_spec(spec: FigureSpec) -> list[str]:
     return problems
 
 
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _pow10_label(value: float, pos: int | None = None) -> str:
+    """A log axis' decade ``10⁻²`` in Unicode superscripts (matplotlib's default, ``$10^{-2}$``, runs the mathtext
+    parser for every label at every resolution: ~400 parses, ~2 s of a cold report's figures); another major
+    tick keeps its plain value."""
+    if not (value > 0 and math.isfinite(value)):
+        return ""
+    e = math.log10(value)
+    if abs(e - round(e)) < 1e-9:
+        return "10" + str(int(round(e))).translate(_SUPERSCRIPT)
+    return f"{value:g}"
+
+
+
 def _decimate(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if x.size <= _MAX_POINTS:
         return x, y
@@ -169,8 +186,10 @@ def _draw_panel(ax, panel: Panel) -> None:
                 ax.plot(x, y, linestyle=_LINE_STYLES.get(line.style, "-"), color=color, label=label)
         if panel.kind in ("semilogy", "loglog"):
             ax.set_yscale("log")
+            ax.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(_pow10_label))
         if panel.kind in ("semilogx", "loglog"):
             ax.set_xscale("log")
+            ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(_pow10_label))
         if panel.lines and all(np.asarray(ln.x).size for ln in panel.lines):
             xs = np.concatenate([np.asarray(ln.x, dtype=float) for ln in panel.lines])
             xs = xs[np.isfinite(xs)]

@@ -133,3 +133,18 @@ def test_a_legend_over_the_curves_is_a_layout_problem_and_the_drawing_makes_room
     assert F.legend_data_cover(ax) <= F.LEGEND_COVER_MAX  # at most 0.5 % of the 8004 points, by construction
     assert layout_problems(fig) == []
     assert ax.get_ylim()[1] > 3.0 + 3 * 0.3  # room above the top curve's noise band
+
+
+def test_log_axes_label_decades_without_mathtext():
+    """Decades read 10⁻² (Unicode superscripts): no mathtext parse per label and resolution."""
+    from labsuite.report.figures import _pow10_label
+
+    assert [_pow10_label(v) for v in (1e-2, 1.0, 1e6, 3e-3, 0.0, float("nan"))] == ["10⁻²", "10⁰", "10⁶", "0.003",
+                                                                                    "", ""]
+    x = np.linspace(0.0, 1.0, 50)
+    spec = FigureSpec(key="k", caption_key="c", panels=(Panel(lines=(Line(x, 10.0 ** (-4 * x), "a"),),
+                                                              xlabel="x [-]", ylabel="y [1]", kind="semilogy"),))
+    fig = figure_to_matplotlib(spec)
+    fig.draw_without_rendering()
+    labels = [t.get_text() for t in fig.axes[0].get_yticklabels() if t.get_text()]
+    assert labels and all("$" not in t for t in labels) and "10⁻²" in labels
