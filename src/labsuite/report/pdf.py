@@ -10,6 +10,7 @@ import os
 import re
 import signal
 import struct
+import sys
 import threading
 from pathlib import Path
 
@@ -156,8 +157,10 @@ def _png_passthrough(weasyprint):
 
 
 def _can_fork() -> bool:
-    """``os.fork`` exists and no other thread runs (forking a threaded process can deadlock the child)."""
-    return hasattr(os, "fork") and threading.active_count() == 1 and not os.environ.get("LABSUITE_PDF_IN_PROCESS")
+    """Linux (macOS frameworks are not fork-safe, Windows has no fork), no other thread running (forking a
+    threaded process can deadlock the child), and ``LABSUITE_PDF_IN_PROCESS`` unset."""
+    return (sys.platform.startswith("linux") and hasattr(os, "fork") and threading.active_count() == 1
+            and not os.environ.get("LABSUITE_PDF_IN_PROCESS"))
 
 
 def _render_in_child(weasyprint, html_text: str, base_url, out: Path) -> None:

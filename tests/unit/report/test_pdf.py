@@ -8,6 +8,7 @@ import gc
 import io
 import os
 import signal
+import sys
 
 import numpy as np
 import pytest
@@ -41,7 +42,8 @@ def weasyprint(optional_import):
     return optional_import("weasyprint", needs="pip install weasyprint and the Pango libraries")
 
 
-needs_fork = pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork (not on Windows)")
+needs_fork = pytest.mark.skipif(not (hasattr(os, "fork") and sys.platform.startswith("linux")),
+                                reason="the forked renderer is used on Linux only")
 
 
 @needs_fork
@@ -93,7 +95,7 @@ def test_fork_only_without_other_threads(monkeypatch):
     monkeypatch.setattr(threading, "active_count", lambda: 2)
     assert not pdf_engine._can_fork()
     monkeypatch.setattr(threading, "active_count", lambda: 1)
-    assert pdf_engine._can_fork() == hasattr(os, "fork")
+    assert pdf_engine._can_fork() == (hasattr(os, "fork") and sys.platform.startswith("linux"))
     monkeypatch.setenv("LABSUITE_PDF_IN_PROCESS", "1")
     assert not pdf_engine._can_fork()
 
