@@ -114,6 +114,8 @@ def png_idat(data: bytes) -> bytes | None:
     while pos + 8 <= len(data):
         length, kind = struct.unpack(">I4s", data[pos:pos + 8])
         body = data[pos + 8:pos + 8 + length]
+        if len(body) != length or (kind == b"IHDR" and length != 13):
+            return None  # truncated or malformed: left to the engine (and its error)
         if kind == b"IHDR":
             _, _, depth, colour, _, _, interlace = struct.unpack(">IIBBBBB", body)
             if depth != 8 or colour not in (0, 2) or interlace:

@@ -128,6 +128,7 @@ def test_png_idat_only_for_what_a_pdf_reads_directly():
     assert pdf_engine.png_idat(_png_of("L")) is not None
     assert pdf_engine.png_idat(_png_of("RGBA")) is None  # alpha: WeasyPrint splits it into a soft mask
     assert pdf_engine.png_idat(b"GIF89a") is None  # not a PNG
+    assert pdf_engine.png_idat(rgb[:40]) is None  # truncated
     from PIL import Image
 
     buf = io.BytesIO()
