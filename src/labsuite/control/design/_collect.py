@@ -318,7 +318,7 @@ def _group_tex(p: Poly, symbols: Mapping[str, str]) -> str:
 def _canonical(expr: ca.SX) -> Poly | None:
     try:
         return _pythagoras(_poly(expr, {}))
-    except _NotPolynomial:
+    except (_NotPolynomial, RecursionError):  # outside the class, or nested too deep to walk: the direct form
         return None
 
 
