@@ -17,7 +17,7 @@ import subprocess
 import tempfile
 import uuid
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,6 +40,7 @@ __all__ = [
     "CFLAGS",
     "BuildInfo",
     "build_fmu",
+    "compile_c",
     "compile_sources",
     "default_fmu_dir",
     "ensure_fmu",
@@ -171,14 +172,43 @@ def compile_sources(source_dir: Path, output: Path, *, fmi_version: int, compile
     BuildError
         If no compiler is found or compilation fails (the compiler's messages are included).
     """
+    compile_c([source_dir / f for f in c_source_files(fmi_version)], output, include=source_dir, compiler=compiler)
+
+
+def compile_c(sources: Sequence[Path], output: Path, *, include: Path, extra_flags: Sequence[str] = (),
+              warnings_are_errors: bool = False, compiler: str | None = None) -> None:
+    """Compile C ``sources`` into the shared library ``output`` with :data:`CFLAGS` (the one compiler call of
+    every FMU labsuite builds: the plants' and the hand-written sampled ones).
+
+    Parameters
+    ----------
+    sources : sequence of Path
+        The C files.
+    output : Path
+        The ``.so`` to write.
+    include : Path
+        Include folder (``-I``).
+    extra_flags : sequence of str
+        More flags after :data:`CFLAGS` (e.g. ``-std=c99 -Wall``).
+    warnings_are_errors : bool
+        Any compiler message fails the build.
+    compiler : str, optional
+        C compiler (default: ``$CC`` or ``cc``).
+
+    Raises
+    ------
+    BuildError
+        If no compiler is found, compilation fails or (``warnings_are_errors``) warns; the messages are included.
+    """
     cc = compiler or os.environ.get("CC", "cc")
     if shutil.which(cc) is None:
         raise BuildError(f"C compiler '{cc}' not found; install one (e.g. apt-get install gcc) or set CC")
-    cmd = [cc, *CFLAGS, "-I", str(source_dir), "-o", str(output),
-           *[str(source_dir / f) for f in c_source_files(fmi_version)], "-lm"]
+    cmd = [cc, *CFLAGS, *extra_flags, "-I", str(include), "-o", str(output), *[str(f) for f in sources], "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise BuildError(f"compiling {output.name} failed ({' '.join(cmd)}):\n{proc.stderr[-4000:]}")
+    if warnings_are_errors and proc.stderr.strip():
+        raise BuildError(f"compiling {output.name} gave warnings ({' '.join(cmd)}):\n{proc.stderr[-4000:]}")
 
 
 def _write_zip(path: Path, files: Mapping[str, bytes]) -> None:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from labsuite.errors import InputError
-from labsuite.fmu.build import _write_zip, platform_dir
+from labsuite.fmu.build import _write_zip, compile_c, platform_dir
 from labsuite.fmu.codegen import RUNTIME_DIR
 from labsuite.fmu.description import DEFAULT_EXPERIMENT, LOG_CATEGORIES, build_description
 from labsuite.fmu.units import base_unit_exponents
@@ -115,6 +115,13 @@ def _model_description(*, fmi_version: int, model_name: str, description: str, i
             a["initial"] = "calculated"
         return a
 
+    def common_elements() -> None:  # after the interface element, in both versions' schema order
+        _unit_defs(root, units)
+        lc = ET.SubElement(root, "LogCategories")
+        for name, desc in LOG_CATEGORIES:
+            ET.SubElement(lc, "Category", name=name, description=desc)
+        ET.SubElement(root, "DefaultExperiment", experiment)
+
     if fmi_version == 2:
         root.attrib.update({"fmiVersion": "2.0", **common, "guid": token, "numberOfEventIndicators": "0"})
         cs = ET.SubElement(root, "CoSimulation", modelIdentifier=ident, canHandleVariableCommunicationStepSize="true",
@@ -123,11 +130,7 @@ def _model_description(*, fmi_version: int, model_name: str, description: str, i
                            canNotUseMemoryManagementFunctions="false")
         sf = ET.SubElement(cs, "SourceFiles")
         ET.SubElement(sf, "File", name="sampled_fmi.c")
-        _unit_defs(root, units)
-        lc = ET.SubElement(root, "LogCategories")
-        for name, desc in LOG_CATEGORIES:
-            ET.SubElement(lc, "Category", name=name, description=desc)
-        ET.SubElement(root, "DefaultExperiment", experiment)
+        common_elements()
         mv = ET.SubElement(root, "ModelVariables")
         for v in allv:
             sv = ET.SubElement(mv, "ScalarVariable", attrs(v))
@@ -151,11 +154,7 @@ def _model_description(*, fmi_version: int, model_name: str, description: str, i
                       maxOutputDerivativeOrder="0", hasEventMode="false", canGetAndSetFMUState="false",
                       canSerializeFMUState="false", providesDirectionalDerivatives="false",
                       providesAdjointDerivatives="false")
-        _unit_defs(root, units)
-        lc = ET.SubElement(root, "LogCategories")
-        for name, desc in LOG_CATEGORIES:
-            ET.SubElement(lc, "Category", name=name, description=desc)
-        ET.SubElement(root, "DefaultExperiment", experiment)
+        common_elements()
         mv = ET.SubElement(root, "ModelVariables")
         for v in allv:
             fv = ET.SubElement(mv, "Float64", attrs(v))
@@ -190,25 +189,6 @@ def _check_variables(variables: Sequence[SampledVariable]) -> list[str]:
             if d not in names or next(x for x in variables if x.name == d).causality != "input":
                 problems.append(f"variable '{v.name}': depends on '{d}', which is not an input")
     return problems
-
-
-def _compile(source: Path, include: Path, output: Path) -> None:
-    import os
-    import shutil
-    import subprocess
-
-    from labsuite.errors import BuildError
-    from labsuite.fmu.build import CFLAGS
-
-    cc = os.environ.get("CC", "cc")
-    if shutil.which(cc) is None:
-        raise BuildError(f"C compiler '{cc}' not found; install one (e.g. apt-get install gcc) or set CC")
-    cmd = [cc, *CFLAGS, "-std=c99", "-Wall", "-I", str(include), "-o", str(output), str(source), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if proc.returncode != 0 or proc.stderr.strip():
-        if proc.returncode != 0:
-            raise BuildError(f"compiling {output.name} failed ({' '.join(cmd)}):\n{proc.stderr[-4000:]}")
-        raise BuildError(f"compiling {output.name} gave warnings ({' '.join(cmd)}):\n{proc.stderr[-4000:]}")
 
 
 def build_sampled_fmu(*, model_file: str, variables: Sequence[SampledVariable], constants_c: str, model_name: str,
@@ -293,7 +273,8 @@ def build_sampled_fmu(*, model_file: str, variables: Sequence[SampledVariable], 
         for name, text in sources.items():
             (src / name).write_text(text)
         so = Path(tmp, f"{model_identifier}.so")
-        _compile(src / "sampled_fmi.c", src, so)
+        compile_c([src / "sampled_fmi.c"], so, include=src, extra_flags=("-std=c99", "-Wall"),
+                  warnings_are_errors=True)
         files[f"binaries/{platform_dir(fmi_version)}/{model_identifier}.so"] = so.read_bytes()
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -23,7 +23,7 @@ from fractions import Fraction
 
 import casadi as ca
 
-__all__ = ["collected_latex", "collected_sx"]
+__all__ = ["collected", "collected_latex", "collected_sx"]
 
 #: A monomial: sorted ((atom, exponent), ...); an atom is a symbol name or ("sin"|"cos"|"fabs", symbol name).
 Monomial = tuple
@@ -215,7 +215,8 @@ def _common(p: Poly) -> Monomial:
     return tuple(sorted(((k, e) for k, e in common.items() if e), key=_atom_key))
 
 
-def _term_tex(m: Monomial, c: Fraction, symbols: Mapping[str, str], first: bool) -> str:
+def _term_tex(m: Monomial, c: Fraction, symbols: Mapping[str, str]) -> str:
+    """One signed term (``"a"``, ``"-b"``; :func:`_join` writes the operators between terms)."""
     body = _mono_tex(m, symbols)
     mag = abs(c)
     num, den = mag.numerator, mag.denominator
@@ -223,9 +224,7 @@ def _term_tex(m: Monomial, c: Fraction, symbols: Mapping[str, str], first: bool)
         text = str(num) if den == 1 else f"{num}/{den}"
     else:
         text = (body if num == 1 else f"{num} \\, {body}") + ("" if den == 1 else f"/{den}")
-    if c < 0:
-        return f"-{text}" if first else f" - {text}"
-    return text if first else f" + {text}"
+    return f"-{text}" if c < 0 else text
 
 
 def _join(parts: list[str], *, reorder: bool = True) -> str:
@@ -247,7 +246,7 @@ def _sum_parts(p: Poly, symbols: Mapping[str, str], depth: int) -> list[str]:
                 count[a] = count.get(a, 0) + 1
     best = max(sorted(count, key=str), key=lambda a: count[a], default=None)
     if len(items) <= 1 or depth > 6 or best is None or count[best] < 2:
-        return [_term_tex(m, c, symbols, True) for m, c in items]
+        return [_term_tex(m, c, symbols) for m, c in items]
     with_ = {m: c for m, c in p.items() if any(a == best for a, _ in m)}
     rest = {m: c for m, c in p.items() if m not in with_}
     e = min(dict(m)[best] for m in with_)
@@ -276,7 +275,7 @@ def _factored_tex(factor: Monomial, inner: Poly, symbols: Mapping[str, str], dep
     """``factor * inner``: ``inner`` in parentheses when it has several terms, its sign pulled out."""
     if len(inner) == 1:
         (m, c), = inner.items()
-        return _term_tex(_mono_mul(m, factor), c, symbols, True)
+        return _term_tex(_mono_mul(m, factor), c, symbols)
     inner, neg, k = _content(inner)
     f = _mono_tex(factor, symbols)
     if k > 1:
@@ -301,7 +300,7 @@ def _group_tex(p: Poly, symbols: Mapping[str, str]) -> str:
         # the trigonometric factor after the coefficient: (m_tr + m_ts) L_t^2 \cos^2\varphi
         if len(inner) == 1:
             (m, c), = inner.items()
-            text = _term_tex(_mono_mul(_mono_mul(m, common), trig), c, symbols, True)
+            text = _term_tex(_mono_mul(_mono_mul(m, common), trig), c, symbols)
         elif not common and not trig:  # the constant group: a plain sum
             text = _sum_tex(inner, symbols)
         else:
@@ -322,11 +321,19 @@ def _canonical(expr: ca.SX) -> Poly | None:
         return None
 
 
+def collected(expr: ca.SX, symbols: Mapping[str, str], variables: Mapping[str, ca.SX]) -> tuple[str, ca.SX] | None:
+    """:func:`collected_latex` and :func:`collected_sx` of ``expr`` from one canonical form, or None."""
+    p = _canonical(expr)
+    return None if p is None else (_latex_of(p, symbols), _sx_of(p, variables))
+
+
 def collected_sx(expr: ca.SX, variables: Mapping[str, ca.SX]) -> ca.SX | None:
     """The canonical polynomial of ``expr`` rebuilt as an SX in ``variables`` (for the numeric check), or None."""
     p = _canonical(expr)
-    if p is None:
-        return None
+    return None if p is None else _sx_of(p, variables)
+
+
+def _sx_of(p: Poly, variables: Mapping[str, ca.SX]) -> ca.SX:
     fns = {"sin": ca.sin, "cos": ca.cos, "fabs": ca.fabs}
     total = ca.SX(0)
     for m, c in p.items():
@@ -355,11 +362,11 @@ def collected_latex(expr: ca.SX, symbols: Mapping[str, str] | None = None) -> st
         with small rational coefficients.
     """
     p = _canonical(expr)
-    if p is None:
-        return None
-    if not p:
-        return "0"
-    return _poly_tex(p, symbols or {})
+    return None if p is None else _latex_of(p, symbols or {})
+
+
+def _latex_of(p: Poly, symbols: Mapping[str, str]) -> str:
+    return _poly_tex(p, symbols) if p else "0"
 
 
 def _poly_tex(p: Poly, symbols: Mapping[str, str]) -> str:

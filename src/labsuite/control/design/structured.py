@@ -178,16 +178,16 @@ def _entry_latex(e: ca.SX, symbols: Mapping[str, str], variables: Mapping[str, c
     ``COLLECTED_RTOL`` of the largest sampled magnitude (a sum of ~20 terms in double precision agrees to
     ~1e-15).
     """
-    from labsuite.control.design._collect import collected_latex, collected_sx
+    from labsuite.control.design._collect import collected
     from labsuite.control.design._latex import casadi_to_latex
 
     direct = casadi_to_latex(e, symbols)
-    collected = collected_latex(e, symbols)
-    if collected is None or len(collected) >= len(direct):
+    both = collected(e, symbols, variables)
+    if both is None or len(both[0]) >= len(direct):
         return direct
-    rebuilt = collected_sx(e, variables)
+    text, rebuilt = both
     syms = ca.symvar(e)
-    if rebuilt is None or not syms:
+    if not syms:
         return direct
     fn = ca.Function("c", [ca.vertcat(*syms)], [e, rebuilt])
     rng = np.random.default_rng(20261217)
@@ -195,7 +195,7 @@ def _entry_latex(e: ca.SX, symbols: Mapping[str, str], variables: Mapping[str, c
     for _ in range(16):
         a, b = fn(rng.uniform(-2.0, 2.0, len(syms)))
         ref, err = max(ref, abs(float(a))), max(err, abs(float(a) - float(b)))
-    return collected if err <= COLLECTED_RTOL * max(ref, 1e-300) else direct
+    return text if err <= COLLECTED_RTOL * max(ref, 1e-300) else direct
 
 
 def structured_linearization(model, op=None, *, parameters: Mapping[str, float] | None = None
