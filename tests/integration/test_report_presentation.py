@@ -148,8 +148,9 @@ def test_title_page_carries_authors_and_course(reports):
 
 @pytest.mark.parametrize("lang", ["es", "en"])
 def test_every_figure_of_the_report_reads_cleanly(results, lang):
+    """Each figure is checked as the report draws it (draw_png: the PDF's pixels, whose layout the SVG keeps)."""
     from labsuite.report.catalog import load_catalog
-    from labsuite.report.figures import figure_to_matplotlib, layout_problems
+    from labsuite.report.figures import draw_png, figure_to_matplotlib, layout_problems
     from labsuite.report.render import localize_figure
 
     cat = load_catalog(lang)
@@ -159,7 +160,7 @@ def test_every_figure_of_the_report_reads_cleanly(results, lang):
         for spec in r.figures:
             n += 1
             fig = figure_to_matplotlib(localize_figure(cat, spec))
-            fig.draw_without_rendering()
+            draw_png(fig)
             p = layout_problems(fig)
             if p:
                 problems[f"{r.name}:{spec.key}"] = p

@@ -55,7 +55,9 @@ class ReportFiles:
     failed : tuple of str
         Names of the failed experiments.
     timings_s : mapping
-        Wall time of each stage in s (``document``, ``html``, ``pdf``, ``files``).
+        Wall time of each stage in s: ``document`` (built, the figures that are not cached still being
+        drawn), ``figures`` (waiting for them), ``html``, ``files``, ``pdf`` (waiting for the PDF, which is
+        laid out while the figures are drawn).
     output : OutputWrite or None
         What was written, removed and kept in the directory (see :mod:`labsuite.outputs`).
     """
@@ -178,45 +180,69 @@ def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *
             jobs = start_controller_fmus(results, controller_cache)
         except Exception as exc:  # noqa: BLE001 - the annex must not break the report
             log.warning("annex: controller FMUs not started: %s", exc)
-    doc = build_document(results, lang=lang, command=command, models=models, catalog=catalog,
-                         figure_cache=figure_cache, print_png=pdf or png, workers=workers,
-                         generated_utc=generated_utc, info=info, controllers=jobs)
+    kw = dict(lang=lang, command=command, models=models, catalog=catalog, figure_cache=figure_cache,
+              print_png=pdf or png, workers=workers, generated_utc=generated_utc, info=info, controllers=jobs)
+    # The PDF is laid out while the figures are drawn (module docstring of labsuite.report.farm).
+    doc = build_document(results, defer_figures=pdf, **kw)
     timings["document"] = time.perf_counter() - t0
-    with staged_output_dir(target, command=command) as stage:
-        tmp = stage.path
-        t0 = time.perf_counter()
-        html_text = render_html(doc)
-        (tmp / "report.html").write_text(html_text, encoding="utf-8")
-        timings["html"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        fig_files = []
-        for f in doc.figures:
-            p = tmp / f.file
-            p.parent.mkdir(parents=True, exist_ok=True)
-            p.write_bytes(f.svg)
-            fig_files.append(target / f.file)
-        if png:
-            for f in doc.figures:
-                (tmp / f.file).with_suffix(".png").write_bytes(f.png or b"")
-                fig_files.append(target / Path(f.file).with_suffix(".png"))
-        for a in doc.annex:  # the FMUs, specs and parameter files behind the report (guide §4: the annex)
-            p = tmp / a.file
-            p.parent.mkdir(parents=True, exist_ok=True)
-            p.write_bytes(a.source.read_bytes())
-        timings["files"] = time.perf_counter() - t0
-        pdf_path = None
-        if pdf:
+    pdf_job = None
+    try:
+        with staged_output_dir(target, command=command) as stage:
+            tmp = stage.path
+            pdf_path = tmp / "report.pdf"
+            if pdf and doc.farm is not None:
+                pdf_job = pdf_engine.start_html_to_pdf(render_html(doc, media="print"), pdf_path,
+                                                       figures_dir=doc.farm.folder)
             t0 = time.perf_counter()
-            pdf_engine.html_to_pdf(render_html(doc, media="print"), tmp / "report.pdf")
-            pdf_path = target / "report.pdf"
-            timings["pdf"] = time.perf_counter() - t0
-        # results.json last: it records the missing keys found while rendering everything else.
-        (tmp / "results.json").write_text(json.dumps(results_json(doc), indent=2, sort_keys=True,
-                                                     ensure_ascii=False), encoding="utf-8")
+            failed = doc.finish_figures()
+            if failed:  # the numbering assumed every figure: number again without the failed ones
+                log.debug("figures not drawn (%s): the document is built again", ", ".join(map(str, failed)))
+                drawn = {(f.experiment, f.key): {"svg": f.svg, **({"png": f.png} if f.png else {})}
+                         for f in doc.figures if f.pending is None}
+                farm = doc.farm
+                doc = build_document(results, figure_images={**drawn, **failed}, **kw)
+                doc.farm = farm  # its folder is removed at the end (a PDF child may still read it)
+            timings["figures"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            html_text = render_html(doc)
+            (tmp / "report.html").write_text(html_text, encoding="utf-8")
+            timings["html"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            fig_files = []
+            for f in doc.figures:
+                p = tmp / f.file
+                p.parent.mkdir(parents=True, exist_ok=True)
+                p.write_bytes(f.svg)
+                fig_files.append(target / f.file)
+            if png:
+                for f in doc.figures:
+                    (tmp / f.file).with_suffix(".png").write_bytes(f.png or b"")
+                    fig_files.append(target / Path(f.file).with_suffix(".png"))
+            for a in doc.annex:  # the FMUs, specs and parameter files behind the report (guide §4: the annex)
+                p = tmp / a.file
+                p.parent.mkdir(parents=True, exist_ok=True)
+                p.write_bytes(a.source.read_bytes())
+            timings["files"] = time.perf_counter() - t0
+            if pdf:
+                t0 = time.perf_counter()
+                if pdf_job is not None and failed:
+                    pdf_job.kill()
+                if pdf_job is None or failed or not pdf_job.wait():  # no background renderer, or a stale layout
+                    pdf_engine.html_to_pdf(render_html(doc, media="print"), pdf_path)
+                timings["pdf"] = time.perf_counter() - t0
+            # results.json last: it records the missing keys found while rendering everything else.
+            (tmp / "results.json").write_text(json.dumps(results_json(doc), indent=2, sort_keys=True,
+                                                         ensure_ascii=False), encoding="utf-8")
+    finally:
+        if pdf_job is not None:
+            pdf_job.kill()
+        if doc.farm is not None:
+            doc.farm.close()
     if catalog.missing:
         log.warning("report %s: %d message keys missing from the %s catalog: %s", target.name,
                     len(catalog.missing), lang, ", ".join(sorted(catalog.missing)))
-    return ReportFiles(directory=target, html=target / "report.html", pdf=pdf_path, results=target / "results.json",
+    return ReportFiles(directory=target, html=target / "report.html", pdf=target / "report.pdf" if pdf else None,
+                       results=target / "results.json",
                        figures=tuple(fig_files), missing_keys=tuple(sorted(catalog.missing)),
                        failed=tuple(e.name for e in doc.failed), timings_s=timings, output=stage.result)
 

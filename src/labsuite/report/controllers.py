@@ -283,6 +283,8 @@ def start_controller_fmus(results: Mapping[str, ExperimentResult], cache_dir: st
             pool = process_pool(1, mp_context=mp.get_context("fork"))
             jobs += [(d, pool.submit(ensure_controller_fmu, d, cache_dir)) for d in todo]
             pool.shutdown(wait=False)
+            jobs = _Jobs(jobs)
+            jobs.pool = pool
         else:  # pragma: no cover - no fork: built now, in this process
             for d in todo:
                 fut: Future = Future()
@@ -296,11 +298,23 @@ def start_controller_fmus(results: Mapping[str, ExperimentResult], cache_dir: st
 
 def ensure_controller_fmus(jobs: Sequence[tuple[ControllerDesignInputs, Future]]
                            ) -> list[tuple[ControllerDesignInputs, Path]]:
-    """Wait for :func:`start_controller_fmus`; a controller that could not be built is logged and left out."""
+    """Wait for :func:`start_controller_fmus`; a controller that could not be built is logged and left out.
+
+    The pool's manager thread is joined too: the report forks its PDF renderer next, which it does only in a
+    process without other threads."""
     out = []
     for d, fut in jobs:
         try:
             out.append((d, Path(fut.result())))
         except Exception as exc:  # noqa: BLE001 - the annex must not break the report
             log.warning("annex: controller FMU %s of %s not built: %s", d.stem, d.experiment, exc)
+    pool = getattr(jobs, "pool", None)
+    if pool is not None:
+        pool.shutdown(wait=True)
     return out
+
+
+class _Jobs(list):
+    """The ``(design, future)`` pairs of :func:`start_controller_fmus`, with the pool that builds them."""
+
+    pool: Any = None

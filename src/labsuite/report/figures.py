@@ -17,17 +17,19 @@ import matplotlib
 
 matplotlib.use("Agg")
 
+import matplotlib.patches  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 import PIL.Image  # noqa: E402  (matplotlib's own dependency)
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from labsuite.errors import InputError  # noqa: E402
 from labsuite.experiments.results import FigureSpec, Panel  # noqa: E402
 
 __all__ = ["STYLE", "PALETTE", "figure_to_matplotlib", "render_figure", "render_formats", "check_figure_spec",
-           "layout_problems"]
+           "layout_problems", "draw_png", "draw_svg", "figure_size_in", "png_size_px"]
 
 #: Okabe-Ito colour-blind-safe palette (black last: it is used for references).
 PALETTE = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442", "#000000")
@@ -170,7 +172,11 @@ def _draw_panel(ax, panel: Panel) -> None:
             ax.bar(x + (j - (n - 1) / 2) * width, np.asarray(line.y, dtype=float), width=width,
                    label=line.label or None, color=PALETTE[j % len(PALETTE)])
         if panel.categories:
-            ax.set_xticks(np.arange(len(panel.categories)), list(panel.categories), rotation=0)
+            cats = list(panel.categories)
+            if _categories_crowded(ax, cats):  # side by side they would run together: upright
+                ax.set_xticks(np.arange(len(cats)), cats, rotation=90)
+            else:
+                ax.set_xticks(np.arange(len(cats)), cats, rotation=0)
         ax.grid(axis="x", visible=False)
     else:
         for j, line in enumerate(panel.lines):
@@ -206,6 +212,21 @@ def _draw_panel(ax, panel: Panel) -> None:
         ax.legend(loc="best", ncols=2 if len(labels) > 4 else 1)
 
 
+#: Average advance of a DejaVu Sans character in em (measured: 0.60 for the report's category labels), with margin.
+_EM_PER_CHAR = 0.62
+
+
+def _categories_crowded(ax, categories: list[str]) -> bool:
+    """Whether bar categories written horizontally would take more than 85 % of their slot (the axes' width,
+    estimated from the figure's grid before any layout, shared by the categories)."""
+    fig = ax.figure
+    ncols = ax.get_subplotspec().get_gridspec().ncols
+    axes_in = fig.get_figwidth() / ncols - 0.6  # tick labels and y label
+    em = float(STYLE["xtick.labelsize"]) / 72.0
+    widest = max((len(c) for c in categories), default=0) * _EM_PER_CHAR * em
+    return widest > 0.85 * axes_in / max(len(categories), 1)
+
+
 def _legend_width_in(panel: Panel) -> float:
     """Estimated width of a panel's legend in inches (DejaVu Sans at the legend size: ~0.6 em per character)."""
     labels = [ln.label for ln in panel.lines if ln.label] + [lb for _, lb in panel.hlines if lb]
@@ -226,6 +247,22 @@ def columns_that_fit(spec: FigureSpec) -> int:
             break
         ncols -= 1
     return ncols
+
+
+def figure_size_in(spec: FigureSpec) -> tuple[float, float]:
+    """Width and height of ``spec``'s figure in inches: the text width, one :data:`ROW_HEIGHT_IN` per row of
+    panels (:func:`columns_that_fit` columns), a little more for a single panel. Known before anything is drawn."""
+    ncols = columns_that_fit(spec)
+    nrows = math.ceil(len(spec.panels) / ncols)
+    return TEXT_WIDTH_IN, ROW_HEIGHT_IN * nrows + (0.25 if ncols == 1 and nrows == 1 else 0.0)
+
+
+def png_size_px(spec: FigureSpec) -> tuple[int, int]:
+    """Width and height in pixels of ``spec``'s PNG (:func:`figure_size_in` at ``STYLE["savefig.dpi"]``, truncated
+    as Agg sizes its canvas): the report lays a figure out before its pixels exist."""
+    dpi = float(STYLE["savefig.dpi"])
+    w_in, h_in = figure_size_in(spec)
+    return int(w_in * dpi), int(h_in * dpi)
 
 
 def figure_to_matplotlib(spec: FigureSpec) -> Figure:
@@ -251,9 +288,9 @@ def figure_to_matplotlib(spec: FigureSpec) -> Figure:
     with plt.rc_context(dict(STYLE)):
         ncols = columns_that_fit(spec)
         nrows = math.ceil(len(spec.panels) / ncols)
-        width = TEXT_WIDTH_IN
-        height = ROW_HEIGHT_IN * nrows + (0.25 if ncols == 1 and nrows == 1 else 0.0)
-        fig = Figure(figsize=(width, height), layout="constrained")
+        # At the PNG's resolution, on an Agg canvas: the layout below is computed as the PNG will be drawn.
+        fig = Figure(figsize=figure_size_in(spec), dpi=float(STYLE["savefig.dpi"]), layout="constrained")
+        FigureCanvasAgg(fig)
         axes = fig.subplots(nrows, ncols, squeeze=False)
         for i, panel in enumerate(spec.panels):
             _draw_panel(axes[i // ncols][i % ncols], panel)
@@ -268,9 +305,11 @@ LEGEND_COVER_MAX = 0.005
 
 
 def legend_data_cover(ax) -> float:
-    """Fraction of the axes' plotted line vertices (inside the view) that lie under its legend (0 without one).
+    """Fraction of the axes' data that lies under its legend (0 without one): of the plotted line vertices inside
+    the view, or of the bars (a bar whose rectangle the legend overlaps by more than a pixel each way counts
+    whole), whichever is larger.
 
-    Call after the figure was drawn (the legend's position is known only then).
+    Call after the figure's layout was computed (the legend's position is known only then).
     """
     leg = ax.get_legend()
     if leg is None or not leg.get_visible():
@@ -278,6 +317,12 @@ def legend_data_cover(ax) -> float:
     renderer = ax.figure._get_renderer()  # noqa: SLF001
     lb = leg.get_window_extent(renderer)
     ab = ax.get_window_extent(renderer)
+    bars = [p.get_window_extent(renderer) for p in ax.patches if isinstance(p, matplotlib.patches.Rectangle)]
+    bar_cover = 0.0
+    if bars:
+        hit = sum(1 for b in bars
+                  if min(b.x1, lb.x1) - max(b.x0, lb.x0) > 1 and min(b.y1, lb.y1) - max(b.y0, lb.y0) > 1)
+        bar_cover = hit / len(bars)
     inside = total = 0
     for line in ax.get_lines():
         if len(line.get_xydata()) <= 2:
@@ -288,18 +333,19 @@ def legend_data_cover(ax) -> float:
         total += len(xy)
         inside += int(np.count_nonzero((xy[:, 0] >= lb.x0) & (xy[:, 0] <= lb.x1) & (xy[:, 1] >= lb.y0)
                                        & (xy[:, 1] <= lb.y1)))
-    return inside / total if total else 0.0
+    return max(inside / total if total else 0.0, bar_cover)
 
 
 def _clear_legends(fig: Figure) -> None:
     """Give a legend that ``loc="best"`` had to put over the curves free space: headroom above the data (the
     y axis extended by the legend's height plus a margin, in the axis' scale), then the best place again;
     tried twice, each time only for the panels whose legend still covers more than :data:`LEGEND_COVER_MAX` of
-    their points."""
+    their points. Only the layout is computed for this (a quarter of a draw); :func:`draw_png` checks the
+    drawing."""
     if not any(ax.get_legend() is not None for ax in fig.axes):
         return
     for _ in range(2):
-        fig.draw_without_rendering()
+        fig.get_layout_engine().execute(fig)  # the layout places the axes; a legend's best place follows from it
         crowded = [ax for ax in fig.axes if ax.get_visible() and legend_data_cover(ax) > LEGEND_COVER_MAX]
         if not crowded:
             return
@@ -339,7 +385,8 @@ def _texts(fig: Figure) -> list[tuple[str, Any, Any]]:
 
 
 def layout_problems(fig: Figure, *, tolerance_px: float = 1.0) -> list[str]:
-    """Overlapping or clipped text in a drawn figure (call after ``fig.draw_without_rendering()``).
+    """Overlapping or clipped text in a drawn figure (call after a draw: :func:`draw_png`, or
+    ``fig.draw_without_rendering()``).
 
     Checks every visible text (titles, axis labels, tick labels, legend entries, annotations): its bounding box
     lies inside the figure, no two overlap (by more than ``tolerance_px`` on both axes; the annotations written
@@ -351,6 +398,11 @@ def layout_problems(fig: Figure, *, tolerance_px: float = 1.0) -> list[str]:
     list of str
         One description per problem (empty: the figure reads cleanly).
     """
+    with plt.rc_context(dict(STYLE)):  # tick labels made while looking must get the report's sizes
+        return _layout_problems(fig, tolerance_px)
+
+
+def _layout_problems(fig: Figure, tolerance_px: float) -> list[str]:
     renderer = fig._get_renderer()  # noqa: SLF001 - the renderer of the figure's last draw (any canvas)
     W, H = fig.bbox.width, fig.bbox.height
     texts = _texts(fig)
@@ -415,6 +467,48 @@ def render_figure(spec: FigureSpec, *, fmt: str = "svg") -> bytes:
     return render_formats(spec, formats=(fmt,))[fmt]
 
 
+#: Most extra Agg draws of a figure whose drawing :func:`layout_problems` finds fault with.
+REDRAWS = 2
+
+
+def draw_png(fig: Figure) -> bytes:
+    """Draw ``fig`` with Agg at ``STYLE["savefig.dpi"]`` and encode it as PNG (RGB when opaque).
+
+    The drawing is checked with :func:`layout_problems` and drawn again (at most :data:`REDRAWS` times) while it
+    has any: the layout then starts from the ticks of the previous drawing.
+
+    The one Agg draw runs the constrained layout; the layout is then frozen (``set_layout_engine("none")``), so
+    a later :func:`draw_svg` of the same figure shows exactly this layout.
+    """
+    with plt.rc_context(dict(STYLE)):
+        dpi = float(STYLE["savefig.dpi"])
+        fig.set_dpi(dpi)
+        canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+        canvas.draw()
+        for _ in range(REDRAWS):
+            # One constrained-layout pass does not always converge (moved axes get other ticks, longer labels):
+            # what the reader would see is checked, and drawn again from the settled ticks while it has problems.
+            if not layout_problems(fig):
+                break
+            canvas.draw()
+        buf = io.BytesIO()
+        rgba = np.asarray(canvas.buffer_rgba())
+        # Opaque figures are written as RGB: an alpha channel would make WeasyPrint split and re-encode
+        # every figure twice (colour and soft mask) for the PDF, with nothing to show for it.
+        pixels = rgba[..., :3] if bool(np.all(rgba[..., 3] == 255)) else rgba
+        PIL.Image.fromarray(np.ascontiguousarray(pixels)).save(buf, format="png", dpi=(dpi, dpi))
+        fig.set_layout_engine("none")  # keep that layout for the SVG
+    return buf.getvalue()
+
+
+def draw_svg(fig: Figure) -> bytes:
+    """Draw ``fig`` as SVG (glyphs as paths, no date: the same figure gives the same bytes)."""
+    with plt.rc_context(dict(STYLE)):
+        buf = io.BytesIO()
+        fig.savefig(buf, format="svg", metadata={"Date": None})
+    return buf.getvalue()
+
+
 def render_formats(spec: FigureSpec, *, formats=("svg", "png")) -> dict[str, bytes]:
     """Render ``spec`` once in several formats (the constrained layout is computed only once).
 
@@ -434,25 +528,8 @@ def render_formats(spec: FigureSpec, *, formats=("svg", "png")) -> dict[str, byt
         raise InputError([f"figure format {f!r}: expected 'svg' or 'png'" for f in bad])
     fig = figure_to_matplotlib(spec)
     out: dict[str, bytes] = {}
-    with plt.rc_context(dict(STYLE)):
-        if "png" in formats:
-            # One Agg draw runs the constrained layout and gives the pixels (no dry run, no second draw).
-            from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-            dpi = float(STYLE["savefig.dpi"])
-            fig.set_dpi(dpi)
-            canvas = FigureCanvasAgg(fig)
-            canvas.draw()
-            buf = io.BytesIO()
-            rgba = np.asarray(canvas.buffer_rgba())
-            # Opaque figures are written as RGB: an alpha channel would make WeasyPrint split and re-encode
-            # every figure twice (colour and soft mask) for the PDF, with nothing to show for it.
-            pixels = rgba[..., :3] if bool(np.all(rgba[..., 3] == 255)) else rgba
-            PIL.Image.fromarray(np.ascontiguousarray(pixels)).save(buf, format="png", dpi=(dpi, dpi))
-            out["png"] = buf.getvalue()
-            fig.set_layout_engine("none")  # keep that layout for the SVG
-        if "svg" in formats:
-            buf = io.BytesIO()
-            fig.savefig(buf, format="svg", metadata={"Date": None})
-            out["svg"] = buf.getvalue()
+    if "png" in formats:
+        out["png"] = draw_png(fig)
+    if "svg" in formats:
+        out["svg"] = draw_svg(fig)
     return out

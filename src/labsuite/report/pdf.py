@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import base64
 import contextlib
+import functools
 import gc
 import logging
 import os
@@ -12,11 +13,14 @@ import signal
 import struct
 import sys
 import threading
+import time
+import zlib
 from pathlib import Path
 
 from labsuite.errors import LabsuiteError
 
-__all__ = ["html_to_pdf", "weasyprint_available", "ReportError"]
+__all__ = ["html_to_pdf", "start_html_to_pdf", "placeholder_png", "PdfJob", "weasyprint_available",
+           "ReportError"]
 
 
 log = logging.getLogger(__name__)
@@ -73,7 +77,7 @@ def html_to_pdf(html_text: str, path: str | Path, *, base_url: str | Path | None
         logging.getLogger(name).setLevel(logging.ERROR)
     out = Path(path)
     if _can_fork():
-        _render_in_child(weasyprint, html_text, base_url, out)
+        _start_child(weasyprint, html_text, base_url, out).wait()
         return out
     log.debug("PDF rendered in this process (threads running: %d)", threading.active_count())
     # In-process fallback (no fork, or other threads running): WeasyPrint allocates millions of small objects
@@ -88,14 +92,24 @@ def html_to_pdf(html_text: str, path: str | Path, *, base_url: str | Path | None
     return out
 
 
-def _render(weasyprint, html_text: str, base_url, out: Path) -> None:
+def _render(weasyprint, html_text: str, base_url, out: Path, figures: _LaterFigures | None = None) -> None:
     try:
         html_text, images = _inline_images(html_text)
         doc = weasyprint.HTML(string=html_text, base_url=str(base_url) if base_url else None,
                               url_fetcher=_data_only_fetcher(weasyprint, images))
-        with _png_passthrough(weasyprint):
-            doc.write_pdf(out)
-    except ReportError:
+        if figures is None:
+            with _png_passthrough(weasyprint):
+                doc.write_pdf(out)
+            return
+        part = out.with_name(f".{out.name}.{os.getpid()}.part")  # renamed once every figure is in place
+        try:
+            with _png_passthrough(weasyprint, figures):
+                doc.write_pdf(part)
+            figures.check_all_resolved(images)
+            part.replace(out)
+        finally:
+            part.unlink(missing_ok=True)
+    except (ReportError, _StaleLayout):
         raise
     except (Exception, getattr(weasyprint.urls, "FatalURLFetchingError", Exception)) as exc:  # noqa: BLE001
         # any engine failure becomes one clear error (WeasyPrint's fatal fetch error is a BaseException)
@@ -129,24 +143,32 @@ def png_idat(data: bytes) -> bytes | None:
 
 
 @contextlib.contextmanager
-def _png_passthrough(weasyprint):
+def _png_passthrough(weasyprint, figures: _LaterFigures | None = None):
     """Let WeasyPrint copy an opaque 8-bit PNG's compressed pixels instead of decoding and re-encoding them.
 
     WeasyPrint (``images.RasterImage._get_png_data``) opens every PNG with Pillow, saves it again and keeps the
     IDAT chunks of the copy: ~25 ms per figure, ~0.8 s for the report's 31 figures (CPU profile). For the PNGs
     :func:`png_idat` accepts, the IDAT chunks of the file itself are the same pixels; anything else goes the
     engine's way. The engine's method is put back afterwards; without it (another WeasyPrint) nothing changes.
+
+    With ``figures``, a :func:`placeholder_png` is replaced here by its figure's pixels, once they are drawn
+    (this is the last step of the PDF: every page has been laid out and painted by then).
     """
     cls = getattr(getattr(weasyprint, "images", None), "RasterImage", None)
     original = getattr(cls, "_get_png_data", None) if cls is not None else None
     if original is None:
+        if figures is not None:
+            raise _StaleLayout("this WeasyPrint has no RasterImage._get_png_data: figures cannot come later")
         yield
         return
 
     def get_png_data(pillow_image):
         fp = getattr(pillow_image, "fp", None)
         if getattr(pillow_image, "format", None) == "PNG" and fp is not None and hasattr(fp, "getvalue"):
-            idat = png_idat(fp.getvalue())
+            data = fp.getvalue()
+            if figures is not None:
+                data = figures.resolve(data)
+            idat = png_idat(data)
             if idat is not None:
                 return idat
         return original(pillow_image)
@@ -165,7 +187,76 @@ def _can_fork() -> bool:
             and not os.environ.get("LABSUITE_PDF_IN_PROCESS"))
 
 
-def _render_in_child(weasyprint, html_text: str, base_url, out: Path) -> None:
+class PdfJob:
+    """A PDF being rendered by a forked child (:func:`start_html_to_pdf`); :meth:`wait` for it."""
+
+    def __init__(self, pid: int, read_fd: int, out: Path):
+        self.pid, self._fd, self.out = pid, read_fd, out
+        self._done = False
+
+    def wait(self) -> bool:
+        """Wait for the child; True when the PDF is written.
+
+        Returns
+        -------
+        bool
+            False when the layout it started from is stale (a figure it waits for could not be drawn, or is
+            not the size the layout assumed): the caller renders again from the final HTML.
+
+        Raises
+        ------
+        ReportError
+            WeasyPrint failed, or the child was killed (a signal: out of memory?).
+        """
+        chunks = []
+        try:
+            while chunk := os.read(self._fd, 65536):
+                chunks.append(chunk)
+            _, status = os.waitpid(self.pid, 0)
+        except BaseException:  # Ctrl-C while waiting: stop the child too
+            self.kill()
+            raise
+        finally:
+            self._close()
+        message = b"".join(chunks).decode("utf-8", "replace")
+        if os.WIFSIGNALED(status):
+            raise ReportError(f"the PDF renderer (WeasyPrint, process {self.pid}) was stopped by signal "
+                              f"{os.WTERMSIG(status)} (out of memory?)")
+        code = os.waitstatus_to_exitcode(status)
+        if code == _EXIT_STALE:
+            log.debug("PDF layout stale (%s): rendered again", message)
+            return False
+        if code != 0:
+            raise ReportError(message if message.startswith("WeasyPrint") else
+                              f"WeasyPrint failed to render the PDF: {message}")
+        return True
+
+    def kill(self) -> None:
+        """Stop the child (if still running) and reap it."""
+        if self._done:
+            return
+        try:
+            os.kill(self.pid, signal.SIGKILL)
+            os.waitpid(self.pid, 0)
+        except (ProcessLookupError, ChildProcessError):
+            pass
+        self._close()
+
+    def _close(self) -> None:
+        if not self._done:
+            self._done = True
+            os.close(self._fd)
+
+
+#: Exit status of a rendering child whose layout is stale (see :meth:`PdfJob.wait`).
+_EXIT_STALE = 3
+
+
+class _StaleLayout(Exception):  # noqa: N818 - an outcome, not a failure: the PDF is rendered again
+    """A figure the child waited for was not drawn as the layout assumed."""
+
+
+def _start_child(weasyprint, html_text: str, base_url, out: Path, figures: _LaterFigures | None = None) -> PdfJob:
     """Render in a forked child: the OS frees WeasyPrint's ~300 MB at once when it exits.
 
     In the parent those objects are cyclic garbage: collecting them costs ~0.9 s after every rendering, and
@@ -175,14 +266,21 @@ def _render_in_child(weasyprint, html_text: str, base_url, out: Path) -> None:
     +8 %, 377 MB against 349 MB for the whole report); it reports its outcome through a pipe.
     """
     read_fd, write_fd = os.pipe()
+    parent = os.getpid()
     pid = os.fork()
     if pid == 0:  # pragma: no cover - the child (its effect, the PDF and its errors, is tested)
         code, message = 0, b"ok"
         try:
             os.close(read_fd)
+            if figures is not None:
+                from labsuite.processes import die_with_parent
+
+                die_with_parent(parent)  # it may wait for figures: it must not outlive the report
             gc.freeze()
             gc.disable()
-            _render(weasyprint, html_text, base_url, out)
+            _render(weasyprint, html_text, base_url, out, figures)
+        except _StaleLayout as exc:
+            code, message = _EXIT_STALE, str(exc).encode("utf-8", "replace")[:_MAX_MESSAGE]
         except BaseException as exc:  # noqa: BLE001 - everything goes back to the parent
             code, message = 1, str(exc).encode("utf-8", "replace")[:_MAX_MESSAGE]
         try:
@@ -190,27 +288,115 @@ def _render_in_child(weasyprint, html_text: str, base_url, out: Path) -> None:
         finally:
             os._exit(code)
     os.close(write_fd)
-    chunks = []
+    return PdfJob(pid, read_fd, out)
+
+
+def start_html_to_pdf(html_text: str, path: str | Path, *, figures_dir: str | Path) -> PdfJob | None:
+    """Start rendering ``html_text`` to a PDF in a forked child, before its figures are drawn.
+
+    The HTML holds a :func:`placeholder_png` (the figure's size in pixels, and its number) for every figure
+    still being drawn; the child lays out and paints every page, then waits for ``<figures_dir>/<number>.png``
+    (``<number>.err``: the figure failed) and puts its pixels in place of the placeholder's.
+
+    Parameters
+    ----------
+    html_text : str
+        Self-contained print HTML (figures as ``data:`` URIs, placeholders among them).
+    path : path
+        Output PDF file.
+    figures_dir : path
+        Where the figure workers put each PNG (written to a temporary name, then renamed: a PNG there is
+        complete).
+
+    Returns
+    -------
+    PdfJob or None
+        None when the PDF cannot be rendered in the background here (no WeasyPrint, not Linux, other threads
+        running, ``LABSUITE_PDF_IN_PROCESS``, a WeasyPrint without the image hook): render the final HTML then.
+    """
     try:
-        while chunk := os.read(read_fd, 65536):
-            chunks.append(chunk)
-        _, status = os.waitpid(pid, 0)
-    except BaseException:  # Ctrl-C while waiting: stop the child too
-        try:
-            os.kill(pid, signal.SIGKILL)
-            os.waitpid(pid, 0)
-        except (ProcessLookupError, ChildProcessError):
-            pass
-        raise
-    finally:
-        os.close(read_fd)
-    message = b"".join(chunks).decode("utf-8", "replace")
-    if os.WIFSIGNALED(status):
-        raise ReportError(f"the PDF renderer (WeasyPrint, process {pid}) was stopped by signal "
-                          f"{os.WTERMSIG(status)} (out of memory?)")
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise ReportError(message if message.startswith("WeasyPrint") else
-                          f"WeasyPrint failed to render the PDF: {message}")
+        import weasyprint
+    except (ImportError, OSError):
+        return None
+    cls = getattr(getattr(weasyprint, "images", None), "RasterImage", None)
+    if not _can_fork() or getattr(cls, "_get_png_data", None) is None:
+        return None
+    for name in ("weasyprint", "fontTools"):
+        logging.getLogger(name).setLevel(logging.ERROR)
+    return _start_child(weasyprint, html_text, None, Path(path), _LaterFigures(Path(figures_dir), os.getpid()))
+
+
+#: Private ancillary PNG chunk of a :func:`placeholder_png`: the number of the figure drawn later (uint32).
+_LATER_CHUNK = b"lbFg"
+#: Period at which a rendering child looks for a figure it waits for, s.
+_POLL_S = 0.01
+
+
+def _chunk(kind: bytes, body: bytes) -> bytes:
+    return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body) & 0xFFFFFFFF)
+
+
+@functools.lru_cache(maxsize=16)
+def _black_idat(width_px: int, height_px: int) -> bytes:
+    return zlib.compress(b"\0" * ((3 * width_px + 1) * height_px), 1)
+
+
+def placeholder_png(number: int, width_px: int, height_px: int) -> bytes:
+    """A valid black 8-bit RGB PNG of the figure's size that names the figure drawn later (:data:`_LATER_CHUNK`).
+
+    WeasyPrint reads only the size of an image to lay a page out; the pixels are taken when the PDF is written,
+    and :func:`start_html_to_pdf`'s child takes them from the drawn figure then.
+    """
+    if width_px <= 0 or height_px <= 0 or number < 0:
+        raise ValueError(f"placeholder {number}: size {width_px} x {height_px} px: expected positive numbers")
+    ihdr = struct.pack(">IIBBBBB", width_px, height_px, 8, 2, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", ihdr) + _chunk(_LATER_CHUNK, struct.pack(">I", number))
+            + _chunk(b"IDAT", _black_idat(width_px, height_px)) + _chunk(b"IEND", b""))
+
+
+def _png_header(data: bytes) -> tuple[tuple[int, ...] | None, int | None]:
+    """(IHDR fields, number of a placeholder or None) of a PNG; (None, None) when it is not one."""
+    if not data.startswith(b"\x89PNG\r\n\x1a\n") or len(data) < 33 or data[12:16] != b"IHDR":
+        return None, None
+    ihdr = struct.unpack(">IIBBBBB", data[16:29])
+    number = None
+    if data[37:41] == _LATER_CHUNK and struct.unpack(">I", data[33:37])[0] == 4:
+        number = struct.unpack(">I", data[41:45])[0]
+    return ihdr, number
+
+
+class _LaterFigures:
+    """The rendering child's side of the figures drawn later: waits for each, checks its size, keeps count."""
+
+    def __init__(self, folder: Path, parent_pid: int):
+        self.folder, self.parent_pid = folder, parent_pid
+        self.resolved: set[int] = set()
+
+    def resolve(self, data: bytes) -> bytes:
+        """The drawn figure for a placeholder (``data`` itself for any other PNG)."""
+        ihdr, number = _png_header(data)
+        if number is None:
+            return data
+        png, err = self.folder / f"{number}.png", self.folder / f"{number}.err"
+        while not png.exists():
+            if err.exists():
+                raise _StaleLayout(f"figure {number} could not be drawn")
+            if os.getppid() != self.parent_pid:
+                os._exit(1)  # the report is gone: nobody will read this PDF
+            time.sleep(_POLL_S)
+        real = png.read_bytes()
+        got, _ = _png_header(real)
+        if got != ihdr:
+            raise _StaleLayout(f"figure {number} is {got} (width, height, depth, colour, ...), the layout "
+                               f"assumed {ihdr}")
+        self.resolved.add(number)
+        return real
+
+    def check_all_resolved(self, images: dict[str, tuple[str, bytes]]) -> None:
+        """Every placeholder of the HTML was replaced (else a black image would stand in the PDF)."""
+        wanted = {n for _, body in images.values() if (n := _png_header(body)[1]) is not None}
+        if wanted - self.resolved:
+            raise _StaleLayout(f"placeholders {sorted(wanted - self.resolved)} were not replaced")
 
 
 #: ``data:`` URIs of images in the HTML, served to WeasyPrint from memory under this scheme (see _inline_images).

@@ -173,15 +173,28 @@ class FigureView:
     file: str
     png: bytes | None = None
     caption_key: str = ""
+    #: Number of the figure in the :class:`~labsuite.report.farm.FigureFarm` still drawing it (None: drawn).
+    pending: int | None = None
+    #: Size of its PNG in pixels, known before it is drawn (:func:`labsuite.report.figures.png_size_px`).
+    size_px: tuple[int, int] | None = None
 
     @property
     def data_uri(self) -> str:
         """The SVG as a ``data:`` URI (self-contained HTML)."""
+        if self.pending is not None:
+            raise RuntimeError(f"figure {self.id} is still being drawn (Document.finish_figures first)")
         return "data:image/svg+xml;base64," + base64.b64encode(self.svg).decode("ascii")
 
     @property
     def print_data_uri(self) -> str:
-        """The image for the PDF: the PNG when rendered (WeasyPrint draws it much faster), else the SVG."""
+        """The image for the PDF: the PNG when rendered (WeasyPrint draws it much faster), else the SVG; for a
+        figure still being drawn, a placeholder PNG of its size that the PDF renderer replaces by the figure
+        (:func:`labsuite.report.pdf.placeholder_png`)."""
+        if self.pending is not None:
+            from labsuite.report.pdf import placeholder_png
+
+            w, h = self.size_px or (1, 1)
+            return "data:image/png;base64," + base64.b64encode(placeholder_png(self.pending, w, h)).decode("ascii")
         if self.png is None:
             return self.data_uri
         return "data:image/png;base64," + base64.b64encode(self.png).decode("ascii")
@@ -308,6 +321,33 @@ class Document:
     annex: list[Any] = field(default_factory=list)
     #: Equation block -> [(caption, typeset equation)] (:mod:`labsuite.report.equations`).
     equations: dict[str, list[tuple[Markup, Markup]]] = field(default_factory=dict)
+    #: The figures still being drawn (``build_document(defer_figures=True)``); see :meth:`finish_figures`.
+    farm: Any = None
+
+    def finish_figures(self) -> dict[tuple[str, str], str]:
+        """Wait for the figures still being drawn and put them in their views.
+
+        Returns
+        -------
+        dict
+            ``(experiment, figure key) -> error message`` of the figures that could not be drawn (empty: the
+            document is complete). When not empty, the document's numbering assumed they would be drawn: build
+            it again with ``figure_images=`` (:func:`build_document`), as :func:`labsuite.report.build.write_report`
+            does.
+        """
+        if self.farm is None:
+            return {}
+        drawn = self.farm.wait()
+        failed = {}
+        for f in self.figures:
+            if f.pending is None:
+                continue
+            img = drawn[f.pending]
+            if isinstance(img, str):
+                failed[(f.experiment, f.key)] = img
+                continue
+            f.svg, f.png, f.pending = img["svg"], img.get("png"), None
+        return failed
 
     @property
     def failed(self) -> list[ExperimentView]:
@@ -413,6 +453,36 @@ def render_figures(specs: Sequence[FigureSpec], *, formats: Sequence[str] = ("sv
         with process_pool(min(workers, len(todo)), mp_context=mp.get_context("fork")) as pool:
             return list(pool.map(_render_job, jobs, chunksize=1))
     return [_render_job(j) for j in jobs]
+
+
+def _figure_images(results: Mapping[str, ExperimentResult], cat: Catalog, *, formats: tuple[str, ...],
+                   figure_cache: str | Path | None, workers: int, defer: bool,
+                   given: Mapping[tuple[str, str], Any]) -> tuple[dict[tuple[str, str], Any], Any]:
+    """The figures of ``results``: ``(experiment, key) -> {format: bytes}``, an error message, or (``defer``)
+    ``{"pending": number, "size_px": (w, h)}`` for one a :class:`~labsuite.report.farm.FigureFarm` is drawing."""
+    from labsuite.report.farm import MAX_FIGURES, FigureFarm, farm_available
+    from labsuite.report.figures import png_size_px
+
+    keys = [(r.name, s) for r in results.values() for s in r.figures if (r.name, s.key) not in given]
+    specs = [localize_figure(cat, s) for _, s in keys]
+    images: dict[tuple[str, str], Any] = dict(given)
+    cache = Path(figure_cache) if figure_cache is not None else None
+    todo = []
+    if defer and farm_available() and 0 < len(specs) <= MAX_FIGURES:
+        for (name, s), spec in zip(keys, specs, strict=True):
+            digest = figure_digest(spec) if cache is not None else None
+            paths = {fmt: cache / f"{digest}.{fmt}" for fmt in formats} if cache is not None else {}
+            if paths and all(p.exists() for p in paths.values()):
+                images[(name, s.key)] = {fmt: p.read_bytes() for fmt, p in paths.items()}
+            else:
+                todo.append((len(todo), spec, digest))
+                images[(name, s.key)] = {"pending": todo[-1][0], "size_px": png_size_px(spec)}
+        if todo:
+            return images, FigureFarm(todo, formats=formats, cache_dir=cache, workers=workers)
+        return images, None
+    rendered = render_figures(specs, formats=formats, cache_dir=figure_cache, workers=workers)
+    images.update({(name, s.key): img for (name, s), img in zip(keys, rendered, strict=True)})
+    return images, None
 
 
 def _caption(cat: Catalog, key: str, params: Mapping[str, Any]) -> Markup:
@@ -1014,7 +1084,8 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
                    models: Sequence[Any] | None = None, catalog: Catalog | None = None,
                    figure_cache: str | Path | None = None, print_png: bool = False, workers: int = 1,
                    generated_utc: str | None = None, info: ReportInfo | None = None,
-                   annex: bool = True, controllers: Sequence[Any] = ()) -> Document:
+                   annex: bool = True, controllers: Sequence[Any] = (), defer_figures: bool = False,
+                   figure_images: Mapping[tuple[str, str], Mapping[str, bytes] | str] | None = None) -> Document:
     """Build the numbered, translated, cross-referenced document of a report.
 
     Parameters
@@ -1044,6 +1115,14 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
     controllers : sequence, optional
         Controller FMU builds started by :func:`labsuite.report.controllers.start_controller_fmus` (collected after
         the figures are rendered, so the two overlap); their FMUs join the annex.
+    defer_figures : bool
+        Return before the figures that are not cached are drawn (Linux: :class:`~labsuite.report.farm.FigureFarm`;
+        elsewhere they are drawn first). Their views are ``pending``: the print HTML can be rendered (with
+        placeholders of the right size, see :func:`labsuite.report.pdf.start_html_to_pdf`), the screen HTML only
+        after :meth:`Document.finish_figures`.
+    figure_images : mapping, optional
+        ``(experiment, figure key) -> {format: bytes}`` or an error message: figures already drawn (nothing is
+        rendered); a figure missing from it is drawn.
 
     Returns
     -------
@@ -1051,9 +1130,20 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
     """
     cat = catalog if catalog is not None else load_catalog(lang)
     formats = ("svg", "png") if print_png else ("svg",)
-    rendered = iter(render_figures([localize_figure(cat, s) for r in results.values() for s in r.figures],
-                                   formats=formats, cache_dir=figure_cache, workers=workers))
-    images = {(r.name, s.key): next(rendered) for r in results.values() for s in r.figures}
+    images, farm = _figure_images(results, cat, formats=formats, figure_cache=figure_cache, workers=workers,
+                                  defer=defer_figures, given=figure_images or {})
+    try:
+        return _build_document(results, cat, images, farm, lang=lang, command=command, models=models,
+                               generated_utc=generated_utc, info=info, annex=annex, controllers=controllers)
+    except BaseException:
+        if farm is not None:
+            farm.close()
+        raise
+
+
+def _build_document(results: Mapping[str, ExperimentResult], cat: Catalog, images: Mapping[tuple[str, str], Any],
+                    farm: Any, *, lang: str, command: str, models: Sequence[Any] | None, generated_utc: str | None,
+                    info: ReportInfo | None, annex: bool, controllers: Sequence[Any]) -> Document:
     models = list(models) if models is not None else _default_models()
     stamp = generated_utc or _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat().replace("+00:00", "Z")
 
@@ -1131,9 +1221,11 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
                     ev.finding_keys.append("")
                     continue
                 fv = FigureView(id=fid, number=len(figures) + 1, key=spec.key, experiment=r.name,
-                                caption=_caption(cat, spec.caption_key, spec.caption_params), svg=img["svg"],
-                                png=img.get("png"), file=f"figures/{_slug(r.name)}/{_slug(spec.key)}.svg",
-                                caption_key=spec.caption_key)
+                                caption=_caption(cat, spec.caption_key, spec.caption_params),
+                                svg=img.get("svg", b""), png=img.get("png"),
+                                file=f"figures/{_slug(r.name)}/{_slug(spec.key)}.svg",
+                                caption_key=spec.caption_key, pending=img.get("pending"),
+                                size_px=img.get("size_px"))
                 figures.append(fv)
                 ev.figures.append(fv)
             refs = {t.key: (f"tab-{_slug(r.name)}-{_slug(t.key)}", len(tables) + 1 + k)
@@ -1188,7 +1280,7 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
                     generated_utc=stamp, chapters=chapters, experiments=experiments, figures=figures, tables=tables,
                     models=model_views, versions=versions, results=dict(results), paper=_paper_reference(),
                     student_specs=sorted(student, key=lambda d: d["name"]), info=info or ReportInfo(),
-                    conclusions=conclusions, annex=annex_list, equations=equations)
+                    conclusions=conclusions, annex=annex_list, equations=equations, farm=farm)
 
 
 # -- HTML -----------------------------------------------------------------------------------------

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import sys
 
 import pytest
 
@@ -39,7 +41,8 @@ def test_files_and_results_json(tmp_path, results, with_test_keys):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "no temporary directory left"
 
 
-def test_a_crash_leaves_the_previous_report_untouched(tmp_path, results, with_test_keys, monkeypatch):
+@pytest.mark.parametrize("where", ["in the caller", "in the background renderer"])
+def test_a_crash_leaves_the_previous_report_untouched(tmp_path, results, with_test_keys, monkeypatch, where):
     target = tmp_path / "rep"
     write_report(results, target, lang="en", pdf=False)
     before = {p.name: p.read_bytes() for p in target.iterdir() if p.is_file()}
@@ -47,7 +50,14 @@ def test_a_crash_leaves_the_previous_report_untouched(tmp_path, results, with_te
     def boom(*args, **kwargs):
         raise RuntimeError("disk full while writing the PDF")
 
-    monkeypatch.setattr("labsuite.report.pdf.html_to_pdf", boom)
+    if where == "in the caller":
+        monkeypatch.setattr("labsuite.report.pdf.start_html_to_pdf", lambda *a, **k: None)
+        monkeypatch.setattr("labsuite.report.pdf.html_to_pdf", boom)
+    else:  # the forked child that lays the PDF out while the figures are drawn fails (Linux)
+        pytest.importorskip("weasyprint", reason="the background renderer is WeasyPrint")
+        if not (hasattr(os, "fork") and sys.platform.startswith("linux")):
+            pytest.skip("the background renderer is forked on Linux only")
+        monkeypatch.setattr("labsuite.report.pdf._render", boom)
     with pytest.raises(RuntimeError, match="disk full"):
         write_report(results, target, lang="es", pdf=True)
     after = {p.name: p.read_bytes() for p in target.iterdir() if p.is_file()}
@@ -56,6 +66,7 @@ def test_a_crash_leaves_the_previous_report_untouched(tmp_path, results, with_te
 
 
 def test_a_crash_leaves_no_half_written_new_report(tmp_path, results, with_test_keys, monkeypatch):
+    monkeypatch.setattr("labsuite.report.pdf.start_html_to_pdf", lambda *a, **k: None)
     monkeypatch.setattr("labsuite.report.pdf.html_to_pdf",
                         lambda *a, **k: (_ for _ in ()).throw(KeyboardInterrupt()))
     with pytest.raises(KeyboardInterrupt):
@@ -105,3 +116,57 @@ def test_replacing_a_report_removes_only_its_own_files(tmp_path, results, with_t
     assert (target / "figures" / "lqr-sweep" / "annotated.svg").read_text() == "<svg/>"
     assert files.output.kept == ("figures/lqr-sweep/annotated.svg", "my-notes.md")
     assert len(files.output.removed) == 3
+
+
+needs_background = pytest.mark.skipif(not (hasattr(os, "fork") and sys.platform.startswith("linux")),
+                                      reason="the PDF is laid out while the figures are drawn on Linux only")
+
+
+@needs_background
+def test_the_pdf_laid_out_while_the_figures_are_drawn_is_the_pdf_of_the_final_html(tmp_path, results,
+                                                                                    with_test_keys, monkeypatch):
+    pytest.importorskip("weasyprint", reason="the PDF engine")
+    from labsuite.report import pdf as pdf_engine
+
+    started = []
+    real_start = pdf_engine.start_html_to_pdf
+    monkeypatch.setattr(pdf_engine, "start_html_to_pdf", lambda *a, **k: started.append(real_start(*a, **k))
+                        or started[-1])
+    early = write_report(results, tmp_path / "early", lang="en", pdf=True, generated_utc="2026-01-01T00:00:00Z")
+    assert len(started) == 1 and started[0] is not None, "the background renderer was used"
+    monkeypatch.setattr(pdf_engine, "start_html_to_pdf", lambda *a, **k: None)
+    late = write_report(results, tmp_path / "late", lang="en", pdf=True, generated_utc="2026-01-01T00:00:00Z")
+    assert early.pdf.read_bytes() == late.pdf.read_bytes()  # WeasyPrint is deterministic: the same bytes
+    assert early.html.read_text(encoding="utf-8") == late.html.read_text(encoding="utf-8")
+    assert early.pdf.read_bytes().count(b"/Subtype /Image") == 3  # the three figures, no placeholder
+    assert set(early.timings_s) == {"document", "figures", "html", "files", "pdf"}
+
+
+@needs_background
+def test_a_figure_that_cannot_be_drawn_is_numbered_out_and_the_pdf_rendered_again(tmp_path, results,
+                                                                                  with_test_keys, monkeypatch):
+    pytest.importorskip("weasyprint", reason="the PDF engine")
+    import labsuite.report.figures as F
+    from labsuite.report import pdf as pdf_engine
+
+    real = F.figure_to_matplotlib
+
+    def broken(spec):
+        if spec.key == "step":
+            raise ValueError("no data to draw")
+        return real(spec)
+
+    monkeypatch.setattr(F, "figure_to_matplotlib", broken)
+    rendered = []
+    real_pdf = pdf_engine.html_to_pdf
+    monkeypatch.setattr(pdf_engine, "html_to_pdf", lambda html, path, **k: rendered.append(html) or
+                        real_pdf(html, path, **k))
+    files = write_report(results, tmp_path / "rep", lang="en", pdf=True)
+    assert len(rendered) == 1  # the layout made with the figure in it was thrown away, the final HTML rendered
+    data = json.loads(files.results.read_text(encoding="utf-8"))
+    assert [f["file"] for f in data["figures"]] == ["figures/lqr-sweep/cost.svg", "figures/rig-steps/map.svg"]
+    assert [f["number"] for f in data["figures"]] == [1, 2]  # numbered without it
+    html_text = files.html.read_text(encoding="utf-8")
+    assert "no data to draw" in html_text and "figure-error" in html_text
+    assert files.pdf.read_bytes().count(b"/Subtype /Image") == 2
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "no temporary directory left"

@@ -148,3 +148,77 @@ def test_log_axes_label_decades_without_mathtext():
     fig.draw_without_rendering()
     labels = [t.get_text() for t in fig.axes[0].get_yticklabels() if t.get_text()]
     assert labels and all("$" not in t for t in labels) and "10⁻²" in labels
+
+
+def _bar_spec(categories, *, label="σ φ", heights=None):
+    x = np.arange(len(categories), dtype=float)
+    y = np.asarray(heights if heights is not None else 1.0 + 0.2 * np.sin(x), dtype=float)
+    panel = Panel(lines=(Line(x, y, label),), xlabel="case [-]", ylabel="y [1]", kind="bar",
+                  categories=tuple(categories))
+    return FigureSpec(key="bars", caption_key="c", panels=(panel, panel), ncols=2)
+
+
+def test_crowded_bar_categories_stand_upright_and_read_cleanly():
+    """Guide 3.3.7's nine cases on a half-width panel ran together ('baseQx0.5Qx2...'): written upright, and the
+    PNG as drawn has no overlapping tick labels; three short categories stay horizontal."""
+    from labsuite.report.figures import draw_png
+
+    crowded = _bar_spec(["base", "Qx0.5", "Qx2", "Rx0.5", "Rx2", "Wx0.5", "Wx2", "Vx0.5", "Vx2"])
+    fig = figure_to_matplotlib(crowded)
+    draw_png(fig)
+    assert {t.get_rotation() for t in fig.axes[0].get_xticklabels()} == {90.0}
+    assert layout_problems(fig) == []
+    fig = figure_to_matplotlib(_bar_spec(["a", "b", "c"]))
+    assert {t.get_rotation() for t in fig.axes[0].get_xticklabels()} == {0.0}
+
+
+def test_a_legend_over_bars_is_a_layout_problem_and_the_drawing_makes_room():
+    """Bars count as data under a legend: the right panel of guide 3.3.7 had its legend on two bars' tops."""
+    import labsuite.report.figures as F
+
+    # every bar reaches the top of the view: wherever the legend goes, it sits on bars
+    spec = _bar_spec(list("abcdef"), label="max|Δu|", heights=[4.0, 4.0, 4.0, 4.0, 4.0, 4.0])
+    fig = F.Figure(figsize=(3, 2.25), layout="constrained")
+    ax = fig.subplots()
+    F._draw_panel(ax, spec.panels[0])
+    fig.draw_without_rendering()
+    assert F.legend_data_cover(ax) > F.LEGEND_COVER_MAX
+    assert any("of the plotted points" in p for p in F.layout_problems(fig))
+    fig = figure_to_matplotlib(spec)
+    F.draw_png(fig)
+    assert all(F.legend_data_cover(a) == 0.0 for a in fig.axes)  # room above the bars, the legend there
+    assert F.layout_problems(fig) == []
+
+
+def test_png_size_is_known_before_drawing(results):
+    """The PDF is laid out before the figures are drawn: png_size_px must be the PNG's size, to the pixel."""
+    from PIL import Image
+
+    from labsuite.report.figures import png_size_px, render_formats
+
+    specs = [s for r in results.values() for s in r.figures][:6] + [_bar_spec(list("abc")), _crowded_spec()]
+    for spec in specs:
+        png = Image.open(io.BytesIO(render_formats(spec, formats=("png",))["png"]))
+        assert png.size == png_size_px(spec), spec.key
+
+
+def test_a_drawing_with_layout_problems_is_drawn_again(monkeypatch):
+    """draw_png checks what it drew and draws again while the check finds problems (at most REDRAWS times)."""
+    import labsuite.report.figures as F
+
+    calls = []
+    monkeypatch.setattr(F, "layout_problems", lambda fig, **kw: calls.append(1) or ["a problem"])
+    draws = []
+    fig = figure_to_matplotlib(_crowded_spec())
+    original = fig.canvas.draw
+    monkeypatch.setattr(fig.canvas, "draw", lambda *a, **k: draws.append(1) or original(*a, **k))
+    png = F.draw_png(fig)
+    assert png.startswith(b"\x89PNG") and len(draws) == 1 + F.REDRAWS and len(calls) == F.REDRAWS
+    calls.clear()
+    draws.clear()
+    monkeypatch.setattr(F, "layout_problems", lambda fig, **kw: calls.append(1) or [])
+    fig = figure_to_matplotlib(_crowded_spec())
+    original = fig.canvas.draw
+    monkeypatch.setattr(fig.canvas, "draw", lambda *a, **k: draws.append(1) or original(*a, **k))
+    F.draw_png(fig)
+    assert len(draws) == 1 and len(calls) == 1  # a clean drawing is drawn once

@@ -159,3 +159,107 @@ def test_figures_reach_the_pdf_pixel_for_pixel(tmp_path, weasyprint, monkeypatch
     subprocess.run(["pdfimages", "-png", str(out), str(tmp_path / "img")], check=True)
     (extracted,) = sorted(tmp_path.glob("img*.png"))
     np.testing.assert_array_equal(np.asarray(Image.open(extracted)), np.asarray(Image.open(io.BytesIO(png))))
+
+
+# -- figures drawn while the PDF is laid out (start_html_to_pdf) --------------------------------------------
+def test_a_placeholder_is_a_valid_black_png_of_the_size_that_names_its_figure():
+    from PIL import Image
+
+    data = pdf_engine.placeholder_png(7, 30, 20)
+    img = Image.open(io.BytesIO(data))
+    assert img.size == (30, 20) and img.mode == "RGB"
+    assert not np.asarray(img).any()  # black: never what a reader should see, and never left in a PDF (below)
+    ihdr, number = pdf_engine._png_header(data)
+    assert number == 7 and ihdr == (30, 20, 8, 2, 0, 0, 0)
+    assert pdf_engine._png_header(_png()) == ((30, 20, 8, 2, 0, 0, 0), None)  # a drawn PNG names nothing
+    with pytest.raises(ValueError, match="expected positive"):
+        pdf_engine.placeholder_png(0, 0, 20)
+
+
+def _placeholder_html(n: int = 2, size=(30, 20)) -> str:
+    return _final_html([pdf_engine.placeholder_png(k, *size) for k in range(n)])
+
+
+def _final_html(pngs) -> str:
+    imgs = "".join(f'<img src="data:image/png;base64,{base64.b64encode(p).decode()}">' for p in pngs)
+    return f'<html><body><h1>Report</h1>{imgs}<p style="break-before: page">second page</p></body></html>'
+
+
+def _write(path, data: bytes):
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
+    tmp.replace(path)
+
+
+@needs_fork
+def test_a_pdf_laid_out_before_its_figures_equals_the_one_rendered_after(tmp_path, weasyprint, monkeypatch):
+    """The background child waits for each figure and writes the same bytes as a rendering of the final HTML."""
+    import time
+
+    monkeypatch.setattr(pdf_engine, "_can_fork", lambda: True)
+    figs = tmp_path / "figs"
+    figs.mkdir()
+    a = _png()
+    b = _png_of_size(30, 20, 90)
+    job = pdf_engine.start_html_to_pdf(_placeholder_html(2), tmp_path / "early.pdf", figures_dir=figs)
+    assert job is not None
+    time.sleep(0.3)  # the child is laid out and waits: the figures come later, one by one
+    _write(figs / "1.png", b)
+    _write(figs / "0.png", a)
+    assert job.wait() is True
+    late = html_to_pdf(_final_html([a, b]), tmp_path / "late.pdf")
+    assert (tmp_path / "early.pdf").read_bytes() == late.read_bytes()
+
+
+def _png_of_size(w: int, h: int, level: int) -> bytes:
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.full((h, w, 3), level, dtype=np.uint8)).save(buf, format="png")
+    return buf.getvalue()
+
+
+@needs_fork
+@pytest.mark.parametrize("what", ["failed", "other size", "alpha"])
+def test_a_stale_layout_is_reported_not_written(tmp_path, weasyprint, monkeypatch, what):
+    """A figure that failed, or came out another size or with alpha, makes the child give up (wait() is False):
+    the caller renders the final HTML; no PDF with a black placeholder is ever written."""
+    monkeypatch.setattr(pdf_engine, "_can_fork", lambda: True)
+    figs = tmp_path / "figs"
+    figs.mkdir()
+    job = pdf_engine.start_html_to_pdf(_placeholder_html(1), tmp_path / "x.pdf", figures_dir=figs)
+    if what == "failed":
+        _write(figs / "0.err", b"ValueError: no data")
+    elif what == "other size":
+        _write(figs / "0.png", _png_of_size(31, 20, 90))
+    else:
+        _write(figs / "0.png", _png_of("RGBA"))
+    assert job.wait() is False
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["figs"]
+
+
+@needs_fork
+def test_a_placeholder_left_unreplaced_is_stale(tmp_path, weasyprint, monkeypatch):
+    """Should the engine never ask for a figure's pixels, the child must not write its black placeholder."""
+    monkeypatch.setattr(pdf_engine, "_can_fork", lambda: True)
+    monkeypatch.setattr(pdf_engine._LaterFigures, "resolve", lambda self, data: data)  # the hook "forgets"
+    figs = tmp_path / "figs"
+    figs.mkdir()
+    job = pdf_engine.start_html_to_pdf(_placeholder_html(1), tmp_path / "x.pdf", figures_dir=figs)
+    assert job.wait() is False
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["figs"]  # neither the PDF nor its partial file
+
+
+def test_no_background_rendering_where_it_cannot_fork(tmp_path, weasyprint, monkeypatch):
+    monkeypatch.setattr(pdf_engine, "_can_fork", lambda: False)
+    assert pdf_engine.start_html_to_pdf(_placeholder_html(1), tmp_path / "x.pdf", figures_dir=tmp_path) is None
+
+
+@needs_fork
+def test_a_killed_background_renderer_is_reaped(tmp_path, weasyprint, monkeypatch):
+    monkeypatch.setattr(pdf_engine, "_can_fork", lambda: True)
+    job = pdf_engine.start_html_to_pdf(_placeholder_html(1), tmp_path / "x.pdf", figures_dir=tmp_path)
+    job.kill()
+    with pytest.raises(ChildProcessError):
+        os.waitpid(job.pid, os.WNOHANG)  # reaped: no zombie left
+    job.kill()  # twice is harmless
