@@ -16,6 +16,8 @@ as it is encoded, and keep the matplotlib figure to draw its SVG afterwards, whi
   (``<digest>.<format>``) is filled the same way.
 * **End:** :meth:`FigureFarm.wait` reaps the workers and reads the files; a figure a worker did not finish (it
   died) is an error, and gets an ``.err`` file, so a PDF child waiting for it never waits forever.
+* **Priority:** the workers run at a lower priority (:data:`NICE`): the PDF child and the controller FMU
+  builds, which the end of the report waits for, get the cores first.
 * Workers die with their parent (``PR_SET_PDEATHSIG`` and a watchdog: :func:`labsuite.processes.die_with_parent`).
 
 Linux only (fork); elsewhere :func:`labsuite.report.render.render_figures` draws the figures first.
@@ -40,6 +42,11 @@ __all__ = ["FigureFarm", "farm_available"]
 _TICKET = 4
 #: Most figures one farm takes (all tickets must fit in the pipe's buffer before the workers start).
 MAX_FIGURES = 4096
+#: Niceness the workers add to their own: the controller FMU builds and the PDF child, on which the report's end
+#: waits, get the cores first, and the figures the rest (CFS weights 1024 : 335, about 3 : 1). Measured on the
+#: idle 2-core machine, cold report: 19.7 s at 0, 16.4 s at 5, 16.1 s at 10; 5 leaves the figures a fair share
+#: when other work runs on the machine.
+NICE = 5
 
 
 def farm_available() -> bool:
@@ -68,11 +75,11 @@ class FigureFarm:
     workers : int
         Processes (at most one per figure).
     nice : int
-        Niceness added to the workers (0: none).
+        Niceness added to the workers (:data:`NICE`; 0: none).
     """
 
     def __init__(self, jobs: Sequence[tuple[int, FigureSpec, str | None]], *, formats: Sequence[str],
-                 cache_dir: str | Path | None = None, workers: int = 2, nice: int = 0):
+                 cache_dir: str | Path | None = None, workers: int = 2, nice: int = NICE):
         if not jobs:
             raise ValueError("a figure farm needs at least one figure")
         if len(jobs) > MAX_FIGURES:

@@ -80,3 +80,18 @@ def test_bad_arguments_are_refused():
         FigureFarm([], formats=("png",))
     with pytest.raises(ValueError, match="expected 'svg' and/or 'png'"):
         FigureFarm([(0, _spec("a"), None)], formats=("jpeg",))
+
+
+def test_the_workers_yield_the_cores_to_the_pdf_and_the_controller_builds(monkeypatch):
+    import labsuite.report.figures as F
+    from labsuite.report.farm import NICE
+
+    def report_niceness(spec):
+        raise ValueError(f"niceness {os.nice(0)}")
+
+    monkeypatch.setattr(F, "figure_to_matplotlib", report_niceness)
+    farm = FigureFarm([(0, _spec("a"), None)], formats=("png",), workers=1)
+    try:
+        assert farm.wait()[0] == f"ValueError: niceness {os.nice(0) + NICE}"
+    finally:
+        farm.close()
