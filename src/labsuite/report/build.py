@@ -238,6 +238,8 @@ def write_report(results: Mapping[str, ExperimentResult], out_dir: str | Path, *
             pdf_job.kill()
         if doc.farm is not None:
             doc.farm.close()
+        if getattr(jobs, "builds", None) is not None:
+            jobs.builds.close()  # collected by now unless something failed: then stopped
     if catalog.missing:
         log.warning("report %s: %d message keys missing from the %s catalog: %s", target.name,
                     len(catalog.missing), lang, ", ".join(sorted(catalog.missing)))

@@ -16,9 +16,11 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import os
+import shutil
+import signal
 import tempfile
 from collections.abc import Mapping, Sequence
-from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -257,64 +259,134 @@ def ensure_controller_fmu(d: ControllerDesignInputs, cache_dir: str | Path | Non
 
 
 def start_controller_fmus(results: Mapping[str, ExperimentResult], cache_dir: str | Path | None,
-                          ) -> list[tuple[ControllerDesignInputs, Future]]:
+                          ) -> list[tuple[ControllerDesignInputs, Any]]:
     """Start building the controller FMUs that are not cached, in one forked process (CasADi's code generation and
     the C compiler overlap with the figures and the document); :func:`ensure_controller_fmus` collects them.
-    A cached FMU is a finished future (no process is started for a warm report)."""
-    import multiprocessing as mp
 
+    Returns ``(design, handle)`` pairs; ``handle.result()`` is the FMU's path or raises the build's error. A
+    cached FMU is a finished handle (no process is started for a warm report). The process is forked directly
+    (no executor, so no thread in this process: the report forks its PDF renderer only without threads).
+    """
     designs = controller_designs(results)
     if cache_dir is None and designs:  # no cache: one temporary folder for this report
         cache_dir = tempfile.mkdtemp(prefix="labsuite-controllers-")
-    jobs: list[tuple[ControllerDesignInputs, Future]] = []
+    jobs = _Jobs()
     todo = []
     for d in designs:
         path = cached_path(d, cache_dir)
         if path.is_file():
-            done: Future = Future()
-            done.set_result(path)
-            jobs.append((d, done))
+            jobs.append((d, _Done(path)))
         else:
             todo.append(d)
     if todo:
-        if "fork" in mp.get_all_start_methods():
-            from labsuite.processes import process_pool
-
-            pool = process_pool(1, mp_context=mp.get_context("fork"))
-            jobs += [(d, pool.submit(ensure_controller_fmu, d, cache_dir)) for d in todo]
-            pool.shutdown(wait=False)
-            jobs = _Jobs(jobs)
-            jobs.pool = pool
+        if hasattr(os, "fork"):
+            builds = _ForkedBuilds(todo, cache_dir)
+            jobs.builds = builds
+            jobs += [(d, _Pending(builds, i)) for i, d in enumerate(todo)]
         else:  # pragma: no cover - no fork: built now, in this process
             for d in todo:
-                fut: Future = Future()
                 try:
-                    fut.set_result(ensure_controller_fmu(d, cache_dir))
+                    jobs.append((d, _Done(ensure_controller_fmu(d, cache_dir))))
                 except Exception as exc:  # noqa: BLE001 - reported by ensure_controller_fmus
-                    fut.set_exception(exc)
-                jobs.append((d, fut))
+                    jobs.append((d, _Done(exc)))
     return jobs
 
 
-def ensure_controller_fmus(jobs: Sequence[tuple[ControllerDesignInputs, Future]]
+def ensure_controller_fmus(jobs: Sequence[tuple[ControllerDesignInputs, Any]]
                            ) -> list[tuple[ControllerDesignInputs, Path]]:
-    """Wait for :func:`start_controller_fmus`; a controller that could not be built is logged and left out.
-
-    The pool's manager thread is joined too: the report forks its PDF renderer next, which it does only in a
-    process without other threads."""
+    """Wait for :func:`start_controller_fmus`; a controller that could not be built is logged and left out."""
     out = []
-    for d, fut in jobs:
+    for d, handle in jobs:
         try:
-            out.append((d, Path(fut.result())))
+            out.append((d, Path(handle.result())))
         except Exception as exc:  # noqa: BLE001 - the annex must not break the report
             log.warning("annex: controller FMU %s of %s not built: %s", d.stem, d.experiment, exc)
-    pool = getattr(jobs, "pool", None)
-    if pool is not None:
-        pool.shutdown(wait=True)
+    builds = getattr(jobs, "builds", None)
+    if builds is not None:
+        builds.close()
     return out
 
 
 class _Jobs(list):
-    """The ``(design, future)`` pairs of :func:`start_controller_fmus`, with the pool that builds them."""
+    """The ``(design, handle)`` pairs of :func:`start_controller_fmus`, with the process that builds them."""
 
-    pool: Any = None
+    builds: Any = None
+
+
+class _Done:
+    """A finished build: its path, or the exception it raised."""
+
+    def __init__(self, value: Path | BaseException):
+        self._value = value
+
+    def result(self) -> Path:
+        if isinstance(self._value, BaseException):
+            raise self._value
+        return self._value
+
+
+class _ForkedBuilds:
+    """One forked process exporting ``designs`` in order into the cache; a failure leaves ``<i>.err`` (its message)
+    in a scratch folder. The process dies with the report (:func:`labsuite.processes.die_with_parent`)."""
+
+    def __init__(self, designs: Sequence[ControllerDesignInputs], cache_dir: str | Path | None):
+        self.designs, self.cache_dir = list(designs), cache_dir
+        self.folder = Path(tempfile.mkdtemp(prefix="labsuite-controller-builds-"))
+        self.status: int | None = None
+        parent = os.getpid()
+        pid = os.fork()
+        if pid == 0:  # pragma: no cover - the build process (its FMUs and errors are tested)
+            try:
+                from labsuite.processes import die_with_parent
+
+                die_with_parent(parent)
+                for i, d in enumerate(self.designs):
+                    try:
+                        ensure_controller_fmu(d, cache_dir)
+                    except BaseException as exc:  # noqa: BLE001 - reported by ensure_controller_fmus
+                        (self.folder / f"{i}.err").write_text(f"{type(exc).__name__}: {exc}", encoding="utf-8")
+            finally:
+                os._exit(0)
+        self.pid = pid
+
+    def wait(self) -> int:
+        if self.status is None:
+            try:
+                _, status = os.waitpid(self.pid, 0)
+            except BaseException:  # Ctrl-C while waiting: stop the build too
+                self.close()
+                raise
+            self.status = os.waitstatus_to_exitcode(status)
+        return self.status
+
+    def result(self, i: int) -> Path:
+        status = self.wait()
+        err = self.folder / f"{i}.err"
+        if err.exists():
+            raise RuntimeError(err.read_text(encoding="utf-8", errors="replace"))
+        path = cached_path(self.designs[i], self.cache_dir)
+        if not path.is_file():
+            raise RuntimeError(f"the build process ended (exit status {status}; negative: that signal) before "
+                               "writing this FMU")
+        return path
+
+    def close(self) -> None:
+        """Stop the build if it still runs, reap it, remove the scratch folder."""
+        if self.status is None:
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+                _, status = os.waitpid(self.pid, 0)
+                self.status = os.waitstatus_to_exitcode(status)
+            except (ProcessLookupError, ChildProcessError):
+                self.status = -1
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+
+class _Pending:
+    """The result of design ``i`` of a :class:`_ForkedBuilds`."""
+
+    def __init__(self, builds: _ForkedBuilds, i: int):
+        self.builds, self.i = builds, i
+
+    def result(self) -> Path:
+        return self.builds.result(self.i)

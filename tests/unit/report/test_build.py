@@ -42,7 +42,8 @@ def test_files_and_results_json(tmp_path, results, with_test_keys):
 
 
 @pytest.mark.parametrize("where", ["in the caller", "in the background renderer"])
-def test_a_crash_leaves_the_previous_report_untouched(tmp_path, results, with_test_keys, monkeypatch, where):
+def test_a_crash_leaves_the_previous_report_untouched(tmp_path, results, with_test_keys, monkeypatch, where,
+                                                      optional_import):
     target = tmp_path / "rep"
     write_report(results, target, lang="en", pdf=False)
     before = {p.name: p.read_bytes() for p in target.iterdir() if p.is_file()}
@@ -54,9 +55,10 @@ def test_a_crash_leaves_the_previous_report_untouched(tmp_path, results, with_te
         monkeypatch.setattr("labsuite.report.pdf.start_html_to_pdf", lambda *a, **k: None)
         monkeypatch.setattr("labsuite.report.pdf.html_to_pdf", boom)
     else:  # the forked child that lays the PDF out while the figures are drawn fails (Linux)
-        pytest.importorskip("weasyprint", reason="the background renderer is WeasyPrint")
+        optional_import("weasyprint", needs="pip install weasyprint and the Pango libraries")
         if not (hasattr(os, "fork") and sys.platform.startswith("linux")):
             pytest.skip("the background renderer is forked on Linux only")
+        monkeypatch.setattr("labsuite.report.pdf._can_fork", lambda: True)  # other tests' threads may linger
         monkeypatch.setattr("labsuite.report.pdf._render", boom)
     with pytest.raises(RuntimeError, match="disk full"):
         write_report(results, target, lang="es", pdf=True)
@@ -124,9 +126,12 @@ needs_background = pytest.mark.skipif(not (hasattr(os, "fork") and sys.platform.
 
 @needs_background
 def test_the_pdf_laid_out_while_the_figures_are_drawn_is_the_pdf_of_the_final_html(tmp_path, results,
-                                                                                    with_test_keys, monkeypatch):
-    pytest.importorskip("weasyprint", reason="the PDF engine")
+                                                                                    with_test_keys, monkeypatch,
+                                                                                    optional_import):
+    optional_import("weasyprint", needs="pip install weasyprint and the Pango libraries")
     from labsuite.report import pdf as pdf_engine
+
+    monkeypatch.setattr(pdf_engine, "_can_fork", lambda: True)  # in the whole suite, other tests' threads linger
 
     started = []
     real_start = pdf_engine.start_html_to_pdf
@@ -144,10 +149,13 @@ def test_the_pdf_laid_out_while_the_figures_are_drawn_is_the_pdf_of_the_final_ht
 
 @needs_background
 def test_a_figure_that_cannot_be_drawn_is_numbered_out_and_the_pdf_rendered_again(tmp_path, results,
-                                                                                  with_test_keys, monkeypatch):
-    pytest.importorskip("weasyprint", reason="the PDF engine")
+                                                                                  with_test_keys, monkeypatch,
+                                                                                  optional_import):
+    optional_import("weasyprint", needs="pip install weasyprint and the Pango libraries")
     import labsuite.report.figures as F
     from labsuite.report import pdf as pdf_engine
+
+    monkeypatch.setattr(pdf_engine, "_can_fork", lambda: True)
 
     real = F.figure_to_matplotlib
 
@@ -161,8 +169,13 @@ def test_a_figure_that_cannot_be_drawn_is_numbered_out_and_the_pdf_rendered_agai
     real_pdf = pdf_engine.html_to_pdf
     monkeypatch.setattr(pdf_engine, "html_to_pdf", lambda html, path, **k: rendered.append(html) or
                         real_pdf(html, path, **k))
+    started = []
+    real_start = pdf_engine.start_html_to_pdf
+    monkeypatch.setattr(pdf_engine, "start_html_to_pdf", lambda *a, **k: started.append(real_start(*a, **k))
+                        or started[-1])
     files = write_report(results, tmp_path / "rep", lang="en", pdf=True)
-    assert len(rendered) == 1  # the layout made with the figure in it was thrown away, the final HTML rendered
+    assert len(started) == 1 and started[0] is not None  # a layout was started with the figure in it,
+    assert len(rendered) == 1  # thrown away, and the final HTML rendered
     data = json.loads(files.results.read_text(encoding="utf-8"))
     assert [f["file"] for f in data["figures"]] == ["figures/lqr-sweep/cost.svg", "figures/rig-steps/map.svg"]
     assert [f["number"] for f in data["figures"]] == [1, 2]  # numbered without it

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 
 import pytest
 
@@ -180,3 +181,18 @@ def test_the_exported_helicopter_law_is_the_one_the_experiment_simulates():
     for attr in ("K0", "K1", "x0", "u0", "y_ref", "lo", "hi", "sample_time_s", "delay_samples", "history"):
         np.testing.assert_array_equal(np.asarray(getattr(fmu_block, attr)), np.asarray(getattr(sim_block, attr)),
                                       err_msg=attr)
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="the controller builds are forked where fork exists")
+def test_the_builds_start_no_thread_and_a_killed_build_is_an_error(tmp_path, monkeypatch, caplog):
+    """No executor thread: the report forks its PDF renderer and figure workers only in a one-thread process."""
+    import signal
+    import threading
+
+    monkeypatch.setattr(ctl, "ensure_controller_fmu", lambda d, cache_dir: os.kill(os.getpid(), signal.SIGKILL))
+    before = threading.active_count()
+    jobs = ctl.start_controller_fmus(_results(), tmp_path / "c")
+    assert jobs and threading.active_count() == before
+    assert ctl.ensure_controller_fmus(jobs) == []
+    assert "before writing this FMU" in caplog.text and "-9" in caplog.text
+    assert not jobs.builds.folder.exists()
