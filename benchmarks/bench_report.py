@@ -14,7 +14,8 @@ second ``labsuite report`` does). Wall and CPU time of each stage are printed.
 renders the same results (pickled once, so both read identical inputs) with that code in a child process
 (``PYTHONPATH=SRC_DIR``), alternating repeats with the current code so both see the same machine load, and
 prints the ratio new / old of the warm rendering (median of the warm repeats, CPU time as well as wall time:
-the wall time of one process is noisy on a shared machine). The verdict is then ``ratio <= --max-ratio``;
+the wall time of one process is noisy on a shared machine) and of the cold one (the first repeat). The verdict
+is then ``ratio <= --max-ratio`` (warm; with ``--cold`` the cold ratio too);
 without a baseline it is the warm wall time against ``--budget-s`` (``--cold`` applies it to the first
 repeat too). Exit status 1 when the verdict fails.
 """
@@ -72,7 +73,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--budget-s", type=float, default=10.0)
     ap.add_argument("--only", nargs="+", default=None)
-    ap.add_argument("--cold", action="store_true", help="apply the budget to the cold (first) repeat too")
+    ap.add_argument("--cold", action="store_true",
+                    help="apply the budget (or, with --baseline, the largest ratio) to the cold (first) repeat too")
     ap.add_argument("--baseline", type=Path, default=None,
                     help="src folder of the baseline code (renders the same results in a child process)")
     ap.add_argument("--max-ratio", type=float, default=1.0, help="largest accepted warm time new / baseline")
@@ -101,6 +103,8 @@ def main(argv=None) -> int:
                       f"({stages}), load average {os.getloadavg()[0]:.1f}")
                 if i > 0 or args.repeat == 1:
                     old_warm.append((b["wall_s"], b["cpu_s"]))
+                if i == 0:
+                    old_cold = (b["wall_s"], b["cpu_s"])
             t0, c0 = time.perf_counter(), _cpu_s()
             files = write_report(results, tmp / f"new-{i}", lang=args.lang, pdf=True,
                                  figure_cache=tmp / "figure-cache")
@@ -109,6 +113,8 @@ def main(argv=None) -> int:
                 worst = max(worst, wall)
             if i > 0 or args.repeat == 1:
                 new_warm.append((wall, cpu))
+            if i == 0:
+                new_cold = (wall, cpu)
             stages = ", ".join(f"{k} {v:.2f} s" for k, v in files.timings_s.items())
             print(f"repeat {i + 1}: HTML + PDF {wall:.2f} s wall, {cpu:.2f} s CPU incl. figure workers ({stages}); "
                   f"{files.pdf.stat().st_size / 1e6:.2f} MB PDF, load average {os.getloadavg()[0]:.1f}")
@@ -119,7 +125,14 @@ def main(argv=None) -> int:
         ok = ratio_wall <= args.max_ratio
         print(f"warm rendering, median of {len(new_warm)}: new {nw:.2f} s wall / {nc:.2f} s CPU, "
               f"baseline {ow:.2f} s wall / {oc:.2f} s CPU; ratio new/old {ratio_wall:.2f} wall, {ratio_cpu:.2f} CPU")
-        print(f"{'PASS' if ok else 'FAIL'}: ratio {ratio_wall:.2f}, at most {args.max_ratio:.2f}")
+        cold_wall, cold_cpu = new_cold[0] / old_cold[0], new_cold[1] / old_cold[1]
+        print(f"cold rendering (first repeat): new {new_cold[0]:.2f} s wall / {new_cold[1]:.2f} s CPU, baseline "
+              f"{old_cold[0]:.2f} s wall / {old_cold[1]:.2f} s CPU; ratio new/old {cold_wall:.2f} wall, "
+              f"{cold_cpu:.2f} CPU")
+        if args.cold:
+            ok = ok and cold_wall <= args.max_ratio
+        print(f"{'PASS' if ok else 'FAIL'}: ratio {ratio_wall:.2f} warm{f', {cold_wall:.2f} cold' if args.cold else ''}"
+              f", at most {args.max_ratio:.2f}")
         return 0 if ok else 1
     ok = worst <= args.budget_s
     print(f"{'PASS' if ok else 'FAIL'}: slowest {worst:.2f} s, budget {args.budget_s:.1f} s")
