@@ -333,6 +333,7 @@ class _ForkedBuilds:
         self.designs, self.cache_dir = list(designs), cache_dir
         self.folder = Path(tempfile.mkdtemp(prefix="labsuite-controller-builds-"))
         self.status: int | None = None
+        self._outcomes: dict[int, Path | BaseException] = {}
         parent = os.getpid()
         pid = os.fork()
         if pid == 0:  # pragma: no cover - the build process (its FMUs and errors are tested)
@@ -360,15 +361,21 @@ class _ForkedBuilds:
         return self.status
 
     def result(self, i: int) -> Path:
-        status = self.wait()
-        err = self.folder / f"{i}.err"
-        if err.exists():
-            raise RuntimeError(err.read_text(encoding="utf-8", errors="replace"))
-        path = cached_path(self.designs[i], self.cache_dir)
-        if not path.is_file():
-            raise RuntimeError(f"the build process ended (exit status {status}; negative: that signal) before "
-                               "writing this FMU")
-        return path
+        if i not in self._outcomes:  # read once: the scratch folder goes with close()
+            status = self.wait()
+            err = self.folder / f"{i}.err"
+            path = cached_path(self.designs[i], self.cache_dir)
+            if err.exists():
+                self._outcomes[i] = RuntimeError(err.read_text(encoding="utf-8", errors="replace"))
+            elif not path.is_file():
+                self._outcomes[i] = RuntimeError(f"the build process ended (exit status {status}; negative: that "
+                                                 "signal) before writing this FMU")
+            else:
+                self._outcomes[i] = path
+        outcome = self._outcomes[i]
+        if isinstance(outcome, BaseException):
+            raise outcome
+        return outcome
 
     def close(self) -> None:
         """Stop the build if it still runs, reap it, remove the scratch folder."""

@@ -468,7 +468,7 @@ def _figure_images(results: Mapping[str, ExperimentResult], cat: Catalog, *, for
     images: dict[tuple[str, str], Any] = dict(given)
     cache = Path(figure_cache) if figure_cache is not None else None
     todo = []
-    if defer and farm_available() and 0 < len(specs) <= MAX_FIGURES:
+    if defer and "png" in formats and farm_available() and 0 < len(specs) <= MAX_FIGURES:
         for (name, s), spec in zip(keys, specs, strict=True):
             digest = figure_digest(spec) if cache is not None else None
             paths = {fmt: cache / f"{digest}.{fmt}" for fmt in formats} if cache is not None else {}
@@ -1116,10 +1116,10 @@ def build_document(results: Mapping[str, ExperimentResult], *, lang: str = "es",
         Controller FMU builds started by :func:`labsuite.report.controllers.start_controller_fmus` (collected after
         the figures are rendered, so the two overlap); their FMUs join the annex.
     defer_figures : bool
-        Return before the figures that are not cached are drawn (Linux: :class:`~labsuite.report.farm.FigureFarm`;
-        elsewhere they are drawn first). Their views are ``pending``: the print HTML can be rendered (with
-        placeholders of the right size, see :func:`labsuite.report.pdf.start_html_to_pdf`), the screen HTML only
-        after :meth:`Document.finish_figures`.
+        With ``print_png``, return before the figures that are not cached are drawn (Linux:
+        :class:`~labsuite.report.farm.FigureFarm`; elsewhere they are drawn first). Their views are ``pending``:
+        the print HTML can be rendered (with placeholders of the right size, see
+        :func:`labsuite.report.pdf.start_html_to_pdf`), the screen HTML only after :meth:`Document.finish_figures`.
     figure_images : mapping, optional
         ``(experiment, figure key) -> {format: bytes}`` or an error message: figures already drawn (nothing is
         rendered); a figure missing from it is drawn.

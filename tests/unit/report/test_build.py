@@ -183,3 +183,12 @@ def test_a_figure_that_cannot_be_drawn_is_numbered_out_and_the_pdf_rendered_agai
     assert "no data to draw" in html_text and "figure-error" in html_text
     assert files.pdf.read_bytes().count(b"/Subtype /Image") == 2
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "no temporary directory left"
+
+
+def test_figures_are_deferred_only_when_the_pdf_needs_their_pngs(results, catalog_with_test_keys):
+    """A placeholder is only ever a PNG the farm draws: without print PNGs nothing is deferred."""
+    from labsuite.report.render import build_document
+
+    doc = build_document(results, lang="en", catalog=catalog_with_test_keys("en"), defer_figures=True,
+                         print_png=False, annex=False)
+    assert doc.farm is None and all(f.pending is None and f.svg for f in doc.figures)

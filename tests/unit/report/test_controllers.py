@@ -196,3 +196,6 @@ def test_the_builds_start_no_thread_and_a_killed_build_is_an_error(tmp_path, mon
     assert ctl.ensure_controller_fmus(jobs) == []
     assert "before writing this FMU" in caplog.text and "-9" in caplog.text
     assert not jobs.builds.folder.exists()
+    caplog.clear()
+    assert ctl.ensure_controller_fmus(jobs) == []  # asked again (a rebuilt document): the same outcome
+    assert "before writing this FMU" in caplog.text
