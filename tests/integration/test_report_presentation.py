@@ -69,6 +69,19 @@ def test_no_raw_source_or_placeholder_in_the_pdf_text(reports, tmp_path):
     assert not _raw_hits(text)
 
 
+@pytest.mark.skipif(PDFTOTEXT is None, reason="pdftotext (poppler-utils) is not installed")
+def test_the_title_page_and_the_contents_take_one_page_each(reports):
+    """A few lines of the title page or of the contents spilling over left two near-empty pages (2 and 4)."""
+    def page(n: int) -> str:
+        return subprocess.run([PDFTOTEXT, "-f", str(n), "-l", str(n), str(reports["es"].pdf), "-"], check=True,
+                              capture_output=True, text=True, timeout=60).stdout
+
+    body = [ln.strip() for ln in page(2).splitlines() if ln.strip()]
+    assert "Índice" in body[:3], body[:5]  # page 2 opens with the contents, after the running header
+    third = [ln.strip() for ln in page(3).splitlines() if ln.strip()]
+    assert any(ln.endswith("Conceptos") and ln.startswith("1") for ln in third[:4]), third[:5]  # chapter 1
+
+
 def test_every_symbolic_entry_of_3_2_4_is_typeset(results, reports):
     res = results["guide-3.2.4-linearization"]
     html_text = reports["en"].html.read_text(encoding="utf-8")
