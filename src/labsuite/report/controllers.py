@@ -333,7 +333,7 @@ class _ForkedBuilds:
         self.designs, self.cache_dir = list(designs), cache_dir
         self.folder = Path(tempfile.mkdtemp(prefix="labsuite-controller-builds-"))
         self.status: int | None = None
-        self._outcomes: dict[int, Path | BaseException] = {}
+        self._outcomes: dict[int, _Done] = {}
         parent = os.getpid()
         pid = os.fork()
         if pid == 0:  # pragma: no cover - the build process (its FMUs and errors are tested)
@@ -366,16 +366,13 @@ class _ForkedBuilds:
             err = self.folder / f"{i}.err"
             path = cached_path(self.designs[i], self.cache_dir)
             if err.exists():
-                self._outcomes[i] = RuntimeError(err.read_text(encoding="utf-8", errors="replace"))
+                self._outcomes[i] = _Done(RuntimeError(err.read_text(encoding="utf-8", errors="replace")))
             elif not path.is_file():
-                self._outcomes[i] = RuntimeError(f"the build process ended (exit status {status}; negative: that "
-                                                 "signal) before writing this FMU")
+                self._outcomes[i] = _Done(RuntimeError(f"the build process ended (exit status {status}; negative: "
+                                                       "that signal) before writing this FMU"))
             else:
-                self._outcomes[i] = path
-        outcome = self._outcomes[i]
-        if isinstance(outcome, BaseException):
-            raise outcome
-        return outcome
+                self._outcomes[i] = _Done(path)
+        return self._outcomes[i].result()
 
     def close(self) -> None:
         """Stop the build if it still runs, reap it, remove the scratch folder."""

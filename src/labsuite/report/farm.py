@@ -31,12 +31,12 @@ import signal
 import struct
 import sys
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from labsuite.experiments.results import FigureSpec
 
-__all__ = ["FigureFarm", "farm_available"]
+__all__ = ["FigureFarm", "farm_available", "write_atomic"]
 
 #: Bytes of a ticket (the figure's number, little-endian uint32).
 _TICKET = 4
@@ -54,7 +54,10 @@ def farm_available() -> bool:
     return sys.platform.startswith("linux") and hasattr(os, "fork")
 
 
-def _write(path: Path, data: bytes) -> None:
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` under a temporary name in the same folder (made if missing), then rename it: a
+    reader (a waiting PDF child, another report) sees the whole file or none."""
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_bytes(data)
     tmp.replace(path)
@@ -65,21 +68,19 @@ class FigureFarm:
 
     Parameters
     ----------
-    jobs : sequence of (int, FigureSpec, str or None)
-        Figure number (any distinct non-negative integers), its spec, and its digest in the rendered-figure
-        cache (None: not cached).
+    jobs : sequence of (int, FigureSpec, mapping)
+        Figure number (any distinct non-negative integers), its spec, and where each format goes in the
+        rendered-figure cache (``{format: path}``; empty: not cached).
     formats : sequence of {"svg", "png"}
         Formats to draw.
-    cache_dir : path, optional
-        Rendered-figure cache (``<digest>.<format>`` files).
     workers : int
         Processes (at most one per figure).
     nice : int
         Niceness added to the workers (:data:`NICE`; 0: none).
     """
 
-    def __init__(self, jobs: Sequence[tuple[int, FigureSpec, str | None]], *, formats: Sequence[str],
-                 cache_dir: str | Path | None = None, workers: int = 2, nice: int = NICE):
+    def __init__(self, jobs: Sequence[tuple[int, FigureSpec, Mapping[str, Path]]], *, formats: Sequence[str],
+                 workers: int = 2, nice: int = NICE):
         if not jobs:
             raise ValueError("a figure farm needs at least one figure")
         if len(jobs) > MAX_FIGURES:
@@ -87,9 +88,8 @@ class FigureFarm:
         bad = [f for f in formats if f not in ("svg", "png")]
         if bad or not formats:
             raise ValueError(f"figure formats {list(formats)!r}: expected 'svg' and/or 'png'")
-        self.jobs = {n: (spec, digest) for n, spec, digest in jobs}
+        self.jobs = {n: (spec, dict(paths)) for n, spec, paths in jobs}
         self.formats = tuple(formats)
-        self.cache_dir = Path(cache_dir) if cache_dir is not None else None
         self.folder = Path(tempfile.mkdtemp(prefix="labsuite-figures-"))
         self._pids: list[int] = []
         self._start(max(1, min(workers, len(self.jobs))), nice)
@@ -132,22 +132,21 @@ class FigureFarm:
                 else:
                     self._put(n, "svg", draw_svg(fig))
             except Exception as exc:  # noqa: BLE001 - reported per figure by the report
-                _write(self.folder / f"{n}.err", f"{type(exc).__name__}: {exc}".encode())
+                write_atomic(self.folder / f"{n}.err", f"{type(exc).__name__}: {exc}".encode())
         for n, fig in held:
             if "svg" in self.formats:
                 try:
                     self._put(n, "svg", draw_svg(fig))
                 except Exception as exc:  # noqa: BLE001
-                    _write(self.folder / f"{n}.err", f"{type(exc).__name__}: {exc}".encode())
+                    write_atomic(self.folder / f"{n}.err", f"{type(exc).__name__}: {exc}".encode())
             del fig
         return 0
 
     def _put(self, n: int, fmt: str, data: bytes) -> None:  # pragma: no cover - runs in a worker
-        digest = self.jobs[n][1]
-        if self.cache_dir is not None and digest is not None:
-            self.cache_dir.mkdir(parents=True, exist_ok=True)
-            _write(self.cache_dir / f"{digest}.{fmt}", data)
-        _write(self.folder / f"{n}.{fmt}", data)
+        cached = self.jobs[n][1].get(fmt)
+        if cached is not None:
+            write_atomic(cached, data)
+        write_atomic(self.folder / f"{n}.{fmt}", data)
 
     # -- the parent -------------------------------------------------------------------------------
     def wait(self) -> dict[int, dict[str, bytes] | str]:
@@ -177,7 +176,7 @@ class FigureFarm:
             else:
                 out[n] = (f"the figure worker ended before drawing it (exit statuses {statuses}; "
                           "negative: killed by that signal)")
-                _write(err, out[n].encode())
+                write_atomic(err, out[n].encode())
         return out
 
     def close(self) -> None:

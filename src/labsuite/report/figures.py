@@ -474,11 +474,10 @@ REDRAWS = 2
 def draw_png(fig: Figure) -> bytes:
     """Draw ``fig`` with Agg at ``STYLE["savefig.dpi"]`` and encode it as PNG (RGB when opaque).
 
-    The drawing is checked with :func:`layout_problems` and drawn again (at most :data:`REDRAWS` times) while it
-    has any: the layout then starts from the ticks of the previous drawing.
-
-    The one Agg draw runs the constrained layout; the layout is then frozen (``set_layout_engine("none")``), so
-    a later :func:`draw_svg` of the same figure shows exactly this layout.
+    Each Agg draw runs the constrained layout. The drawing is checked with :func:`layout_problems` and drawn
+    again (at most :data:`REDRAWS` times) while it has any: the layout then starts from the ticks of the previous
+    drawing. The last layout is frozen (``set_layout_engine("none")``), so a later :func:`draw_svg` of the same
+    figure shows exactly it.
     """
     with plt.rc_context(dict(STYLE)):
         dpi = float(STYLE["savefig.dpi"])

@@ -72,9 +72,7 @@ def html_to_pdf(html_text: str, path: str | Path, *, base_url: str | Path | None
         raise ReportError(f"WeasyPrint is needed for report.pdf ({exc}); install it with "
                           "`pip install weasyprint` (Debian: the Pango libraries) or pass --no-pdf") from exc
 
-    # WeasyPrint and fontTools log font subsetting chatter at INFO/WARNING; keep it out of the user's console.
-    for name in ("weasyprint", "fontTools"):
-        logging.getLogger(name).setLevel(logging.ERROR)
+    _quiet_engine_logs()
     out = Path(path)
     if _can_fork():
         _start_child(weasyprint, html_text, base_url, out).wait()
@@ -90,6 +88,18 @@ def html_to_pdf(html_text: str, path: str | Path, *, base_url: str | Path | None
     finally:
         gc.set_threshold(*thresholds)
     return out
+
+
+def _quiet_engine_logs() -> None:
+    """WeasyPrint and fontTools log font subsetting chatter at INFO/WARNING; keep it out of the user's console."""
+    for name in ("weasyprint", "fontTools"):
+        logging.getLogger(name).setLevel(logging.ERROR)
+
+
+def _png_data_hook(weasyprint):
+    """``(RasterImage, its _get_png_data)`` of this WeasyPrint, or ``(None, None)`` when it has no such method."""
+    cls = getattr(getattr(weasyprint, "images", None), "RasterImage", None)
+    return (cls, getattr(cls, "_get_png_data", None)) if cls is not None else (None, None)
 
 
 def _render(weasyprint, html_text: str, base_url, out: Path, figures: _LaterFigures | None = None) -> None:
@@ -122,14 +132,10 @@ def png_idat(data: bytes) -> bytes | None:
     That zlib stream of filtered scanlines is exactly what a PDF image with ``/FlateDecode`` and PNG
     predictors (``/Predictor 15``) reads, for the same pixels.
     """
-    if not data.startswith(b"\x89PNG\r\n\x1a\n"):
-        return None
-    pos, chunks = 8, []
-    while pos + 8 <= len(data):
-        length, kind = struct.unpack(">I4s", data[pos:pos + 8])
-        body = data[pos + 8:pos + 8 + length]
-        if len(body) != length or (kind == b"IHDR" and length != 13):
-            return None  # truncated or malformed: left to the engine (and its error)
+    chunks = []
+    for kind, body in _png_chunks(data):
+        if kind is None:
+            return None  # not a PNG, truncated or malformed: left to the engine (and its error)
         if kind == b"IHDR":
             _, _, depth, colour, _, _, interlace = struct.unpack(">IIBBBBB", body)
             if depth != 8 or colour not in (0, 2) or interlace:
@@ -138,8 +144,27 @@ def png_idat(data: bytes) -> bytes | None:
             chunks.append(body)
         elif kind in (b"PLTE", b"tRNS"):
             return None
-        pos += 12 + length
     return b"".join(chunks) or None
+
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _png_chunks(data: bytes):
+    """The ``(kind, body)`` chunks of a PNG, in order; ``(None, b"")`` last when it is not a PNG, or a chunk is
+    truncated or an IHDR is not 13 bytes (the walk stops there)."""
+    if not data.startswith(_PNG_SIGNATURE):
+        yield None, b""
+        return
+    pos = len(_PNG_SIGNATURE)
+    while pos + 8 <= len(data):
+        length, kind = struct.unpack(">I4s", data[pos:pos + 8])
+        body = data[pos + 8:pos + 8 + length]
+        if len(body) != length or (kind == b"IHDR" and length != 13):
+            yield None, b""
+            return
+        yield kind, body
+        pos += 12 + length
 
 
 @contextlib.contextmanager
@@ -154,8 +179,7 @@ def _png_passthrough(weasyprint, figures: _LaterFigures | None = None):
     With ``figures``, a :func:`placeholder_png` is replaced here by its figure's pixels, once they are drawn
     (this is the last step of the PDF: every page has been laid out and painted by then).
     """
-    cls = getattr(getattr(weasyprint, "images", None), "RasterImage", None)
-    original = getattr(cls, "_get_png_data", None) if cls is not None else None
+    cls, original = _png_data_hook(weasyprint)
     if original is None:
         if figures is not None:
             raise _StaleLayout("this WeasyPrint has no RasterImage._get_png_data: figures cannot come later")
@@ -318,11 +342,9 @@ def start_html_to_pdf(html_text: str, path: str | Path, *, figures_dir: str | Pa
         import weasyprint
     except (ImportError, OSError):
         return None
-    cls = getattr(getattr(weasyprint, "images", None), "RasterImage", None)
-    if not _can_fork() or getattr(cls, "_get_png_data", None) is None:
+    if not _can_fork() or _png_data_hook(weasyprint)[1] is None:
         return None
-    for name in ("weasyprint", "fontTools"):
-        logging.getLogger(name).setLevel(logging.ERROR)
+    _quiet_engine_logs()
     return _start_child(weasyprint, html_text, None, Path(path), _LaterFigures(Path(figures_dir), os.getpid()))
 
 
@@ -350,19 +372,20 @@ def placeholder_png(number: int, width_px: int, height_px: int) -> bytes:
     if width_px <= 0 or height_px <= 0 or number < 0:
         raise ValueError(f"placeholder {number}: size {width_px} x {height_px} px: expected positive numbers")
     ihdr = struct.pack(">IIBBBBB", width_px, height_px, 8, 2, 0, 0, 0)
-    return (b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", ihdr) + _chunk(_LATER_CHUNK, struct.pack(">I", number))
+    return (_PNG_SIGNATURE + _chunk(b"IHDR", ihdr) + _chunk(_LATER_CHUNK, struct.pack(">I", number))
             + _chunk(b"IDAT", _black_idat(width_px, height_px)) + _chunk(b"IEND", b""))
 
 
 def _png_header(data: bytes) -> tuple[tuple[int, ...] | None, int | None]:
-    """(IHDR fields, number of a placeholder or None) of a PNG; (None, None) when it is not one."""
-    if not data.startswith(b"\x89PNG\r\n\x1a\n") or len(data) < 33 or data[12:16] != b"IHDR":
+    """(IHDR fields, number of a placeholder or None) of a PNG; (None, None) when it does not open with an IHDR.
+    A placeholder's :data:`_LATER_CHUNK` follows its IHDR."""
+    chunks = _png_chunks(data)
+    kind, body = next(chunks)
+    if kind != b"IHDR":
         return None, None
-    ihdr = struct.unpack(">IIBBBBB", data[16:29])
-    number = None
-    if data[37:41] == _LATER_CHUNK and struct.unpack(">I", data[33:37])[0] == 4:
-        number = struct.unpack(">I", data[41:45])[0]
-    return ihdr, number
+    kind, later = next(chunks, (None, b""))
+    number = struct.unpack(">I", later)[0] if kind == _LATER_CHUNK and len(later) == 4 else None
+    return struct.unpack(">IIBBBBB", body), number
 
 
 class _LaterFigures:

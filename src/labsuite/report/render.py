@@ -18,7 +18,6 @@ import importlib.metadata
 import json
 import logging
 import math
-import os
 import platform
 import re
 from collections.abc import Callable, Mapping, Sequence
@@ -407,29 +406,39 @@ def figure_digest(spec: FigureSpec) -> str:
     return h.hexdigest()
 
 
-def _render_cached(spec: FigureSpec, formats: Sequence[str], cache_dir: Path | None) -> dict[str, bytes]:
-    """Render one figure in ``formats``, through the content-addressed cache when ``cache_dir`` is given."""
+def _cache_paths(spec: FigureSpec, formats: Sequence[str], cache: Path | None) -> dict[str, Path]:
+    """Where ``spec``'s drawings live in the rendered-figure cache (``<digest>.<format>``; empty without a cache)."""
+    if cache is None:
+        return {}
+    digest = figure_digest(spec)
+    return {fmt: cache / f"{digest}.{fmt}" for fmt in formats}
+
+
+def _read_cached(paths: Mapping[str, Path]) -> dict[str, bytes] | None:
+    """The cached drawings at ``paths`` when every format is there, else None."""
+    if paths and all(p.exists() for p in paths.values()):
+        return {fmt: p.read_bytes() for fmt, p in paths.items()}
+    return None
+
+
+def _render_cached(spec: FigureSpec, formats: Sequence[str], paths: Mapping[str, Path]) -> dict[str, bytes]:
+    """Render one figure in ``formats``, through the rendered-figure cache at ``paths`` (:func:`_cache_paths`)."""
+    from labsuite.report.farm import write_atomic
     from labsuite.report.figures import render_formats
 
-    if cache_dir is None:
-        return render_formats(spec, formats=tuple(formats))
-    digest = figure_digest(spec)
-    paths = {fmt: cache_dir / f"{digest}.{fmt}" for fmt in formats}
-    if all(p.exists() for p in paths.values()):
-        return {fmt: p.read_bytes() for fmt, p in paths.items()}
+    cached = _read_cached(paths)
+    if cached is not None:
+        return cached
     data = render_formats(spec, formats=tuple(formats))
-    cache_dir.mkdir(parents=True, exist_ok=True)
     for fmt, path in paths.items():
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        tmp.write_bytes(data[fmt])
-        tmp.replace(path)
+        write_atomic(path, data[fmt])
     return data
 
 
-def _render_job(args: tuple[FigureSpec, tuple[str, ...], Path | None]) -> dict[str, bytes] | str:
-    spec, formats, cache_dir = args
+def _render_job(args: tuple[FigureSpec, tuple[str, ...], Mapping[str, Path]]) -> dict[str, bytes] | str:
+    spec, formats, paths = args
     try:
-        return _render_cached(spec, formats, cache_dir)
+        return _render_cached(spec, formats, paths)
     except Exception as exc:  # noqa: BLE001 - reported per figure by the caller
         return f"{type(exc).__name__}: {exc}"
 
@@ -441,9 +450,8 @@ def render_figures(specs: Sequence[FigureSpec], *, formats: Sequence[str] = ("sv
     Returns, per spec, ``{fmt: bytes}`` or the error message of a figure that could not be drawn.
     """
     cache = Path(cache_dir) if cache_dir is not None else None
-    jobs = [(spec, tuple(formats), cache) for spec in specs]
-    todo = [j for j in jobs if cache is None or not all((cache / f"{figure_digest(j[0])}.{f}").exists()
-                                                         for f in formats)]
+    jobs = [(spec, tuple(formats), _cache_paths(spec, formats, cache)) for spec in specs]
+    todo = [j for j in jobs if not (j[2] and all(p.exists() for p in j[2].values()))]
     import multiprocessing as mp
 
     # Forked workers inherit the loaded modules (fast start); where fork is unavailable, render serially.
@@ -470,16 +478,14 @@ def _figure_images(results: Mapping[str, ExperimentResult], cat: Catalog, *, for
     todo = []
     if defer and "png" in formats and farm_available() and 0 < len(specs) <= MAX_FIGURES:
         for (name, s), spec in zip(keys, specs, strict=True):
-            digest = figure_digest(spec) if cache is not None else None
-            paths = {fmt: cache / f"{digest}.{fmt}" for fmt in formats} if cache is not None else {}
-            if paths and all(p.exists() for p in paths.values()):
-                images[(name, s.key)] = {fmt: p.read_bytes() for fmt, p in paths.items()}
+            paths = _cache_paths(spec, formats, cache)
+            cached = _read_cached(paths)
+            if cached is not None:
+                images[(name, s.key)] = cached
             else:
-                todo.append((len(todo), spec, digest))
-                images[(name, s.key)] = {"pending": todo[-1][0], "size_px": png_size_px(spec)}
-        if todo:
-            return images, FigureFarm(todo, formats=formats, cache_dir=cache, workers=workers)
-        return images, None
+                images[(name, s.key)] = {"pending": len(todo), "size_px": png_size_px(spec)}
+                todo.append((len(todo), spec, paths))
+        return images, (FigureFarm(todo, formats=formats, workers=workers) if todo else None)
     rendered = render_figures(specs, formats=formats, cache_dir=figure_cache, workers=workers)
     images.update({(name, s.key): img for (name, s), img in zip(keys, rendered, strict=True)})
     return images, None

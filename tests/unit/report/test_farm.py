@@ -26,8 +26,8 @@ def _spec(key: str, n: int = 50) -> FigureSpec:
 
 def test_the_farm_draws_what_render_formats_draws_and_fills_the_cache(tmp_path):
     specs = [_spec("a"), _spec("b", 80), _spec("c", 120)]
-    farm = FigureFarm([(n, s, f"digest{n}") for n, s in enumerate(specs)], formats=("svg", "png"),
-                      cache_dir=tmp_path / "cache", workers=2)
+    farm = FigureFarm([(n, s, {fmt: tmp_path / "cache" / f"digest{n}.{fmt}" for fmt in ("svg", "png")})
+                       for n, s in enumerate(specs)], formats=("svg", "png"), workers=2)
     try:
         out = farm.wait()
         for n, spec in enumerate(specs):
@@ -52,7 +52,7 @@ def test_a_figure_that_fails_is_an_error_and_the_others_are_drawn(tmp_path, monk
         return real(spec)
 
     monkeypatch.setattr(F, "figure_to_matplotlib", broken)  # the workers are forked: they see the patch
-    farm = FigureFarm([(0, _spec("good"), None), (1, _spec("bad"), None)], formats=("png", "svg"), workers=2)
+    farm = FigureFarm([(0, _spec("good"), {}), (1, _spec("bad"), {})], formats=("png", "svg"), workers=2)
     try:
         out = farm.wait()
         assert set(out[0]) == {"png", "svg"}
@@ -66,7 +66,7 @@ def test_a_killed_worker_leaves_errors_not_a_hang(tmp_path, monkeypatch):
     import labsuite.report.figures as F
 
     monkeypatch.setattr(F, "figure_to_matplotlib", lambda spec: os.kill(os.getpid(), signal.SIGKILL))
-    farm = FigureFarm([(0, _spec("a"), None), (1, _spec("b"), None)], formats=("png", "svg"), workers=1)
+    farm = FigureFarm([(0, _spec("a"), {}), (1, _spec("b"), {})], formats=("png", "svg"), workers=1)
     try:
         out = farm.wait()
         assert all(isinstance(v, str) and "ended before drawing it" in v and "-9" in v for v in out.values())
@@ -79,7 +79,7 @@ def test_bad_arguments_are_refused():
     with pytest.raises(ValueError, match="at least one figure"):
         FigureFarm([], formats=("png",))
     with pytest.raises(ValueError, match="expected 'svg' and/or 'png'"):
-        FigureFarm([(0, _spec("a"), None)], formats=("jpeg",))
+        FigureFarm([(0, _spec("a"), {})], formats=("jpeg",))
 
 
 def test_the_workers_yield_the_cores_to_the_pdf_and_the_controller_builds(monkeypatch):
@@ -90,7 +90,7 @@ def test_the_workers_yield_the_cores_to_the_pdf_and_the_controller_builds(monkey
         raise ValueError(f"niceness {os.nice(0)}")
 
     monkeypatch.setattr(F, "figure_to_matplotlib", report_niceness)
-    farm = FigureFarm([(0, _spec("a"), None)], formats=("png",), workers=1)
+    farm = FigureFarm([(0, _spec("a"), {})], formats=("png",), workers=1)
     try:
         assert farm.wait()[0] == f"ValueError: niceness {os.nice(0) + NICE}"
     finally:

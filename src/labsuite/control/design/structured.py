@@ -348,8 +348,10 @@ def structured_linearization(model, op=None, *, parameters: Mapping[str, float] 
 
     # r_1, r_2 and their phi-derivatives at the point, from the intermediates' values (the structured form's
     # check against the numeric Jacobian covers them)
+    for q in constant:
+        dval[q] = 0.0
     qdk_syms = [*q_sym.values(), *d_sym.values(), *k_sym.values()]
-    qdk_vals = [val[q] for q in q_sym] + [0.0 if q in constant else dval[q] for q in d_sym] + [kval[q] for q in k_sym]
+    qdk_vals = [val[q] for q in q_sym] + [dval[q] for q in d_sym] + [kval[q] for q in k_sym]
 
     def at_point_q(e: ca.SX) -> float:
         return float(ca.Function("r", [base, *qdk_syms], [e])(base_val, *qdk_vals))
@@ -407,11 +409,8 @@ def structured_linearization(model, op=None, *, parameters: Mapping[str, float] 
                                   "intermediates)"))
 
     # --- evaluate the structured form and compare with the numeric Jacobian ------------------------------------
-    for q in constant:
-        dval[q] = 0.0
-    all_syms = [*q_sym.values(), *d_sym.values(), *k_sym.values(), *R.values(), *dR.values()]
-    all_vals = ([val[q] for q in q_sym] + [dval[q] for q in d_sym] + [kval[q] for q in k_sym]
-                + [rval[k] for k in R] + [drval[k] for k in R])
+    all_syms = [*qdk_syms, *R.values(), *dR.values()]
+    all_vals = qdk_vals + [rval[k] for k in R] + [drval[k] for k in R]
     values: dict[str, np.ndarray] = {}
     numeric = {"A": np.asarray(lm.A, float), "B": np.asarray(lm.B, float)}
     cols = {"A": model.state_names, "B": controls}
