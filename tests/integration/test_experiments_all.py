@@ -432,5 +432,6 @@ def test_rank_statements_name_their_test_and_agree_with_the_numbers(results):
             assert p["n_fail"] == n[f"{prefix}.n_{word}_modes"]
             assert p["pbh_full"] is n[f"{prefix}.{test}.pbh_full"] is (p["n_fail"] == 0)
             assert p["kalman_rank_full"] is n[f"{prefix}.{test}.kalman_rank_full"]
+            assert p["scaled_rank_full"] is (p["scaled_rank"] == p["n"])  # "it is the scaling" only if so
         assert n[f"{prefix}.stabilizable"] and n[f"{prefix}.stabilizable_value"] == 0
         assert n[f"{prefix}.detectable"] and n[f"{prefix}.detectable_value"] == 0

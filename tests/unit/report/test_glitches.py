@@ -111,3 +111,21 @@ def test_counts_agree_with_their_words(lang, one, many, caption):
     res = ExperimentResult(name="x", title_key="t", section="guide 3.1", verdicts=(v1,))
     assert one in str(criteria_rows(cat, res)[0][2]).replace("\xa0", " ")
     assert caption in cat.text("criteria.caption", {"n": 1, "n_failed": 1})
+
+
+@pytest.mark.parametrize("lang", ["es", "en"])
+def test_the_kalman_rank_sentence_blames_scaling_only_when_balancing_cures_it(lang):
+    """Guide 3.1/3.2.5: an ill-conditioned Kalman matrix whose balanced twin is still rank 2 of 8 was said to
+    "measure the scaling", beside the number that refutes it."""
+    from labsuite.report.catalog import load_catalog
+
+    cat = load_catalog(lang)
+    base = {"test": "ctrb", "label": "phi0 = 0.2 rad", "n": 8, "kalman_rank": 2, "kalman_tol": 2.5e16,
+            "kalman_cond": 8.5e30, "cond_infinite": False, "kalman_rank_full": False, "ill_conditioned": True,
+            "n_modes": 8, "n_fail": 0, "pbh_full": True, "property_ok": True, "n_unstable": 0}
+    cured = str(cat.html("structure.rank_tests", {**base, "scaled_rank": 8, "scaled_rank_full": True}))
+    still = str(cat.html("structure.rank_tests", {**base, "scaled_rank": 2, "scaled_rank_full": False}))
+    scaling = {"es": "es el escalamiento", "en": "it is the scaling"}[lang]
+    not_cured = {"es": "tampoco el balanceo lo corrige", "en": "balancing does not cure it either"}[lang]
+    assert scaling in cured and not_cured not in cured
+    assert not_cured in still and scaling not in still and "rango 2" * (lang == "es") in still

@@ -51,6 +51,7 @@ def structure_verdicts(ctx: Context, prefix: str, rep, label: str) -> dict[str, 
         ctx.finding("structure.rank_tests", test=test, label=label, n=raw.n, kalman_rank=raw.rank,
                     kalman_tol=float(raw.tol), kalman_cond=float(raw.condition) if np.isfinite(raw.condition)
                     else None, cond_infinite=not np.isfinite(raw.condition), scaled_rank=scaled.rank,
+                    scaled_rank_full=scaled.rank == raw.n,
                     n_modes=len(rep.modes), n_fail=len(bad),
                     kalman_rank_full=k_full, pbh_full=p_full, **{verdict_name: ok}, property_ok=ok,
                     n_unstable=n_unstable,
